@@ -1,0 +1,22 @@
+"""torch_esn: differentiable, batched echo state networks for PyTorch."""
+
+from . import metrics
+from .esn import ESN
+from .features import EmbellishedState
+from .readout import Readout
+from .reservoir import Reservoir
+from .statistics import RidgeStatistics, WindowedStatistics
+from .weights import sparse_random, spectral_radius
+
+__all__ = [
+    "ESN",
+    "EmbellishedState",
+    "Readout",
+    "Reservoir",
+    "RidgeStatistics",
+    "WindowedStatistics",
+    "metrics",
+    "sparse_random",
+    "spectral_radius",
+]
+__version__ = "0.1.0"

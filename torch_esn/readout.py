@@ -1,0 +1,145 @@
+"""The linear readout and its closed-form fit (thesis eq. 3.10–3.11)."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from . import _checks
+from .statistics import RidgeStatistics
+
+
+class Readout(nn.Module):
+    r"""Linear readout :math:`\hat y = W z + c`, fitted in closed form or trained by gradient.
+
+    .. math::
+
+        W, c = \arg\min \sum_t w_t \|y_t - W z_t - c\|^2 + \lambda \|W\|_F^2
+
+    solved from sufficient statistics (:class:`RidgeStatistics`) with
+    ``torch.linalg.lstsq`` in float64 (``solver_dtype``) whatever the dtype of ``z``. The
+    bias c is not penalised unless ``regularize_bias``.
+
+    Shapes: ``z`` (B, ..., F) → ŷ (B, ..., O). With ``instances=E`` the module holds E
+    independent readouts, weight (E, O, F) and bias (E, O); batch element b uses readout b,
+    and ``fit`` solves the E problems as one batched solve.
+
+    Args:
+        in_features: F. out_features: O.
+        bias: learn the constant term c.
+        instances: E, number of independent readouts.
+        ridge: default λ ≥ 0 for :meth:`fit`.
+        regularize_bias: penalise c as well (as ReservoirPy's ``Ridge`` does).
+        solver_dtype: precision of the statistics and the solve.
+        device, dtype: of the weights (default float32).
+    """
+
+    def __init__(
+        self,
+        in_features: int,
+        out_features: int,
+        *,
+        bias: bool = True,
+        instances: int = 1,
+        ridge: float = 0.0,
+        regularize_bias: bool = False,
+        solver_dtype: torch.dtype = torch.float64,
+        device: torch.device | str | None = None,
+        dtype: torch.dtype | None = None,
+    ) -> None:
+        super().__init__()
+        self.in_features = _checks.positive_int("in_features", in_features)
+        self.out_features = _checks.positive_int("out_features", out_features)
+        self.instances = _checks.positive_int("instances", instances)
+        self.ridge = _checks.finite_number("ridge", ridge, minimum=0.0)
+        self.regularize_bias = bool(regularize_bias)
+        self.solver_dtype = solver_dtype
+        new = dict(device=device, dtype=dtype or torch.get_default_dtype())
+        self.weight = nn.Parameter(torch.zeros(instances, out_features, in_features, **new))
+        self.bias = nn.Parameter(torch.zeros(instances, out_features, **new)) if bias else None
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        z = _checks.tensor("z", z, ndim=(1, 2, 3, 4), last=self.in_features, like=self.weight)
+        if self.instances == 1:
+            y = z @ self.weight[0].mT
+            return y if self.bias is None else y + self.bias[0]
+        if z.ndim < 2:
+            raise ValueError(
+                f"z must have a leading batch dimension of size {self.instances} (one per "
+                f"instance), got shape {tuple(z.shape)}"
+            )
+        _checks.batch_for_instances("z", z.shape[0], self.instances)
+        rows = z.reshape(self.instances, -1, self.in_features)
+        y = torch.bmm(rows, self.weight.mT)
+        if self.bias is not None:
+            y = y + self.bias[:, None]
+        return y.reshape(*z.shape[:-1], self.out_features)
+
+    # ------------------------------------------------------------------ fitting
+    def statistics(
+        self, z: torch.Tensor, y: torch.Tensor, sample_weight: torch.Tensor | None = None
+    ) -> RidgeStatistics:
+        """Sufficient statistics of the rows (z (T, F) or (B, T, F), y (..., O))."""
+        z = _checks.tensor("z", z, ndim=(2, 3), last=self.in_features)
+        y = _checks.tensor("y", y, ndim=(2, 3), last=self.out_features)
+        if self.instances > 1 and z.ndim != 3:
+            raise ValueError(
+                f"z must be (B, T, F) with B = instances = {self.instances}, "
+                f"got shape {tuple(z.shape)}"
+            )
+        return RidgeStatistics.from_data(
+            z,
+            y,
+            sample_weight,
+            instances=self.instances,
+            bias=self.bias is not None,
+            dtype=self.solver_dtype,
+        )
+
+    @torch.no_grad()
+    def fit(
+        self,
+        z: torch.Tensor,
+        y: torch.Tensor,
+        *,
+        ridge: float | None = None,
+        sample_weight: torch.Tensor | None = None,
+    ) -> Readout:
+        """Fit in closed form on the rows of z and y; returns ``self``."""
+        return self.fit_statistics(self.statistics(z, y, sample_weight), ridge=ridge)
+
+    @torch.no_grad()
+    def fit_statistics(self, stats: RidgeStatistics, *, ridge: float | None = None) -> Readout:
+        """Fit from accumulated statistics (streaming or windowed fits); returns ``self``."""
+        expected = (self.instances, self.in_features + (self.bias is not None), self.out_features)
+        if tuple(stats.cross.shape) != expected or stats.bias != (self.bias is not None):
+            raise ValueError(
+                f"stats do not belong to this readout: cross has shape "
+                f"{tuple(stats.cross.shape)}, bias={stats.bias}; expected {expected}, "
+                f"bias={self.bias is not None}"
+            )
+        lam = self.ridge if ridge is None else ridge
+        self.set_coefficients(stats.solve(lam, regularize_bias=self.regularize_bias))
+        return self
+
+    @torch.no_grad()
+    def set_coefficients(self, coefficients: torch.Tensor) -> None:
+        """Load (E, F', O) coefficients as returned by :meth:`RidgeStatistics.solve`."""
+        coefficients = coefficients.to(self.weight)
+        self.weight.copy_(coefficients[:, : self.in_features].mT)
+        if self.bias is not None:
+            self.bias.copy_(coefficients[:, self.in_features])
+
+    def coefficients(self) -> torch.Tensor:
+        """The current (E, F', O) coefficients, bias row last."""
+        parts = [self.weight.mT]
+        if self.bias is not None:
+            parts.append(self.bias.unsqueeze(1))
+        return torch.cat(parts, dim=1)
+
+    def extra_repr(self) -> str:
+        return (
+            f"in_features={self.in_features}, out_features={self.out_features}, "
+            f"bias={self.bias is not None}, instances={self.instances}, ridge={self.ridge}"
+        )
+

@@ -1,0 +1,232 @@
+"""Sufficient statistics of (weighted, ridge-regularised) linear least squares.
+
+The closed-form readout (thesis eq. 3.10–3.11) only needs ``Z̃ᵀWZ̃`` and ``Z̃ᵀWY`` of the
+design ``Z̃ = [Z, 1]``: statistics of disjoint row blocks add, so a streaming fit adds blocks
+as they arrive, a sliding window adds the newest block and subtracts the oldest, and any
+number of ridge values are solved from one pass over the data.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+
+from . import _checks
+
+
+@dataclass
+class RidgeStatistics:
+    r"""Per-instance sufficient statistics of :math:`\min_C \sum_t w_t \|y_t - C^\top \tilde z_t\|^2`.
+
+    Attributes:
+        gram: (E, F', F') :math:`\sum_t w_t \tilde z_t \tilde z_t^\top`, with
+            :math:`\tilde z = [z, 1]` (F' = F + 1) when ``bias`` else :math:`\tilde z = z`.
+        cross: (E, F', O) :math:`\sum_t w_t \tilde z_t y_t^\top`.
+        target_power: (E, O) :math:`\sum_t w_t y_t^2`, for residuals.
+        count: (E,) :math:`\sum_t w_t`.
+        bias: whether the last row/column of ``gram`` is the constant feature.
+    """
+
+    gram: torch.Tensor
+    cross: torch.Tensor
+    target_power: torch.Tensor
+    count: torch.Tensor
+    bias: bool = True
+
+    @classmethod
+    def from_data(
+        cls,
+        z: torch.Tensor,
+        y: torch.Tensor,
+        sample_weight: torch.Tensor | None = None,
+        *,
+        instances: int = 1,
+        bias: bool = True,
+        dtype: torch.dtype = torch.float64,
+    ) -> RidgeStatistics:
+        """Statistics of the rows of ``z`` (T, F) or (B, T, F) and ``y`` (T, O) or (B, T, O).
+
+        With ``instances == 1`` all B·T rows form one problem; with ``instances == E > 1``,
+        B must be E and row block b belongs to instance b. ``sample_weight`` (T,) or (B, T)
+        weights each row (≥ 0). Computed in ``dtype`` (float64 by default).
+        """
+        z, y, w = _rows(z, y, sample_weight, instances)
+        z, y = z.to(dtype), y.to(dtype)
+        if bias:
+            z = torch.cat([z, z.new_ones(*z.shape[:-1], 1)], dim=-1)
+        if w is None:
+            weighted_z = z
+            count = z.new_full((z.shape[0],), float(z.shape[1]))
+        else:
+            w = w.to(dtype)
+            weighted_z = z * w.unsqueeze(-1)
+            count = w.sum(-1)
+        gram = weighted_z.mT @ z
+        cross = weighted_z.mT @ y
+        target_power = (y * y * (1.0 if w is None else w.unsqueeze(-1))).sum(1)
+        return cls(gram, cross, target_power, count, bias)
+
+    @classmethod
+    def zeros(
+        cls,
+        instances: int,
+        in_features: int,
+        out_features: int,
+        *,
+        bias: bool = True,
+        dtype: torch.dtype = torch.float64,
+        device: torch.device | str | None = None,
+    ) -> RidgeStatistics:
+        """Empty statistics, the neutral element of ``+``."""
+        f = in_features + bias
+        new = dict(dtype=dtype, device=device)
+        return cls(
+            torch.zeros(instances, f, f, **new),
+            torch.zeros(instances, f, out_features, **new),
+            torch.zeros(instances, out_features, **new),
+            torch.zeros(instances, **new),
+            bias,
+        )
+
+    def _check_compatible(self, other: RidgeStatistics) -> None:
+        if not isinstance(other, RidgeStatistics):
+            raise TypeError(f"expected RidgeStatistics, got {type(other).__name__}")
+        if other.gram.shape != self.gram.shape or other.cross.shape != self.cross.shape:
+            raise ValueError(
+                f"statistics of different problems: gram {tuple(self.gram.shape)} vs "
+                f"{tuple(other.gram.shape)}, cross {tuple(self.cross.shape)} vs "
+                f"{tuple(other.cross.shape)}"
+            )
+        if other.bias != self.bias:
+            raise ValueError("cannot combine statistics with and without a bias feature")
+
+    def __add__(self, other: RidgeStatistics) -> RidgeStatistics:
+        self._check_compatible(other)
+        return RidgeStatistics(
+            self.gram + other.gram,
+            self.cross + other.cross,
+            self.target_power + other.target_power,
+            self.count + other.count,
+            self.bias,
+        )
+
+    def __sub__(self, other: RidgeStatistics) -> RidgeStatistics:
+        self._check_compatible(other)
+        return RidgeStatistics(
+            self.gram - other.gram,
+            self.cross - other.cross,
+            self.target_power - other.target_power,
+            self.count - other.count,
+            self.bias,
+        )
+
+    def solve(
+        self, ridge: float | Sequence[float] = 0.0, *, regularize_bias: bool = False
+    ) -> torch.Tensor:
+        r"""Coefficients :math:`C = (G + \lambda D)^{+} X` by ``torch.linalg.lstsq``.
+
+        :math:`D` is the identity, with a zero for the bias feature unless
+        ``regularize_bias``. With λ = 0 and a rank-deficient design the minimum-norm
+        solution is returned (``gelsy``, complete orthogonal factorisation), as
+        ``numpy.linalg.lstsq`` gives on the design itself.
+
+        Args:
+            ridge: λ ≥ 0, or a sequence of L values solved from the same statistics.
+
+        Returns:
+            (E, F', O) coefficients, the bias row last; (L, E, F', O) for a sequence.
+        """
+        many = isinstance(ridge, Sequence) and not isinstance(ridge, str)
+        values = [_checks.finite_number("ridge", r, minimum=0.0) for r in (ridge if many else [ridge])]
+        f = self.gram.shape[-1]
+        penalty = torch.ones(f, dtype=self.gram.dtype, device=self.gram.device)
+        if self.bias and not regularize_bias:
+            penalty[-1] = 0.0
+        lam = torch.tensor(values, dtype=self.gram.dtype, device=self.gram.device)
+        system = self.gram.unsqueeze(0) + torch.diag_embed(lam[:, None] * penalty)[:, None]
+        rhs = self.cross.unsqueeze(0).expand(len(values), *self.cross.shape)
+        # LAPACK's rank-revealing drivers run on the CPU; the system is only F' x F'.
+        solution = torch.linalg.lstsq(system.cpu(), rhs.cpu(), driver="gelsy").solution
+        solution = solution.to(self.gram.device)
+        return solution if many else solution[0]
+
+    def residual(self, coefficients: torch.Tensor) -> torch.Tensor:
+        r"""Weighted sum of squared residuals :math:`\sum_t w_t \|y_t - C^\top\tilde z_t\|^2`,
+        (E, O), for coefficients (E, F', O), computed from the statistics alone."""
+        c = coefficients.to(self.gram.dtype)
+        fitted = (c * (self.gram @ c)).sum(-2)
+        return self.target_power - 2 * (c * self.cross).sum(-2) + fitted
+
+
+class WindowedStatistics:
+    """Statistics of the last ``blocks`` pushed row blocks (a sliding window).
+
+    ``push`` adds the newest block's statistics and subtracts the one that leaves the
+    window, so a refit over a window of W rows costs O(F³) for the solve, not O(W·F²).
+    To keep rounding from accumulating, the total is re-summed from the stored blocks
+    once per ``blocks`` pushes.
+    """
+
+    def __init__(self, blocks: int) -> None:
+        self.blocks = _checks.positive_int("blocks", blocks)
+        self._window: deque[RidgeStatistics] = deque()
+        self._total: RidgeStatistics | None = None
+        self._pushes = 0
+
+    def push(self, block: RidgeStatistics) -> None:
+        self._window.append(block)
+        self._total = block if self._total is None else self._total + block
+        if len(self._window) > self.blocks:
+            self._total = self._total - self._window.popleft()
+        self._pushes += 1
+        if self._pushes % self.blocks == 0:
+            self._total = _sum(self._window)
+
+    def __len__(self) -> int:
+        return len(self._window)
+
+    @property
+    def total(self) -> RidgeStatistics:
+        if self._total is None:
+            raise ValueError("no block has been pushed yet")
+        return self._total
+
+
+def _sum(blocks) -> RidgeStatistics:
+    blocks = list(blocks)
+    total = blocks[0]
+    for block in blocks[1:]:
+        total = total + block
+    return total
+
+
+def _rows(z, y, sample_weight, instances):
+    """Reshape to (E, rows, ·) problems, checking shapes on the way."""
+    z = _checks.tensor("z", z, ndim=(2, 3))
+    y = _checks.tensor("y", y, ndim=(2, 3))
+    if y.shape[:-1] != z.shape[:-1]:
+        raise ValueError(
+            f"y must have the leading shape of z {tuple(z.shape[:-1])}, got {tuple(y.shape)}"
+        )
+    if y.device != z.device:
+        raise ValueError(f"y is on {y.device} but z is on {z.device}")
+    w = sample_weight
+    if w is not None:
+        w = _checks.tensor("sample_weight", w, ndim=z.ndim - 1)
+        if w.shape != z.shape[:-1]:
+            raise ValueError(
+                f"sample_weight must have shape {tuple(z.shape[:-1])}, got {tuple(w.shape)}"
+            )
+        if bool((w < 0).any()):
+            raise ValueError("sample_weight must be non-negative")
+    if z.ndim == 2 or instances == 1:
+        shape = (1, -1)
+    else:
+        _checks.batch_for_instances("z", z.shape[0], instances)
+        shape = (instances, -1)
+    z = z.reshape(*shape, z.shape[-1])
+    y = y.reshape(*shape, y.shape[-1])
+    return z, y, None if w is None else w.reshape(shape)
