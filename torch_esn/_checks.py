@@ -49,7 +49,9 @@ def per_instance(name: str, value: object, instances: int) -> torch.Tensor:
     elif isinstance(value, Sequence) and not isinstance(value, str):
         values = torch.tensor([float(v) for v in value], dtype=torch.float64)
     else:
-        raise ValueError(f"{name} must be a number or a sequence of {instances} numbers, got {value!r}")
+        raise ValueError(
+            f"{name} must be a number or a sequence of {instances} numbers, got {value!r}"
+        )
     if values.numel() == 1:
         values = values.expand(instances).clone()
     if values.numel() != instances:

@@ -51,7 +51,9 @@ class ESN(nn.Module):
         self.features = EmbellishedState() if features is None else features
         if readout is None:
             readout = Readout(
-                self.features.num_features(reservoir.input_size, reservoir.hidden_size, output_size),
+                self.features.num_features(
+                    reservoir.input_size, reservoir.hidden_size, output_size
+                ),
                 output_size,
                 instances=reservoir.instances,
                 ridge=ridge,
@@ -115,13 +117,19 @@ class ESN(nn.Module):
         y, _ = _batched(y)
         _checks.tensor("y", y, ndim=3, last=self.output_size)
         if y.shape[:2] != u.shape[:2]:
-            raise ValueError(f"y must have shape (B, T) = {tuple(u.shape[:2])} in front, got {tuple(y.shape)}")
+            raise ValueError(
+                f"y must have shape (B, T) = {tuple(u.shape[:2])} in front, got {tuple(y.shape)}"
+            )
         _checks.non_negative_int("washout", washout)
         if washout >= u.shape[1]:
             raise ValueError(f"washout must be smaller than T = {u.shape[1]}, got {washout}")
-        y_prev = torch.cat([torch.zeros_like(y[:, :1]), y[:, :-1]], 1) if self.uses_previous_output else None
+        y_prev = (
+            torch.cat([torch.zeros_like(y[:, :1]), y[:, :-1]], 1)
+            if self.uses_previous_output
+            else None
+        )
         with torch.no_grad():
-            z, x, _ = self.states(u, h0, y_prev)
+            z, _, _ = self.states(u, h0, y_prev)
         if sample_weight is not None:
             sample_weight = _batched(sample_weight, rank=1)[0][:, washout:]
         self.readout.fit(z[:, washout:], y[:, washout:], ridge=ridge, sample_weight=sample_weight)

@@ -50,6 +50,4 @@ class EmbellishedState(nn.Module):
         return torch.cat(parts, dim=-1)
 
     def extra_repr(self) -> str:
-        return (
-            f"input={self.input}, squares={self.squares}, previous_output={self.previous_output}"
-        )
+        return f"input={self.input}, squares={self.squares}, previous_output={self.previous_output}"

@@ -142,4 +142,3 @@ class Readout(nn.Module):
             f"in_features={self.in_features}, out_features={self.out_features}, "
             f"bias={self.bias is not None}, instances={self.instances}, ridge={self.ridge}"
         )
-

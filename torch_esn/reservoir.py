@@ -130,7 +130,7 @@ class Reservoir(nn.Module):
         for g in _generators(seed, generator, E):
             unit = sparse_random(hidden_size, hidden_size, self.density, distribution, generator=g)
             radius = weights.spectral_radius(unit)
-            if radius == 0.0:
+            if radius < 1e-9:  # numerically nilpotent
                 raise ValueError(
                     f"the random recurrent matrix (hidden_size={hidden_size}, "
                     f"density={self.density}) is nilpotent (spectral radius 0); "
@@ -139,7 +139,9 @@ class Reservoir(nn.Module):
             recurrent.append(unit / radius)
             inputs.append(sparse_random(hidden_size, columns, self.input_density, generator=g))
             if self.feedback_size:
-                w = sparse_random(hidden_size, self.feedback_size, self.feedback_density, generator=g)
+                w = sparse_random(
+                    hidden_size, self.feedback_size, self.feedback_density, generator=g
+                )
                 feedback.append(w * feedback_scale)
         # Unit-radius recurrent weights and unit-scale input weights, (E, N, N) and (E, N, M').
         self.register_buffer("weight_hh", torch.stack(recurrent))
@@ -175,7 +177,11 @@ class Reservoir(nn.Module):
         h = _checks.tensor("h", h, ndim=2, last=self.hidden_size, like=self.weight_hh)
         if mask is None:
             return torch.zeros_like(h)
-        if not isinstance(mask, torch.Tensor) or mask.shape != h.shape[:1] or mask.dtype != torch.bool:
+        if (
+            not isinstance(mask, torch.Tensor)
+            or mask.shape != h.shape[:1]
+            or mask.dtype != torch.bool
+        ):
             got = tuple(mask.shape) if isinstance(mask, torch.Tensor) else type(mask).__name__
             raise ValueError(f"mask must be a bool tensor of shape ({h.shape[0]},), got {got}")
         return h.masked_fill(mask.to(h.device).unsqueeze(-1), 0.0)
@@ -194,7 +200,9 @@ class Reservoir(nn.Module):
             pre = pre + self.input_bias * weight[:, None, :, self.input_size]
         if feedback is not None:
             w_fb = self.weight_fb
-            pre = pre + (feedback @ w_fb[0].mT if self.instances == 1 else torch.bmm(feedback, w_fb.mT))
+            pre = pre + (
+                feedback @ w_fb[0].mT if self.instances == 1 else torch.bmm(feedback, w_fb.mT)
+            )
         return pre.squeeze(1) if squeeze else pre
 
     def step(
@@ -269,7 +277,11 @@ class Reservoir(nn.Module):
                 f"feedback is required: the reservoir has feedback_size={self.feedback_size}"
             )
         feedback = _checks.tensor(
-            "feedback", feedback, ndim=len(leading) + 1, last=self.feedback_size, like=self.weight_hh
+            "feedback",
+            feedback,
+            ndim=len(leading) + 1,
+            last=self.feedback_size,
+            like=self.weight_hh,
         )
         if feedback.shape[:-1] != leading:
             raise ValueError(
@@ -280,7 +292,8 @@ class Reservoir(nn.Module):
 
     def _can_use_native(self, steps: int, *tensors: torch.Tensor | None) -> bool:
         needs_grad = torch.is_grad_enabled() and (
-            any(t is not None and t.requires_grad for t in tensors) or any(p.requires_grad for p in self.parameters())
+            any(t is not None and t.requires_grad for t in tensors)
+            or any(p.requires_grad for p in self.parameters())
         )
         return (
             not needs_grad

@@ -19,7 +19,9 @@ from . import _checks
 
 @dataclass
 class RidgeStatistics:
-    r"""Per-instance sufficient statistics of :math:`\min_C \sum_t w_t \|y_t - C^\top \tilde z_t\|^2`.
+    r"""Per-instance sufficient statistics of a weighted least-squares problem,
+
+    .. math:: \min_C \sum_t w_t \|y_t - C^\top \tilde z_t\|^2
 
     Attributes:
         gram: (E, F', F') :math:`\sum_t w_t \tilde z_t \tilde z_t^\top`, with
@@ -124,34 +126,57 @@ class RidgeStatistics:
         )
 
     def solve(
-        self, ridge: float | Sequence[float] = 0.0, *, regularize_bias: bool = False
+        self,
+        ridge: float | Sequence[float] = 0.0,
+        *,
+        regularize_bias: bool = False,
+        rcond: float | None = None,
     ) -> torch.Tensor:
-        r"""Coefficients :math:`C = (G + \lambda D)^{+} X` by ``torch.linalg.lstsq``.
+        r"""Coefficients :math:`C = (G + \lambda D)^{+} X`.
 
         :math:`D` is the identity, with a zero for the bias feature unless
-        ``regularize_bias``. With λ = 0 and a rank-deficient design the minimum-norm
-        solution is returned (``gelsy``, complete orthogonal factorisation), as
-        ``numpy.linalg.lstsq`` gives on the design itself.
+        ``regularize_bias``. For λ > 0 the system is symmetric positive definite and is
+        solved by Cholesky; for λ = 0 (or should Cholesky fail) by ``torch.linalg.lstsq``
+        with the SVD-based ``gelsd`` driver, which returns the minimum-norm solution of a
+        rank-deficient design, as ``numpy.linalg.lstsq`` does on the design itself.
+        (QR-based ``gelsy`` is faster but misjudges the rank of a Gram matrix.)
 
         Args:
             ridge: λ ≥ 0, or a sequence of L values solved from the same statistics.
+            regularize_bias: penalise the bias coefficient too.
+            rcond: with λ = 0, directions whose eigenvalue is below ``rcond`` times the
+                largest are treated as null. The Gram matrix squares the design's condition
+                number and carries rounding of order ε·‖G‖, so the default is
+                ``1000 · F' · ε`` (≈ 2e-12 for F' = 8 in float64), not LAPACK's ``F' · ε``.
 
         Returns:
             (E, F', O) coefficients, the bias row last; (L, E, F', O) for a sequence.
         """
         many = isinstance(ridge, Sequence) and not isinstance(ridge, str)
-        values = [_checks.finite_number("ridge", r, minimum=0.0) for r in (ridge if many else [ridge])]
+        values = [
+            _checks.finite_number("ridge", r, minimum=0.0) for r in (ridge if many else [ridge])
+        ]
         f = self.gram.shape[-1]
         penalty = torch.ones(f, dtype=self.gram.dtype, device=self.gram.device)
         if self.bias and not regularize_bias:
             penalty[-1] = 0.0
-        lam = torch.tensor(values, dtype=self.gram.dtype, device=self.gram.device)
-        system = self.gram.unsqueeze(0) + torch.diag_embed(lam[:, None] * penalty)[:, None]
-        rhs = self.cross.unsqueeze(0).expand(len(values), *self.cross.shape)
-        # LAPACK's rank-revealing drivers run on the CPU; the system is only F' x F'.
-        solution = torch.linalg.lstsq(system.cpu(), rhs.cpu(), driver="gelsy").solution
-        solution = solution.to(self.gram.device)
-        return solution if many else solution[0]
+        if rcond is None:
+            rcond = 1000 * f * torch.finfo(self.gram.dtype).eps
+        solutions = []
+        for lam in values:  # a handful of λ at most; each solve is one batched call over E
+            system = self.gram + torch.diag(lam * penalty)
+            solution = None
+            if lam > 0:
+                factor, info = torch.linalg.cholesky_ex(system)
+                if not bool(info.any()):
+                    solution = torch.cholesky_solve(self.cross, factor)
+            if solution is None:
+                # LAPACK's SVD driver runs on the CPU; the system is only F' x F'.
+                solution = torch.linalg.lstsq(
+                    system.cpu(), self.cross.cpu(), rcond=rcond, driver="gelsd"
+                ).solution.to(self.gram.device)
+            solutions.append(solution)
+        return torch.stack(solutions) if many else solutions[0]
 
     def residual(self, coefficients: torch.Tensor) -> torch.Tensor:
         r"""Weighted sum of squared residuals :math:`\sum_t w_t \|y_t - C^\top\tilde z_t\|^2`,

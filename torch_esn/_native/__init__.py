@@ -4,8 +4,9 @@ The pure-torch path (one ``addmm``/``baddbmm``, one ``tanh`` and one ``lerp`` pe
 pays torch's per-operator dispatch cost, several microseconds, at every step: for small
 reservoirs that overhead, not arithmetic, bounds the throughput. This package compiles a
 small plain-C kernel (``leaky.c``) that runs the whole recurrence in one call, over dense
-or CSR weights, whichever a simple cost model says is faster. It is used only where it gives the same answer as the torch path: on CPU tensors of
-float32/float64 when no gradient is required (see ``Reservoir.forward``).
+or CSR weights, whichever a simple cost model says is faster. It is used only where it
+gives the same answer as the torch path (to rounding): on CPU tensors of float32/float64
+when no gradient is required (see ``Reservoir.forward``).
 
 The kernel is compiled once with the system C compiler (``$CC`` or ``cc``) into a cache
 folder (``$TORCH_ESN_CACHE`` or ``~/.cache/torch_esn``) and loaded with :mod:`ctypes`. With
@@ -75,7 +76,10 @@ def _build() -> ctypes.CDLL | None:
             os.replace(built, target)  # atomic: concurrent builders never see a partial file
     library = ctypes.CDLL(str(target))
     for suffix in ("f32", "f64"):
-        dense, csr = getattr(library, f"leaky_dense_{suffix}"), getattr(library, f"leaky_csr_{suffix}")
+        dense, csr = (
+            getattr(library, f"leaky_dense_{suffix}"),
+            getattr(library, f"leaky_csr_{suffix}"),
+        )
         dense.restype = csr.restype = None
         dense.argtypes = [ctypes.c_int64] * 5 + [ctypes.c_void_p] * 9
         csr.argtypes = [ctypes.c_int64] * 5 + [ctypes.c_void_p] * 11

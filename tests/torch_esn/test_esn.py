@@ -1,0 +1,100 @@
+import math
+
+import pytest
+import torch
+
+from torch_esn import ESN, EmbellishedState, Reservoir, metrics
+
+
+def sine(steps, period=25.0):
+    t = torch.arange(steps, dtype=torch.float64)
+    return (0.5 * torch.sin(2 * math.pi * t / period)).view(1, -1, 1)
+
+
+def make_esn(**kwargs):
+    reservoir = Reservoir(
+        1,
+        100,
+        spectral_radius=0.9,
+        leak_rate=0.5,
+        input_scale=0.5,
+        input_bias=0.2,
+        seed=0,
+        dtype=torch.float64,
+    )
+    return ESN(reservoir, 1, ridge=1e-9, **kwargs)
+
+
+def test_generate_reproduces_a_periodic_signal():
+    s = sine(1300)
+    esn = make_esn().fit(s[:, :999], s[:, 1:1000], washout=100)
+    _, h = esn(s[:, :999])
+    generated, _ = esn.generate(300, s[:, 999], h)
+    error = (generated - s[:, 1000:1300]).abs().max()
+    assert error < 1e-3
+    assert metrics.valid_steps(generated, s[:, 1000:1300], 1e-4).item() == 300
+
+
+def test_embellished_features_and_feedback_model():
+    s = sine(1300)
+    reservoir = Reservoir(
+        1,
+        80,
+        feedback_size=1,
+        feedback_scale=0.3,
+        seed=1,
+        leak_rate=0.5,
+        input_scale=0.5,
+        dtype=torch.float64,
+    )
+    features = EmbellishedState(squares=True, previous_output=True)
+    esn = ESN(reservoir, 1, features=features, ridge=1e-9)
+    assert esn.readout.in_features == 2 * (1 + 80) + 1
+    esn.fit(s[:, :999], s[:, 1:1000], washout=100)
+    y_prev = torch.cat([torch.zeros(1, 1, 1, dtype=torch.float64), s[:, 1:999]], 1)
+    prediction, h = esn(s[:, :999], y_prev=y_prev)
+    assert metrics.nrmse(prediction[:, 100:], s[:, 101:1000]).item() < 1e-2
+    generated, _ = esn.generate(100, s[:, 999], h, y_prev=prediction[:, -1])
+    assert (generated - s[:, 1000:1100]).abs().max() < 5e-2
+    with pytest.raises(ValueError, match="y_prev"):
+        esn(s[:, :999])
+
+
+def test_unbatched_inputs_and_instances():
+    s = sine(400)
+    esn = make_esn()
+    esn.fit(s[0, :399], s[0, 1:400], washout=50)
+    y, h = esn(s[0, :399])
+    assert y.shape == (399, 1) and h.shape == (100,)
+
+    reservoir = Reservoir(1, 50, instances=3, seed=0, dtype=torch.float64)
+    multi = ESN(reservoir, 1, ridge=1e-6)
+    u = s[:, :399].expand(3, -1, -1)
+    multi.fit(u, s[:, 1:400].expand(3, -1, -1), washout=50)
+    for e in range(3):
+        single = ESN(Reservoir(1, 50, seed=e, dtype=torch.float64), 1, ridge=1e-6)
+        single.fit(u[:1], s[:, 1:400], washout=50)
+        torch.testing.assert_close(multi(u)[0][e], single(u[:1])[0][0], rtol=0, atol=1e-8)
+
+
+def test_state_dict_round_trip_gives_identical_generation():
+    s = sine(600)
+    a = make_esn().fit(s[:, :499], s[:, 1:500], washout=50)
+    b = ESN(Reservoir(1, 100, seed=7, input_bias=0.2, dtype=torch.float64), 1)
+    b.load_state_dict(a.state_dict())
+    _, h = a(s[:, :499])
+    assert torch.equal(a.generate(50, s[:, 499], h)[0], b.generate(50, s[:, 499], h)[0])
+
+
+def test_bad_arguments():
+    s = sine(100)
+    esn = make_esn()
+    with pytest.raises(ValueError, match="washout"):
+        esn.fit(s[:, :99], s[:, 1:], washout=99)
+    with pytest.raises(ValueError, match="y must have shape"):
+        esn.fit(s[:, :99], s[:, :50])
+    wide = ESN(Reservoir(2, 20, density=0.5, seed=0), 1)
+    with pytest.raises(ValueError, match="input_size"):
+        wide.generate(5, torch.zeros(1, 1), torch.zeros(1, 20))
+    with pytest.raises(ValueError, match="feedback_size"):
+        ESN(Reservoir(1, 20, density=0.5, feedback_size=2, seed=0), 1)

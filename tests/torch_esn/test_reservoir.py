@@ -1,0 +1,287 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from torch_esn import Reservoir, sparse_random, spectral_radius
+
+
+def numpy_reference(res: Reservoir, u: np.ndarray, h0: np.ndarray, e: int = 0) -> np.ndarray:
+    """The update of SPEC §1 written out step by step in NumPy, one instance."""
+    W = res.recurrent_weight[e].double().numpy()
+    W_in = res.input_weight[e].double().numpy()
+    lam = float(res.leak_rate[e])
+    a = float(res.leak[e])
+    x, out = h0.copy(), []
+    for u_t in u:
+        drive = W_in[:, : res.input_size] @ u_t
+        if res.input_bias is not None:
+            drive = drive + res.input_bias * W_in[:, res.input_size]
+        x = (1 - a * lam) * x + lam * np.tanh(drive + W @ x)
+        out.append(x)
+    return np.stack(out)
+
+
+# ---------------------------------------------------------------- weights
+@pytest.mark.parametrize("n", [40, 700])  # dense eigendecomposition and ARPACK
+def test_spectral_radius_matches_dense_eigenvalues(n):
+    g = torch.Generator().manual_seed(3)
+    w = sparse_random(n, n, 0.05, "normal", generator=g)
+    expected = np.abs(np.linalg.eigvals(w.numpy())).max()
+    assert spectral_radius(w) == pytest.approx(expected, rel=1e-8)
+
+
+@pytest.mark.parametrize("distribution", ["binary", "uniform", "normal"])
+def test_reservoir_spectral_radius_and_density(distribution):
+    res = Reservoir(
+        2,
+        120,
+        spectral_radius=0.8,
+        density=0.04,
+        distribution=distribution,
+        input_density=0.5,
+        seed=1,
+        dtype=torch.float64,
+    )
+    w = res.recurrent_weight[0]
+    assert np.abs(np.linalg.eigvals(w.numpy())).max() == pytest.approx(0.8, rel=1e-9)
+    assert int((w != 0).sum()) == round(0.04 * 120 * 120)
+    assert int((res.weight_ih != 0).sum()) == round(0.5 * 120 * 2)
+    assert float(res.input_weight.abs().max()) <= 1.0
+    if distribution == "binary":  # {-1, +1} before scaling: one magnitude
+        magnitudes = w[w != 0].abs()
+        assert torch.allclose(magnitudes, magnitudes[0].expand_as(magnitudes))
+
+
+def test_input_scale_bounds_input_weights():
+    res = Reservoir(3, 50, input_scale=0.14, input_density=0.5, seed=0)
+    assert float(res.input_weight.abs().max()) <= 0.14 + 1e-7
+    assert float(res.input_weight.abs().max()) > 0.1
+
+
+def test_same_seed_same_weights_and_different_seed_differs():
+    a, b, c = (Reservoir(2, 30, seed=s) for s in (5, 5, 6))
+    assert torch.equal(a.weight_hh, b.weight_hh) and torch.equal(a.weight_ih, b.weight_ih)
+    assert not torch.equal(a.weight_hh, c.weight_hh)
+
+
+def test_generator_is_an_alternative_to_seed():
+    a = Reservoir(2, 30, generator=torch.Generator().manual_seed(9))
+    b = Reservoir(2, 30, seed=9)
+    assert torch.equal(a.weight_hh, b.weight_hh)
+
+
+# ---------------------------------------------------------------- update
+def test_update_matches_numpy_reference(harvest_path):
+    res = Reservoir(
+        2, 60, leak_rate=0.3, input_bias=0.2, input_scale=0.5, seed=2, dtype=torch.float64
+    )
+    u = torch.randn(1, 50, 2, dtype=torch.float64)
+    h0 = torch.randn(1, 60, dtype=torch.float64) * 0.1
+    states, h_T = res(u, h0)
+    expected = numpy_reference(res, u[0].numpy(), h0[0].numpy())
+    np.testing.assert_allclose(states[0].numpy(), expected, rtol=0, atol=1e-12)
+    assert torch.equal(h_T, states[:, -1])
+
+
+def test_float32_native_and_torch_paths_agree(monkeypatch):
+    from torch_esn import _native
+
+    if not _native.available():
+        pytest.skip("no C compiler")
+    res = Reservoir(3, 80, leak_rate=0.4, density=0.2, seed=0, instances=4)
+    u = torch.randn(4, 300, 3)
+    native, _ = res(u)
+    monkeypatch.setattr(_native, "available", lambda: False)
+    reference, _ = res(u)
+    torch.testing.assert_close(native, reference, rtol=0, atol=2e-5)
+
+
+def test_two_parameterisations_are_one_update(harvest_path):
+    # leak_rate λ = Δt / C, and the decay a multiplies λ in the retained part.
+    u = torch.randn(2, 40, 1, dtype=torch.float64)
+    common = dict(seed=4, dtype=torch.float64, input_bias=0.2)
+    by_rate = Reservoir(1, 50, leak_rate=0.25, **common)
+    by_time = Reservoir(1, 50, time_constant=0.4, dt=0.1, **common)
+    torch.testing.assert_close(by_rate(u)[0], by_time(u)[0], rtol=0, atol=1e-14)
+
+    thesis = Reservoir(1, 50, time_constant=0.5, dt=0.1, leak=2.0, **common)
+    expected = numpy_reference(thesis, u[0].numpy(), np.zeros(50))
+    assert float(thesis.retain[0]) == pytest.approx(1 - 2.0 * 0.1 / 0.5)
+    np.testing.assert_allclose(thesis(u)[0][0].numpy(), expected, atol=1e-12)
+
+
+def test_echo_state_property_forgets_the_initial_state(harvest_path):
+    res = Reservoir(1, 100, spectral_radius=0.8, leak_rate=0.5, seed=0, dtype=torch.float64)
+    u = torch.randn(1, 400, 1, dtype=torch.float64).expand(2, -1, -1)
+    h0 = torch.stack([torch.zeros(100), torch.rand(100) * 2 - 1]).double()
+    states, _ = res(u, h0)
+    gap = (states[0] - states[1]).norm(dim=-1)
+    assert gap[0] > 0.1
+    assert gap[-1] < 1e-10 * gap[0]
+
+
+def test_instances_equal_separately_built_reservoirs(harvest_path):
+    E = 5
+    multi = Reservoir(
+        2,
+        40,
+        instances=E,
+        seed=10,
+        leak_rate=[0.1, 0.3, 0.5, 0.7, 1.0],
+        spectral_radius=0.7,
+        input_bias=0.2,
+        dtype=torch.float64,
+    )
+    u = torch.randn(E, 60, 2, dtype=torch.float64)
+    states, _ = multi(u)
+    for e, rate in enumerate([0.1, 0.3, 0.5, 0.7, 1.0]):
+        single = Reservoir(
+            2,
+            40,
+            seed=10 + e,
+            leak_rate=rate,
+            spectral_radius=0.7,
+            input_bias=0.2,
+            dtype=torch.float64,
+        )
+        torch.testing.assert_close(multi.weight_hh[e], single.weight_hh[0], rtol=0, atol=0)
+        torch.testing.assert_close(states[e], single(u[e : e + 1])[0][0], rtol=0, atol=1e-13)
+
+
+def test_step_matches_forward():
+    res = Reservoir(2, 30, leak_rate=0.6, seed=1, instances=3, input_bias=0.2)
+    u = torch.randn(3, 10, 2)
+    states, _ = res(u)
+    h = res.initial_state()
+    for t in range(10):
+        h = res.step(u[:, t], h)
+        torch.testing.assert_close(h, states[:, t], rtol=0, atol=1e-6)
+
+
+def test_feedback_enters_the_drive(harvest_path):
+    res = Reservoir(1, 30, feedback_size=2, seed=0, dtype=torch.float64)
+    u = torch.randn(1, 20, 1, dtype=torch.float64)
+    fb = torch.randn(1, 20, 2, dtype=torch.float64)
+    states, _ = res(u, feedback=fb)
+    h = torch.zeros(1, 30, dtype=torch.float64)
+    W, W_in, W_fb = res.recurrent_weight[0], res.input_weight[0], res.weight_fb[0]
+    for t in range(20):
+        h = torch.tanh(u[:, t] @ W_in.T + fb[:, t] @ W_fb.T + h @ W.T)
+    torch.testing.assert_close(states[:, -1], h, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="feedback is required"):
+        res(u)
+
+
+def test_masked_reset_touches_only_masked_rows():
+    res = Reservoir(1, 8, density=0.5, seed=0)
+    h = torch.randn(4, 8)
+    mask = torch.tensor([True, False, True, False])
+    out = res.reset(h, mask)
+    assert torch.equal(out[mask], torch.zeros(2, 8))
+    assert torch.equal(out[~mask], h[~mask])
+    with pytest.raises(ValueError, match="mask"):
+        res.reset(h, torch.tensor([1, 0, 1, 0]))
+
+
+# ---------------------------------------------------------------- gradients
+def test_gradcheck_inputs_initial_state_and_learnable_coefficients():
+    res = Reservoir(
+        2,
+        6,
+        density=0.5,
+        leak_rate=0.5,
+        input_bias=0.2,
+        seed=0,
+        learnable=("spectral_radius", "leak_rate", "input_scale"),
+        dtype=torch.float64,
+    )
+    u = torch.randn(1, 5, 2, dtype=torch.float64, requires_grad=True)
+    h0 = torch.randn(1, 6, dtype=torch.float64, requires_grad=True)
+
+    params = [
+        p.detach().clone().requires_grad_()
+        for p in (res.spectral_radius, res.leak_rate, res.input_scale)
+    ]
+    assert torch.autograd.gradcheck(
+        lambda u, h0, r, a, s: torch.func.functional_call(
+            res, {"spectral_radius": r, "leak_rate": a, "input_scale": s}, (u, h0)
+        )[0],
+        (u, h0, *params),
+    )
+
+
+def test_learnable_flags_make_parameters_and_gradients_flow_through_time():
+    res = Reservoir(1, 20, learnable=("leak_rate",), seed=0)
+    assert [n for n, _ in res.named_parameters()] == ["leak_rate"]
+    states, _ = res(torch.randn(1, 50, 1))
+    states[:, -1].sum().backward()
+    assert res.leak_rate.grad is not None and float(res.leak_rate.grad.abs()) > 0
+
+
+# ---------------------------------------------------------------- persistence
+def test_state_dict_round_trip_gives_identical_outputs(tmp_path):
+    a = Reservoir(2, 50, seed=1, leak_rate=0.3, input_bias=0.2, instances=2)
+    b = Reservoir(2, 50, seed=99, leak_rate=0.9, input_bias=0.2, instances=2)
+    torch.save(a.state_dict(), tmp_path / "res.pt")
+    b.load_state_dict(torch.load(tmp_path / "res.pt"))
+    u = torch.randn(2, 30, 2)
+    assert torch.equal(a(u)[0], b(u)[0])
+
+
+def test_dtype_and_to():
+    res = Reservoir(1, 10, density=0.5, seed=0, dtype=torch.float64)
+    assert res.weight_hh.dtype == torch.float64
+    assert res.float().weight_hh.dtype == torch.float32
+
+
+# ---------------------------------------------------------------- errors
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        (dict(input_size=-1, hidden_size=10), "input_size"),
+        (dict(input_size=1, hidden_size=0), "hidden_size"),
+        (dict(input_size=1, hidden_size=10, density=0.0), "density"),
+        (dict(input_size=1, hidden_size=10, density=1.5), "density"),
+        (dict(input_size=1, hidden_size=10, input_density=-0.1), "input_density"),
+        (dict(input_size=1, hidden_size=10, distribution="cauchy"), "distribution"),
+        (dict(input_size=1, hidden_size=10, leak_rate=0.5, time_constant=2.0), "leak_rate"),
+        (dict(input_size=1, hidden_size=10, instances=3, leak_rate=[0.1, 0.2]), "leak_rate"),
+        (dict(input_size=1, hidden_size=10, learnable=("density",)), "learnable"),
+        (dict(input_size=1, hidden_size=10, spectral_radius=math.nan), "spectral_radius"),
+    ],
+)
+def test_bad_constructor_arguments_name_the_argument(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        Reservoir(**kwargs)
+
+
+def test_bad_inputs_raise_clear_errors():
+    res = Reservoir(2, 10, density=0.5, seed=0)
+    with pytest.raises(ValueError, match="u must have 3 dimensions"):
+        res(torch.randn(5, 2))
+    with pytest.raises(ValueError, match="u must have size 2 in its last dimension"):
+        res(torch.randn(1, 5, 3))
+    with pytest.raises(ValueError, match="u contains NaN"):
+        res(torch.full((1, 5, 2), math.nan))
+    with pytest.raises(ValueError, match="u is on meta"):
+        res(torch.randn(1, 5, 2, device="meta"))
+    with pytest.raises(ValueError, match="dtype"):
+        res(torch.randn(1, 5, 2, dtype=torch.float64))
+    with pytest.raises(ValueError, match="h0 must have size 10"):
+        res(torch.randn(1, 5, 2), torch.zeros(1, 9))
+    with pytest.raises(TypeError, match=r"u must be a torch\.Tensor"):
+        res([[0.0, 1.0]])
+    multi = Reservoir(2, 10, density=0.5, seed=0, instances=3)
+    with pytest.raises(ValueError, match="batch size must be 3"):
+        multi(torch.randn(2, 5, 2))
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a GPU")
+def test_cuda_matches_cpu():
+    cpu = Reservoir(2, 64, seed=3, instances=4, dtype=torch.float64)
+    gpu = Reservoir(2, 64, seed=3, instances=4, dtype=torch.float64, device="cuda")
+    assert torch.equal(cpu.weight_hh, gpu.weight_hh.cpu())
+    u = torch.randn(4, 100, 2, dtype=torch.float64)
+    torch.testing.assert_close(gpu(u.cuda())[0].cpu(), cpu(u)[0], rtol=0, atol=1e-10)
