@@ -97,9 +97,22 @@ def tensor(
                 f"{name} has dtype {value.dtype} but the module has dtype {like.dtype}; "
                 f"convert one of them with .to({like.dtype})"
             )
-    if finite and not bool(torch.isfinite(value).all()):
+    if finite and not all_finite(value):
         raise ValueError(f"{name} contains NaN or infinite values")
     return value
+
+
+def all_finite(value: torch.Tensor) -> bool:
+    """Whether every entry is finite, at the cost of one reduction for the common case.
+
+    NaN and ±inf propagate into a float64 sum; only when the sum is not finite (which huge
+    finite values could also cause) is the exact element-wise check run.
+    """
+    if not value.is_floating_point() or value.numel() == 0:
+        return True
+    if bool(torch.isfinite(value.sum(dtype=torch.float64))):
+        return True
+    return bool(torch.isfinite(value).all())
 
 
 def batch_for_instances(name: str, batch: int, instances: int) -> None:

@@ -159,13 +159,20 @@ class ESN(nn.Module):
                 f"generate feeds predictions back as inputs, so input_size "
                 f"({self.reservoir.input_size}) must equal output_size ({self.output_size})"
             )
-        u = _checks.tensor("u0", u0, ndim=2, last=self.output_size)
-        h = h0
+        reservoir = self.reservoir
+        u = _checks.tensor("u0", u0, ndim=2, last=self.output_size, like=reservoir.weight_hh)
+        h = _checks.tensor("h0", h0, ndim=2, last=reservoir.hidden_size, like=reservoir.weight_hh)
+        if h.shape[0] != u.shape[0]:
+            raise ValueError(f"h0 has batch size {h.shape[0]} but u0 has {u.shape[0]}")
+        _checks.batch_for_instances("u0", u.shape[0], reservoir.instances)
+        if y_prev is not None:
+            y_prev = _checks.tensor("y_prev", y_prev, ndim=2, last=self.output_size, like=u)
         y_prev = u if y_prev is None else y_prev
-        feedback = self.reservoir.feedback_size > 0
+        feedback = reservoir.feedback_size > 0
+        weight = reservoir.recurrent_weight
         outputs = []
         for _ in range(steps):
-            h = self.reservoir.step(u, h, y_prev if feedback else None)
+            h = reservoir.unchecked_step(u, h, y_prev if feedback else None, weight)
             y = self.readout(self.features(u, h, y_prev))
             outputs.append(y)
             u = y_prev = y

@@ -52,15 +52,15 @@ def valid_steps(
     The error at step t is the squared error :math:`\|\hat y_t - y_t\|^2` summed over
     outputs or, with ``normalize=True``, the normalised error
     :math:`\|\hat y_t - y_t\| / \sqrt{\langle \|y - \bar y\|^2 \rangle_t}` (the valid-time
-    measure of Pathak et al. 2018). Returns an int64 tensor of the leading shape: T when
-    the error never exceeds the threshold.
+    measure of Pathak et al. 2018). A non-finite error counts as exceeding. Returns an
+    int64 tensor of the leading shape: T when the error never exceeds the threshold.
     """
     _check(prediction, target)
     error = (prediction - target).square().sum(-1)
     if normalize:
         scale = (target - target.mean(dim=-2, keepdim=True)).square().sum(-1).mean(-1, keepdim=True)
         error = (error / scale).sqrt()
-    exceeded = error > threshold
+    exceeded = ~(error <= threshold)  # NaN (a diverged prediction) counts as exceeded
     steps = exceeded.shape[-1]
     never = torch.full(exceeded.shape[:-1], steps, dtype=torch.int64, device=exceeded.device)
     return torch.where(exceeded.any(-1), exceeded.to(torch.int8).argmax(-1), never)

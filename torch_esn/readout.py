@@ -59,7 +59,11 @@ class Readout(nn.Module):
         self.bias = nn.Parameter(torch.zeros(instances, out_features, **new)) if bias else None
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
-        z = _checks.tensor("z", z, ndim=(1, 2, 3, 4), last=self.in_features, like=self.weight)
+        # No finiteness check: like nn.Linear, a forward pass maps NaN to NaN (closed loops
+        # that diverge must be able to say so); fit checks its data.
+        z = _checks.tensor(
+            "z", z, ndim=(1, 2, 3, 4), last=self.in_features, like=self.weight, finite=False
+        )
         if self.instances == 1:
             y = z @ self.weight[0].mT
             return y if self.bias is None else y + self.bias[0]
@@ -80,8 +84,9 @@ class Readout(nn.Module):
         self, z: torch.Tensor, y: torch.Tensor, sample_weight: torch.Tensor | None = None
     ) -> RidgeStatistics:
         """Sufficient statistics of the rows (z (T, F) or (B, T, F), y (..., O))."""
-        z = _checks.tensor("z", z, ndim=(2, 3), last=self.in_features)
-        y = _checks.tensor("y", y, ndim=(2, 3), last=self.out_features)
+        # Finiteness is checked once, in RidgeStatistics.from_data.
+        z = _checks.tensor("z", z, ndim=(2, 3), last=self.in_features, finite=False)
+        y = _checks.tensor("y", y, ndim=(2, 3), last=self.out_features, finite=False)
         if self.instances > 1 and z.ndim != 3:
             raise ValueError(
                 f"z must be (B, T, F) with B = instances = {self.instances}, "

@@ -217,6 +217,19 @@ class Reservoir(nn.Module):
         feedback = self._check_feedback(feedback, u.shape[:-1])
         return self._update(self.drive(u, feedback), h, self.recurrent_weight)
 
+    def unchecked_step(
+        self,
+        u: torch.Tensor,
+        h: torch.Tensor,
+        feedback: torch.Tensor | None = None,
+        weight: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """:meth:`step` without argument checks, for loops that checked their inputs once
+        (closed-loop generation, RL critics). ``weight`` may pass a precomputed
+        :attr:`recurrent_weight`. A diverging closed loop yields inf/NaN here, not an error."""
+        weight = self.recurrent_weight if weight is None else weight
+        return self._update(self.drive(u, feedback), h, weight)
+
     def _update(self, pre: torch.Tensor, h: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
         if self.instances == 1:
             activation = torch.addmm(pre, h, weight[0].mT)

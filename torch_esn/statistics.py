@@ -57,18 +57,28 @@ class RidgeStatistics:
         """
         z, y, w = _rows(z, y, sample_weight, instances)
         z, y = z.to(dtype), y.to(dtype)
-        if bias:
-            z = torch.cat([z, z.new_ones(*z.shape[:-1], 1)], dim=-1)
         if w is None:
-            weighted_z = z
             count = z.new_full((z.shape[0],), float(z.shape[1]))
         else:
             w = w.to(dtype)
-            weighted_z = z * w.unsqueeze(-1)
+            root = w.sqrt().unsqueeze(-1)
             count = w.sum(-1)
-        gram = weighted_z.mT @ z
-        cross = weighted_z.mT @ y
-        target_power = (y * y * (1.0 if w is None else w.unsqueeze(-1))).sum(1)
+            z, y, y_weighted = z * root, y * root, y * w.unsqueeze(-1)
+        # Rows scaled by sqrt(w), so the Gram matrix is a plain symmetric product.
+        gram = _symmetric_product(z)
+        cross = z.mT @ y
+        target_power = y.square().sum(1)
+        if bias:  # append the constant feature without copying z: its sums border the Gram
+            z_sum = z.sum(1) if w is None else (root * z).sum(1)
+            y_sum = y.sum(1) if w is None else y_weighted.sum(1)
+            gram = torch.cat(
+                [
+                    torch.cat([gram, z_sum.unsqueeze(-1)], -1),
+                    torch.cat([z_sum, count.unsqueeze(-1)], -1).unsqueeze(1),
+                ],
+                1,
+            )
+            cross = torch.cat([cross, y_sum.unsqueeze(1)], 1)
         return cls(gram, cross, target_power, count, bias)
 
     @classmethod
@@ -218,6 +228,18 @@ class WindowedStatistics:
         if self._total is None:
             raise ValueError("no block has been pushed yet")
         return self._total
+
+
+def _symmetric_product(a: torch.Tensor) -> torch.Tensor:
+    """aᵀa per instance, (E, rows, F) → (E, F, F).
+
+    For one CPU problem NumPy's ``a.T @ a`` is used: it calls BLAS ``syrk``, which does half
+    the work of the general product torch's ``matmul`` runs.
+    """
+    if a.device.type == "cpu" and a.shape[0] == 1 and not a.requires_grad:
+        matrix = a[0].numpy()
+        return torch.from_numpy(matrix.T @ matrix).unsqueeze(0)
+    return a.mT @ a
 
 
 def _sum(blocks) -> RidgeStatistics:
