@@ -3,6 +3,7 @@
 from . import metrics
 from .esn import ESN
 from .features import EmbellishedState
+from .mixture import GaussianMixtureGate, KMeansGate, MixtureOfReadouts, delay_embed
 from .readout import Readout
 from .reservoir import Reservoir
 from .statistics import RidgeStatistics, WindowedStatistics
@@ -11,10 +12,14 @@ from .weights import sparse_random, spectral_radius
 __all__ = [
     "ESN",
     "EmbellishedState",
+    "GaussianMixtureGate",
+    "KMeansGate",
+    "MixtureOfReadouts",
     "Readout",
     "Reservoir",
     "RidgeStatistics",
     "WindowedStatistics",
+    "delay_embed",
     "metrics",
     "sparse_random",
     "spectral_radius",

@@ -27,7 +27,9 @@ class ESN(nn.Module):
         output_size: O.
         features: the feature map φ, default :class:`EmbellishedState` ``[u, x]``.
         readout: a readout taking F = ``features.num_features(M, N, O)`` inputs; default a
-            :class:`Readout` with ``instances = reservoir.instances``.
+            :class:`Readout` with ``instances = reservoir.instances``. A
+            :class:`~torch_esn.mixture.MixtureOfReadouts` is gated on the echo state x(t)
+            unless ``fit``/``forward`` are given other gate features.
         ridge: λ for the default readout.
     """
 
@@ -80,17 +82,35 @@ class ESN(nn.Module):
         return self.features(u, x, y_prev), x, h
 
     def forward(
-        self, u: torch.Tensor, h0: torch.Tensor | None = None, y_prev: torch.Tensor | None = None
+        self,
+        u: torch.Tensor,
+        h0: torch.Tensor | None = None,
+        y_prev: torch.Tensor | None = None,
+        gate_features: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Open-loop prediction: u (B, T, M) → (ŷ (B, T, O), h_T (B, N)).
 
-        ``y_prev`` (B, T, O) supplies ŷ(t−1) (teacher values) when the model uses it.
+        ``y_prev`` (B, T, O) supplies ŷ(t−1) (teacher values) when the model uses it;
+        ``gate_features`` (B, T, D) replace the echo state as a mixture's gate input.
         """
         u, unbatched = _batched(u)
         y_prev = None if y_prev is None else _batched(y_prev)[0]
-        z, _, h = self.states(u, h0, y_prev)
-        y = self.readout(z)
+        z, x, h = self.states(u, h0, y_prev)
+        y = self._read(z, x, gate_features)
         return (y[0], h[0]) if unbatched else (y, h)
+
+    @property
+    def is_mixture(self) -> bool:
+        return getattr(self.readout, "needs_gate_input", False)
+
+    def _read(self, z, x, gate_features=None):
+        if not self.is_mixture:
+            if gate_features is not None:
+                raise ValueError("gate_features are only used by a MixtureOfReadouts readout")
+            return self.readout(z)
+        if gate_features is not None and gate_features.ndim == z.ndim - 1:
+            gate_features = gate_features.unsqueeze(0)
+        return self.readout(z, v=x if gate_features is None else gate_features)
 
     def fit(
         self,
@@ -101,6 +121,7 @@ class ESN(nn.Module):
         h0: torch.Tensor | None = None,
         ridge: float | None = None,
         sample_weight: torch.Tensor | None = None,
+        gate_features: torch.Tensor | None = None,
     ) -> ESN:
         """Teacher-forced fit of the readout on (u, y); returns ``self``.
 
@@ -109,6 +130,7 @@ class ESN(nn.Module):
             washout: leading steps left out of the fit (the transient from ``h0``).
             ridge: λ, overriding the readout's default.
             sample_weight: (B, T) or (T,) row weights.
+            gate_features: (B, T, D) gate input of a mixture readout (default: the states).
 
         When the model uses ŷ(t−1), the teacher value y(t−1) stands in for it (zero at
         t = 0).
@@ -129,10 +151,16 @@ class ESN(nn.Module):
             else None
         )
         with torch.no_grad():
-            z, _, _ = self.states(u, h0, y_prev)
+            z, x, _ = self.states(u, h0, y_prev)
         if sample_weight is not None:
             sample_weight = _batched(sample_weight, rank=1)[0][:, washout:]
-        self.readout.fit(z[:, washout:], y[:, washout:], ridge=ridge, sample_weight=sample_weight)
+        kwargs = dict(ridge=ridge, sample_weight=sample_weight)
+        if self.is_mixture:
+            v = x if gate_features is None else _batched(gate_features)[0]
+            kwargs["v"] = v[:, washout:]
+        elif gate_features is not None:
+            raise ValueError("gate_features are only used by a MixtureOfReadouts readout")
+        self.readout.fit(z[:, washout:], y[:, washout:], **kwargs)
         return self
 
     def generate(
@@ -142,7 +170,8 @@ class ESN(nn.Module):
         h0: torch.Tensor,
         y_prev: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Closed-loop run: each prediction is the next input (requires M = O).
+        """Closed-loop run: each prediction is the next input (requires M = O). A mixture
+        readout is gated on the echo state.
 
         Args:
             steps: number of predictions.
@@ -173,7 +202,7 @@ class ESN(nn.Module):
         outputs = []
         for _ in range(steps):
             h = reservoir.unchecked_step(u, h, y_prev if feedback else None, weight)
-            y = self.readout(self.features(u, h, y_prev))
+            y = self._read(self.features(u, h, y_prev), h)
             outputs.append(y)
             u = y_prev = y
         return torch.stack(outputs, dim=1), h
