@@ -171,7 +171,53 @@ def fit(repeats: int, steps: int, n: int = 1000, ridge: float = 1e-6) -> list[st
     return rows
 
 
-SECTIONS = {"harvest": harvest, "instances": instances, "fit": fit}
+def gates(repeats: int, steps: int, count: int = 30, n: int = 200, k: int = 8) -> list[str]:
+    """Fitting K-means and diagonal-GMM gates for E instances at once against scikit-learn
+    fitted once per instance, on echo states of E different reservoirs."""
+    from sklearn.cluster import KMeans
+    from sklearn.mixture import GaussianMixture
+
+    from torch_esn import GaussianMixtureGate, KMeansGate
+
+    rows_per_instance = 50_000
+    res = Reservoir(
+        1, n, density=DENSITY, leak_rate=LEAK, spectral_radius=RADIUS, instances=count, seed=0
+    )
+    with torch.no_grad():
+        v, _ = res(torch.randn(count, rows_per_instance, 1))
+    arrays = [v[e].numpy() for e in range(count)]
+    cases = [
+        (
+            "K-means",
+            lambda: KMeansGate(k, n, instances=count, seed=0).fit(v),
+            lambda: [KMeans(k, n_init=1, random_state=e).fit(a) for e, a in enumerate(arrays)],
+        ),
+        (
+            "GMM diag",
+            lambda: GaussianMixtureGate(k, n, covariance="diag", instances=count, seed=0).fit(v),
+            lambda: [
+                GaussianMixture(k, covariance_type="diag", random_state=e).fit(a)
+                for e, a in enumerate(arrays)
+            ],
+        ),
+    ]
+    out = [
+        f"### Gate fit, K = {k}, {rows_per_instance:,} × {n} echo states per instance, "
+        f"E = {count} instances (seconds)",
+        "",
+        "| gate | torch_esn, all instances at once | scikit-learn, once per instance "
+        "| speed ratio | target |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for name, ours, theirs in cases:
+        t_ours = best_time(ours, 1)
+        t_theirs = best_time(theirs, 1)
+        out.append(f"| {name} | {t_ours:.1f} | {t_theirs:.1f} | {t_theirs / t_ours:.2f}× | ≥ 5× |")
+        print(out[-1], flush=True)
+    return [*out, ""]
+
+
+SECTIONS = {"harvest": harvest, "instances": instances, "fit": fit, "gates": gates}
 
 
 def main() -> None:

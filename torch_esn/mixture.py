@@ -45,12 +45,46 @@ def _per_instance(name: str, v: torch.Tensor, instances: int, features: int, lik
     return v.reshape(instances, -1, features), v.shape[:-1]
 
 
-def _squared_distances(v: torch.Tensor, centers: torch.Tensor) -> torch.Tensor:
+def _squared_norms(v: torch.Tensor) -> torch.Tensor:
+    """||v_n||², (E, N, D) → (E, N, 1), without an (E, N, D) temporary."""
+    return torch.linalg.vector_norm(v, dim=-1, keepdim=True).square()
+
+
+def _squared_distances(
+    v: torch.Tensor, centers: torch.Tensor, v_norms: torch.Tensor | None = None
+) -> torch.Tensor:
     """||v_n − c_j||², (E, N, D) × (E, J, D) → (E, N, J), clamped at 0."""
-    cross = v @ centers.mT
-    return (
-        v.square().sum(-1, keepdim=True) - 2 * cross + centers.square().sum(-1)[:, None]
-    ).clamp_(min=0)
+    norms = _squared_norms(v) if v_norms is None else v_norms
+    return (_center_scores(v, centers) + norms).clamp_(min=0)
+
+
+def _center_scores(v: torch.Tensor, centers: torch.Tensor) -> torch.Tensor:
+    """||c_j||² − 2 v_n·c_j: the squared distance less ||v_n||², which argmin ignores."""
+    return torch.baddbmm(centers.square().sum(-1)[:, None], v, centers.mT, alpha=-2)
+
+
+class _ActiveSet:
+    """The problems of a batched iterative fit that have not converged yet.
+
+    Converged problems must stop changing (each equals its own separate fit), and they
+    should stop costing: the data is re-gathered for the active problems whenever half of
+    them have finished, so the copies add at most one pass over the data in total.
+    """
+
+    def __init__(self, *data: torch.Tensor) -> None:
+        self.full = data
+        self.data = data
+        self.index = torch.arange(data[0].shape[0], device=data[0].device)
+
+    def update(self, active: torch.Tensor) -> bool:
+        """``active``: (E,) mask over all problems. Returns whether any is left."""
+        remaining = active.nonzero().squeeze(-1)
+        if remaining.numel() == 0:
+            return False
+        if remaining.numel() <= self.index.numel() // 2:
+            self.index = remaining
+            self.data = tuple(t.index_select(0, remaining) for t in self.full)
+        return True
 
 
 class KMeansGate(nn.Module):
@@ -116,16 +150,19 @@ class KMeansGate(nn.Module):
         tolerance = self.tol * v.var(dim=1, unbiased=False).mean(-1)  # (E,)
         n_iter = torch.zeros(E, R, dtype=torch.int64, device=v.device)
         done = torch.zeros(E, R, dtype=torch.bool, device=v.device)
+        work = _ActiveSet(v)
         for _ in range(self.max_iter):  # each problem stops at its own convergence
-            labels = _squared_distances(v, centers.reshape(E, R * K, D)).view(E, N, R, K).argmin(-1)
-            new = self._centers(v, labels, centers)
-            shift = (new - centers).square().sum((-1, -2))  # (E, R)
-            centers = torch.where(done[..., None, None], centers, new)
-            n_iter += (~done).long()
-            done |= shift <= tolerance[:, None]
-            if bool(done.all()):
+            (rows,), i = work.data, work.index
+            current, finished = centers[i], done[i]
+            labels = _center_scores(rows, current.flatten(1, 2)).view(-1, N, R, K).argmin(-1)
+            new = self._centers(rows, labels, current)
+            shift = (new - current).square().sum((-1, -2))  # (A, R)
+            centers[i] = torch.where(finished[..., None, None], current, new)
+            n_iter[i] += (~finished).long()
+            done[i] = finished | (shift <= tolerance[i, None])
+            if not work.update(~done.all(-1)):
                 break
-        distances = _squared_distances(v, centers.reshape(E, R * K, D)).view(E, N, R, K)
+        distances = _squared_distances(v, centers.flatten(1, 2)).view(E, N, R, K)
         inertia = distances.min(-1).values.sum(1)  # (E, R)
         best = inertia.argmin(-1)
         pick = torch.arange(E, device=v.device)
@@ -142,7 +179,8 @@ class KMeansGate(nn.Module):
         pick = torch.arange(E, device=v.device)[:, None]
         first = torch.randint(N, (E, R), generator=generator, device=v.device)
         chosen = [v[pick, first]]  # (E, R, D) each
-        closest = _squared_distances(v, chosen[0]).mT  # (E, R, N)
+        norms = _squared_norms(v)
+        closest = _squared_distances(v, chosen[0], norms).mT  # (E, R, N)
         for _ in range(1, K):
             weights = closest.reshape(E * R, N)
             # All-zero weights (fewer distinct points than K) fall back to uniform draws.
@@ -151,7 +189,7 @@ class KMeansGate(nn.Module):
             )
             index = torch.multinomial(weights, 1, generator=generator).view(E, R)
             chosen.append(v[pick, index])
-            closest = torch.minimum(closest, _squared_distances(v, chosen[-1]).mT)
+            closest = torch.minimum(closest, _squared_distances(v, chosen[-1], norms).mT)
         return torch.stack(chosen, dim=2)  # (E, R, K, D)
 
     @staticmethod
@@ -165,7 +203,7 @@ class KMeansGate(nn.Module):
     def predict(self, v: torch.Tensor) -> torch.Tensor:
         """Index of the nearest centre, int64 of v's leading shape."""
         rows, shape = _per_instance("v", v, self.instances, self.in_features, self.centers)
-        return _squared_distances(rows, self.centers).argmin(-1).reshape(shape)
+        return _center_scores(rows, self.centers).argmin(-1).reshape(shape)
 
     def forward(self, v: torch.Tensor) -> torch.Tensor:
         """One-hot gate m (..., K) for v (..., D)."""
@@ -233,40 +271,50 @@ class GaussianMixtureGate(nn.Module):
         self.register_buffer("n_iter", torch.zeros(E, dtype=torch.int64, device=device))
 
     # ------------------------------------------------------------------ EM pieces
-    def _log_gaussian(self, v: torch.Tensor) -> torch.Tensor:
-        """log N(v_n; μ_k, Σ_k), (E, N, D) → (E, N, K)."""
+    @property
+    def _parameters_now(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        return self.weights, self.means, self.precisions_cholesky
+
+    def _log_gaussian(self, v, params, v_squared=None) -> torch.Tensor:
+        """log N(v_n; μ_k, Σ_k), (E, N, D) → (E, N, K). ``v_squared`` caches v∘v (diag)
+        or ||v||² (spherical) across EM iterations."""
+        _, mu, chol = params
         D = v.shape[-1]
         constant = D * math.log(2 * math.pi)
-        chol, mu = self.precisions_cholesky, self.means
         if self.covariance == "full":
             log_det = torch.diagonal(chol, dim1=-2, dim2=-1).log().sum(-1)  # (E, K)
             squares = []
             for k in range(self.num_components):  # K is small; each term is one (E, N, D) bmm
-                y = v @ chol[:, k] - (mu[:, k : k + 1] @ chol[:, k])
-                squares.append(y.square().sum(-1))
+                y = torch.baddbmm(-(mu[:, k : k + 1] @ chol[:, k]), v, chol[:, k])
+                squares.append(torch.linalg.vector_norm(y, dim=-1).square())
             mahalanobis = torch.stack(squares, -1)
-        elif self.covariance == "diag":
-            precision = chol.square()
-            log_det = chol.log().sum(-1)
-            mahalanobis = (
-                (mu.square() * precision).sum(-1)[:, None]
-                - 2 * v @ (mu * precision).mT
-                + v.square() @ precision.mT
-            )
         else:
+            if v_squared is None:
+                v_squared = self._squares(v)
             precision = chol.square()
-            log_det = D * chol.log()
-            mahalanobis = (
-                (mu.square().sum(-1) * precision)[:, None]
-                - 2 * (v @ mu.mT) * precision[:, None]
-                + v.square().sum(-1, keepdim=True) * precision[:, None]
-            )
+            if self.covariance == "diag":
+                log_det = chol.log().sum(-1)
+                offset = (mu.square() * precision).sum(-1)[:, None]
+                mahalanobis = torch.baddbmm(offset, v, (mu * precision).mT, alpha=-2)
+                mahalanobis = mahalanobis.baddbmm_(v_squared, precision.mT)
+            else:
+                log_det = D * chol.log()
+                linear = torch.baddbmm(mu.square().sum(-1)[:, None], v, mu.mT, alpha=-2)
+                mahalanobis = (linear + v_squared) * precision[:, None]
         return -0.5 * (constant + mahalanobis) + log_det[:, None]
 
-    def _weighted_log_prob(self, v: torch.Tensor) -> torch.Tensor:
-        return self._log_gaussian(v) + self.weights.log()[:, None]
+    def _squares(self, v: torch.Tensor) -> torch.Tensor | None:
+        if self.covariance == "diag":
+            return v.square()
+        if self.covariance == "spherical":
+            return _squared_norms(v)
+        return None
 
-    def _m_step(self, v: torch.Tensor, resp: torch.Tensor) -> None:
+    def _weighted_log_prob(self, v, params, v_squared=None) -> torch.Tensor:
+        return self._log_gaussian(v, params, v_squared) + params[0].log()[:, None]
+
+    def _m_step(self, v, resp, v_squared=None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Maximum-likelihood (weights, means, precision Cholesky factors) given resp."""
         eps = 10 * torch.finfo(v.dtype).eps
         counts = resp.sum(1) + eps  # (E, K)
         means = (resp.mT @ v) / counts[..., None]
@@ -280,14 +328,15 @@ class GaussianMixtureGate(nn.Module):
                 factors.append(self._precision_cholesky_full(cov + self.reg_covar * eye))
             chol = torch.stack(factors, 1)
         else:
-            second = (resp.mT @ v.square()) / counts[..., None]
-            variance = second - means.square() + self.reg_covar
-            if self.covariance == "spherical":
-                variance = variance.mean(-1)
+            if v_squared is None:
+                v_squared = self._squares(v)
+            second = (resp.mT @ v_squared) / counts[..., None]
+            if self.covariance == "diag":
+                variance = second - means.square() + self.reg_covar
+            else:  # mean over features of the diagonal variance
+                variance = (second[..., 0] / D - means.square().mean(-1)) + self.reg_covar
             chol = variance.clamp(min=torch.finfo(v.dtype).tiny).rsqrt()
-        self.weights.copy_(counts / counts.sum(-1, keepdim=True))
-        self.means.copy_(means)
-        self.precisions_cholesky.copy_(chol)
+        return counts / counts.sum(-1, keepdim=True), means, chol
 
     @staticmethod
     def _precision_cholesky_full(cov: torch.Tensor) -> torch.Tensor:
@@ -323,6 +372,7 @@ class GaussianMixtureGate(nn.Module):
         """EM on v (N, D) or (E, N, D). ``init``: ``dict(weights=, means=, covariances=)``
         to start from instead of k-means. Returns ``self``."""
         v = _problems("v", v, self.instances, self.in_features, self.means)
+        v_squared = self._squares(v)
         if init is not None:
             self.set_parameters(**init)
         else:
@@ -334,26 +384,34 @@ class GaussianMixtureGate(nn.Module):
                 device=v.device,
                 dtype=v.dtype,
             ).fit(v)
-            self._m_step(v, kmeans(v))
+            for buffer, value in zip(
+                self._parameters_now, self._m_step(v, kmeans(v), v_squared), strict=True
+            ):
+                buffer.copy_(value)
         E = v.shape[0]
         lower_bound = torch.full((E,), -math.inf, dtype=v.dtype, device=v.device)
         n_iter = torch.zeros(E, dtype=torch.int64, device=v.device)
         done = torch.zeros(E, dtype=torch.bool, device=v.device)
+        work = _ActiveSet(v) if v_squared is None else _ActiveSet(v, v_squared)
         for _ in range(self.max_iter):  # each instance stops at its own convergence
-            log_prob = self._weighted_log_prob(v)
+            rows, squares, i = (
+                work.data[0],
+                work.data[1] if len(work.data) > 1 else None,
+                work.index,
+            )
+            params = tuple(p[i] for p in self._parameters_now)
+            log_prob = self._weighted_log_prob(rows, params, squares)
             log_norm = torch.logsumexp(log_prob, -1, keepdim=True)
-            previous, current = lower_bound, log_norm.mean((1, 2))
-            lower_bound = torch.where(done, previous, current)
-            kept = [b.clone() for b in (self.weights, self.means, self.precisions_cholesky)]
-            self._m_step(v, (log_prob - log_norm).exp())
-            for buffer, old in zip(
-                (self.weights, self.means, self.precisions_cholesky), kept, strict=True
-            ):
-                mask = done.view(E, *[1] * (buffer.ndim - 1))
-                buffer.copy_(torch.where(mask, old, buffer))
-            n_iter += (~done).long()
-            done |= (current - previous).abs() < self.tol
-            if bool(done.all()):
+            previous, current = lower_bound[i], log_norm.mean((1, 2))
+            finished = done[i]
+            lower_bound[i] = torch.where(finished, previous, current)
+            updated = self._m_step(rows, (log_prob - log_norm).exp(), squares)
+            for buffer, old, new in zip(self._parameters_now, params, updated, strict=True):
+                mask = finished.view(-1, *[1] * (old.ndim - 1))
+                buffer[i] = torch.where(mask, old, new)
+            n_iter[i] += (~finished).long()
+            done[i] = finished | ((current - previous).abs() < self.tol)
+            if not work.update(~done):
                 break
         self.lower_bound.copy_(lower_bound)
         self.n_iter.copy_(n_iter)
@@ -362,12 +420,13 @@ class GaussianMixtureGate(nn.Module):
     def log_likelihood(self, v: torch.Tensor) -> torch.Tensor:
         """Mean log-likelihood per instance, (E,): scikit-learn's ``score``."""
         rows, _ = _per_instance("v", v, self.instances, self.in_features, self.means)
-        return torch.logsumexp(self._weighted_log_prob(rows), -1).mean(-1)
+        return torch.logsumexp(self._weighted_log_prob(rows, self._parameters_now), -1).mean(-1)
 
     def forward(self, v: torch.Tensor) -> torch.Tensor:
         """Responsibilities m (..., K) for v (..., D); rows sum to one."""
         rows, shape = _per_instance("v", v, self.instances, self.in_features, self.means)
-        return torch.softmax(self._weighted_log_prob(rows), -1).reshape(*shape, self.num_components)
+        log_prob = self._weighted_log_prob(rows, self._parameters_now)
+        return torch.softmax(log_prob, -1).reshape(*shape, self.num_components)
 
     def extra_repr(self) -> str:
         return (
