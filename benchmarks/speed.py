@@ -217,7 +217,70 @@ def gates(repeats: int, steps: int, count: int = 30, n: int = 200, k: int = 8) -
     return [*out, ""]
 
 
-SECTIONS = {"harvest": harvest, "instances": instances, "fit": fit, "gates": gates}
+def envs(repeats: int, steps: int) -> list[str]:
+    """Environment steps/s at B = 1 and B = 1024 against Gymnasium's single environment and
+    SyncVectorEnv at the same B (random actions, no resets inside the timed loop)."""
+    import gymnasium as gym
+    from gymnasium.vector import AutoresetMode
+
+    from rl.envs import Acrobot, ModifiedMountainCar, MountainCar
+
+    cases = [
+        ("Mountain Car", MountainCar, "MountainCar-v0", "≥ 100×"),
+        ("Modified Mountain Car", ModifiedMountainCar, "MountainCar-v0", "—"),
+        ("Acrobot", Acrobot, "Acrobot-v1", "≥ 20×"),
+    ]
+    out = [
+        "### Environments (steps/s; Gymnasium peer in brackets)",
+        "",
+        "| environment | torch_esn B = 1 | Gymnasium env | torch_esn B = 1024 | SyncVectorEnv "
+        "B = 1024 | ratio at 1024 | target |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, env_class, peer_id, target in cases:
+        rates = {}
+        for batch, count in ((1, min(steps, 5000)), (1024, 200)):
+            env = env_class(batch, seed=0, max_steps=None)
+            actions = torch.randint(0, 3, (count, batch))
+            rates[batch] = (
+                batch
+                * count
+                / best_time(
+                    lambda env=env, actions=actions: [env.step(a) for a in actions], repeats
+                )
+            )
+        single = gym.make(peer_id).unwrapped
+        single.reset(seed=0)
+        acts = np.random.default_rng(0).integers(0, 3, 5000)
+        single_rate = 5000 / best_time(
+            lambda single=single, acts=acts: [single.step(int(a)) for a in acts], repeats
+        )
+        vec = gym.make_vec(
+            peer_id,
+            num_envs=1024,
+            vectorization_mode="sync",
+            vector_kwargs={"autoreset_mode": AutoresetMode.DISABLED},
+        )
+        vec.reset(seed=0)
+        vacts = np.random.default_rng(0).integers(0, 3, (50, 1024))
+        vec_rate = (
+            1024 * 50 / best_time(lambda vec=vec, vacts=vacts: [vec.step(a) for a in vacts], 1)
+        )
+        out.append(
+            f"| {name} | {rates[1]:,.0f} | {single_rate:,.0f} ({peer_id}) | {rates[1024]:,.0f} "
+            f"| {vec_rate:,.0f} | {rates[1024] / vec_rate:.0f}× | {target} |"
+        )
+        print(out[-1], flush=True)
+    return [*out, "", "Modified Mountain Car has no Gymnasium twin; MountainCar-v0 stands in.", ""]
+
+
+SECTIONS = {
+    "harvest": harvest,
+    "instances": instances,
+    "fit": fit,
+    "gates": gates,
+    "envs": envs,
+}
 
 
 def main() -> None:

@@ -1,0 +1,1 @@
+"""rl: reinforcement learning on torch_esn — batched environments, critics, trainers."""

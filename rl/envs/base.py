@@ -1,0 +1,150 @@
+"""The batched-environment interface shared by every environment in :mod:`rl.envs`."""
+
+from __future__ import annotations
+
+import torch
+
+from ..random import StreamRNG
+
+ACTION_VALUES = (-1.0, 0.0, 1.0)  # action index 0, 1, 2 → torque/force −1, 0, +1
+
+
+class BatchedEnv:
+    """B independent copies of one environment, stepped as one tensor program.
+
+    Subclasses define ``state_size``, ``observation_names``, ``_initial_state(mask)``,
+    ``_advance(state, force)`` and ``_terminated(state)``; this class does the bookkeeping:
+    rewards (−1 per step, ``goal_reward`` on reaching the goal), termination, truncation
+    after ``max_steps``, masked resets and action checking.
+
+    Every element has its own random stream (:class:`rl.random.StreamRNG`): element b of
+    an environment seeded s behaves exactly as a one-element environment seeded s + b.
+
+    Attributes:
+        full_state: (B, S) the complete state.
+        observation: (B, M) the observed part (see ``observe`` of each environment).
+        steps: (B,) steps since the element's last reset.
+    """
+
+    state_size: int
+    num_actions = 3
+    goal_reward = 0.0
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        *,
+        seed: int | None = None,
+        max_steps: int | None = None,
+        device: torch.device | str | None = None,
+        dtype: torch.dtype = torch.float64,
+    ) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs <= 0:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if max_steps is not None and (not isinstance(max_steps, int) or max_steps <= 0):
+            raise ValueError(f"max_steps must be a positive integer or None, got {max_steps!r}")
+        self.num_envs = num_envs
+        self.max_steps = max_steps
+        self.device = torch.device(device) if device is not None else torch.device("cpu")
+        self.dtype = dtype
+        self.rng = StreamRNG(num_envs, seed, self.device)
+        self.full_state = torch.zeros(num_envs, self.state_size, device=self.device, dtype=dtype)
+        self.steps = torch.zeros(num_envs, dtype=torch.int64, device=self.device)
+        self._forces = torch.tensor(ACTION_VALUES, device=self.device, dtype=dtype)
+        self.reset()
+
+    # -------------------------------------------------------------- to override
+    def _initial_state(self, mask: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def _advance(self, state: torch.Tensor, force: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def _terminated(self, state: torch.Tensor) -> torch.Tensor:
+        """Goal test, called once after every step (it may update per-element state)."""
+        raise NotImplementedError
+
+    @property
+    def observation(self) -> torch.Tensor:
+        raise NotImplementedError
+
+    # -------------------------------------------------------------- interface
+    def _all(self) -> torch.Tensor:
+        return torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
+
+    def _check_mask(self, mask) -> torch.Tensor:
+        if mask is None:
+            return self._all()
+        if not isinstance(mask, torch.Tensor) or mask.dtype != torch.bool:
+            raise ValueError(f"mask must be a bool tensor of shape ({self.num_envs},)")
+        if mask.shape != (self.num_envs,):
+            raise ValueError(f"mask must have shape ({self.num_envs},), got {tuple(mask.shape)}")
+        return mask.to(self.device)
+
+    def reset(self, mask: torch.Tensor | None = None) -> torch.Tensor:
+        """Reset the elements selected by ``mask`` (B,) bool (all when None); returns the
+        observation of every element."""
+        mask = self._check_mask(mask)
+        start = self._initial_state(mask)
+        self.full_state = torch.where(mask[:, None], start, self.full_state)
+        self.steps = torch.where(mask, 0, self.steps)
+        self._on_reset(mask)
+        return self.observation
+
+    def _on_reset(self, mask: torch.Tensor) -> None:
+        """Hook for subclasses with more per-element state."""
+
+    def set_state(self, state: torch.Tensor, mask: torch.Tensor | None = None) -> None:
+        """Overwrite the full state (B, S) of the masked elements (all when None)."""
+        mask = self._check_mask(mask)
+        if not isinstance(state, torch.Tensor) or state.shape != self.full_state.shape:
+            got = tuple(state.shape) if isinstance(state, torch.Tensor) else type(state).__name__
+            raise ValueError(f"state must have shape {tuple(self.full_state.shape)}, got {got}")
+        state = state.to(self.full_state)
+        self.full_state = torch.where(mask[:, None], state, self.full_state)
+
+    def check_action(self, action) -> torch.Tensor:
+        if not isinstance(action, torch.Tensor):
+            raise TypeError(
+                f"action must be a torch.Tensor of shape ({self.num_envs},), "
+                f"got {type(action).__name__}"
+            )
+        if action.shape != (self.num_envs,):
+            raise ValueError(
+                f"action must have shape ({self.num_envs},), got {tuple(action.shape)}"
+            )
+        if action.device != self.device:
+            raise ValueError(
+                f"action is on {action.device} but the environment is on {self.device}"
+            )
+        if action.dtype.is_floating_point or action.dtype == torch.bool:
+            raise ValueError(f"action must hold integer indices 0, 1, 2, got dtype {action.dtype}")
+        if bool(((action < 0) | (action >= self.num_actions)).any()):
+            bad = action[(action < 0) | (action >= self.num_actions)][:5].tolist()
+            raise ValueError(f"action indices must be in [0, {self.num_actions}), got {bad}")
+        return action
+
+    def step(self, action: torch.Tensor):
+        """Advance every element by one control step.
+
+        Args:
+            action: (B,) int64 indices 0, 1, 2 (force −1, 0, +1).
+
+        Returns:
+            ``(observation, reward, terminated, truncated, info)``: observation (B, M);
+            reward (B,) −1, or ``goal_reward`` on the step that reaches the goal;
+            terminated (B,) bool, goal reached; truncated (B,) bool, ``max_steps`` reached
+            without the goal; info a dict (empty). Finished elements are not reset: call
+            :meth:`reset` with ``terminated | truncated``.
+        """
+        action = self.check_action(action)
+        force = self._forces[action]
+        self.full_state = self._advance(self.full_state, force)
+        self.steps = self.steps + 1
+        terminated = self._terminated(self.full_state)
+        reward = torch.where(terminated, self.goal_reward, -1.0).to(self.dtype)
+        if self.max_steps is None:
+            truncated = torch.zeros_like(terminated)
+        else:
+            truncated = (self.steps >= self.max_steps) & ~terminated
+        return self.observation, reward, terminated, truncated, {}

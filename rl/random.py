@@ -1,0 +1,72 @@
+"""Per-element random streams for batched simulations, without a Python loop over elements.
+
+Element b of a batch with seed s draws from its own stream, keyed by ``s + b``: the n-th
+draw of element b is ``splitmix64(key_b · φ + n)`` (Steele et al. 2014), a counter-based
+generator. So element b of a batched run equals a single-element run seeded ``s + b``,
+whatever the other elements do, on every device.
+"""
+
+from __future__ import annotations
+
+import torch
+
+_GOLDEN = -7046029254386353131  # 0x9E3779B97F4A7C15 as a signed int64
+_MIX1 = -4658895280553007687  # 0xBF58476D1CE4E5B9
+_MIX2 = -7723592293110705685  # 0x94D049BB133111EB
+
+
+def _shift_right(z: torch.Tensor, bits: int) -> torch.Tensor:
+    """Logical right shift of int64 (torch's >> is arithmetic on negative values)."""
+    return (z >> bits) & ((1 << (64 - bits)) - 1)
+
+
+def splitmix64(x: torch.Tensor) -> torch.Tensor:
+    """The splitmix64 finaliser on int64 tensors (two's-complement wrap-around)."""
+    z = x + _GOLDEN
+    z = (z ^ _shift_right(z, 30)) * _MIX1
+    z = (z ^ _shift_right(z, 27)) * _MIX2
+    return z ^ _shift_right(z, 31)
+
+
+class StreamRNG:
+    """B independent counter-based streams of uniform numbers.
+
+    Args:
+        num_streams: B.
+        seed: stream b is keyed by ``seed + b``; ``None`` draws a seed from torch's global
+            generator (so ``torch.manual_seed`` makes it reproducible).
+        device: where the counters and draws live.
+    """
+
+    def __init__(self, num_streams: int, seed: int | None = None, device=None) -> None:
+        if seed is None:
+            seed = int(torch.randint(0, 2**62, ()))
+        self.seed = int(seed)
+        self.keys = (torch.arange(num_streams, device=device) + self.seed) * _GOLDEN
+        self.counters = torch.zeros(num_streams, dtype=torch.int64, device=device)
+
+    def bits(self, mask: torch.Tensor | None = None) -> torch.Tensor:
+        """One 64-bit draw per stream (B,) int64; only masked streams advance."""
+        out = splitmix64(self.keys + self.counters)
+        if mask is None:
+            self.counters += 1
+        else:
+            self.counters += mask.to(torch.int64)
+        return out
+
+    def uniform(self, mask: torch.Tensor | None = None, dtype=torch.float64) -> torch.Tensor:
+        """U[0, 1) per stream (B,), from the top 53 bits."""
+        return (_shift_right(self.bits(mask), 11).to(torch.float64) * 2.0**-53).to(dtype)
+
+    def integers(self, high: int, mask: torch.Tensor | None = None) -> torch.Tensor:
+        """Uniform integers in [0, high) per stream (B,) int64."""
+        return (self.uniform(mask) * high).to(torch.int64).clamp_(max=high - 1)
+
+    def state_dict(self) -> dict:
+        return {"seed": self.seed, "counters": self.counters.clone()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.seed = int(state["seed"])
+        n = self.counters.numel()
+        self.keys = (torch.arange(n, device=self.counters.device) + self.seed) * _GOLDEN
+        self.counters.copy_(state["counters"])

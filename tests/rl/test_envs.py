@@ -1,0 +1,171 @@
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from rl.envs import Acrobot, ModifiedMountainCar, MountainCar
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_acrobot_rk4_matches_gymnasium_acrobot_v1(seed):
+    reference = gym.make("Acrobot-v1").unwrapped
+    reference.reset(seed=seed)
+    ours = Acrobot(1, integrator="rk4", wrap_angles=True, start="gymnasium", max_steps=None)
+    ours.set_state(torch.tensor(reference.state).view(1, 4))
+    actions = np.random.default_rng(seed).integers(0, 3, 200)
+    worst = 0.0
+    for a in actions:
+        reference.step(int(a))
+        ours.step(torch.tensor([int(a)]))
+        worst = max(worst, float(np.abs(reference.state - ours.full_state[0].numpy()).max()))
+    assert worst <= 1e-6
+
+
+def test_gymnasium_mountain_car_option_matches_mountain_car_v0():
+    reference = gym.make("MountainCar-v0").unwrapped
+    reference.reset(seed=3)
+    ours = MountainCar(1, dynamics="gymnasium", observe="full")
+    ours.set_state(torch.tensor(np.asarray(reference.state, dtype=np.float64)).view(1, 2))
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        a = int(rng.integers(3))
+        _, r_ref, term_ref, _, _ = reference.step(a)
+        _, reward, terminated, _, _ = ours.step(torch.tensor([a]))
+        np.testing.assert_array_equal(
+            np.asarray(reference.state, dtype=np.float64), ours.full_state[0].numpy()
+        )
+        assert float(reward[0]) == r_ref and bool(terminated[0]) == term_ref
+
+
+def test_thesis_car_without_action_settles_at_the_valley_floor():
+    env = MountainCar(8, seed=0, observe="full")
+    env.set_state(torch.stack([torch.linspace(-1.1, 0.3, 8), torch.zeros(8)], -1).double())
+    for _ in range(2000):
+        env.step(torch.ones(8, dtype=torch.int64))
+    torch.testing.assert_close(
+        env.full_state[:, 0], torch.full((8,), -math.pi / 6).double(), rtol=0, atol=1e-6
+    )
+    assert float(env.full_state[:, 1].abs().max()) < 1e-6
+
+
+def test_explicit_euler_pumps_energy_into_the_valley_oscillation():
+    # SPEC §3: with b = 0.3 and Δt = 0.1, |1 + Δt λ| > 1 for the linearised valley
+    # oscillation, so explicit Euler amplifies what friction should damp.
+    env = MountainCar(1, integrator="explicit", observe="full")
+    env.set_state(torch.tensor([[-math.pi / 6 + 0.01, 0.0]], dtype=torch.float64))
+    for _ in range(200):
+        env.step(torch.ones(1, dtype=torch.int64))
+    assert abs(float(env.full_state[0, 0]) + math.pi / 6) > 0.05
+
+
+def test_mountain_car_wall_goal_and_rewards():
+    env = MountainCar(2, observe="full")
+    env.set_state(torch.tensor([[-1.19, -1.0], [0.49, 1.0]], dtype=torch.float64))
+    obs, reward, terminated, truncated, _ = env.step(torch.tensor([0, 2]))
+    assert obs[0].tolist() == [-1.2, 0.0]  # inelastic wall
+    assert terminated.tolist() == [False, True] and not truncated.any()
+    assert reward.tolist() == [-1.0, 0.0]
+
+
+def test_acrobot_frictionless_energy_is_conserved_to_fourth_order():
+    def energy_drift(dt):
+        env = Acrobot(1, integrator="rk4", dt=dt, max_steps=None)
+        env.set_state(torch.tensor([[1.0, 0.5, 0.0, 0.0]], dtype=torch.float64))
+        e0 = float(env.energy()[0])
+        for _ in range(round(2.0 / dt)):
+            env.step(torch.tensor([1]))  # index 1: zero torque
+        return abs(float(env.energy()[0]) - e0)
+
+    coarse, fine = energy_drift(0.02), energy_drift(0.01)
+    assert coarse < 1e-5
+    assert 8 < coarse / fine < 40  # halving the step divides the error by ~2^4
+
+
+def test_acrobot_euler_default_and_thesis_angles():
+    env = Acrobot(3, angle_convention="thesis")
+    assert torch.allclose(env.observation, torch.full((3, 2), math.pi, dtype=torch.float64))
+    assert torch.equal(env.tip_height(), torch.full((3,), -2.0, dtype=torch.float64))
+    for _ in range(10):
+        env.step(torch.tensor([0, 1, 2]))
+    assert float(env.full_state[1].abs().max()) < 1e-12  # no torque: stays hanging
+    assert not torch.equal(env.full_state[0], env.full_state[2])
+    env.height = -3.0  # goal shaping: any height is above -3
+    assert bool(env.step(torch.tensor([1, 1, 1]))[2].all())
+
+
+def test_modified_mountain_car_goal_needs_consecutive_steps_and_x_wraps():
+    env = ModifiedMountainCar(1, goal_steps=3, observe="full")
+    env.set_state(torch.tensor([[math.pi / 6, 0.0]], dtype=torch.float64))  # balanced on the peak
+    outcomes = [bool(env.step(torch.tensor([1]))[2][0]) for _ in range(3)]
+    assert outcomes == [False, False, True]
+    env.reset()
+    assert env.full_state[0].tolist() == [-math.pi / 6, 0.0]
+    env.goal_steps = 5
+    env.set_state(torch.tensor([[1.5, 5.0]], dtype=torch.float64))
+    env.step(torch.tensor([2]))
+    assert -math.pi / 6 <= float(env.full_state[0, 0]) < math.pi / 2
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda n, s: MountainCar(n, seed=s),
+        lambda n, s: Acrobot(n, seed=s, start="gymnasium"),
+        lambda n, s: ModifiedMountainCar(n, seed=s),
+    ],
+)
+def test_batched_elements_equal_single_element_runs(make):
+    B, steps = 4, 60
+    batched = make(B, 7)
+    singles = [make(1, 7 + b) for b in range(B)]
+    actions = torch.from_numpy(np.random.default_rng(0).integers(0, 3, (steps, B)))
+    for t in range(steps):
+        out = batched.step(actions[t])
+        for b, single in enumerate(singles):
+            ref = single.step(actions[t, b : b + 1])
+            assert torch.equal(out[0][b], ref[0][0]) and torch.equal(out[1][b], ref[1][0])
+        if t % 20 == 19:  # reset some elements: their random streams advance alone
+            mask = torch.tensor([True, False, True, False])
+            batched.reset(mask)
+            for b in (0, 2):
+                singles[b].reset()
+    for b, single in enumerate(singles):
+        assert torch.equal(batched.full_state[b], single.full_state[0])
+
+
+def test_masked_reset_touches_only_masked_elements():
+    env = MountainCar(4, seed=0, observe="full")
+    for _ in range(5):
+        env.step(torch.tensor([2, 2, 0, 0]))
+    before = env.full_state.clone()
+    mask = torch.tensor([False, True, False, True])
+    env.reset(mask)
+    assert torch.equal(env.full_state[~mask], before[~mask])
+    assert torch.equal(env.full_state[mask][:, 1], torch.zeros(2, dtype=torch.float64))
+    assert env.steps.tolist() == [5, 0, 5, 0]
+
+
+def test_truncation_after_max_steps():
+    env = Acrobot(2, max_steps=3)
+    flags = [env.step(torch.tensor([1, 1]))[3].tolist() for _ in range(3)]
+    assert flags == [[False, False], [False, False], [True, True]]
+
+
+def test_bad_actions_raise_clear_errors():
+    env = MountainCar(3)
+    with pytest.raises(ValueError, match=r"action indices must be in \[0, 3\)"):
+        env.step(torch.tensor([0, 3, 1]))
+    with pytest.raises(ValueError, match=r"action must have shape \(3,\)"):
+        env.step(torch.tensor([0, 1]))
+    with pytest.raises(ValueError, match="integer indices"):
+        env.step(torch.tensor([0.0, 1.0, 2.0]))
+    with pytest.raises(ValueError, match="action is on meta"):
+        env.step(torch.zeros(3, dtype=torch.int64, device="meta"))
+    with pytest.raises(TypeError, match=r"action must be a torch\.Tensor"):
+        env.step([0, 1, 2])
+    with pytest.raises(ValueError, match="num_envs"):
+        MountainCar(0)
+    with pytest.raises(ValueError, match="integrator"):
+        MountainCar(1, integrator="rk45")

@@ -1,0 +1,43 @@
+import torch
+
+from rl.envs import ModifiedMountainCar, MountainCar
+from rl.optimal import (
+    acrobot_heuristic_steps,
+    greedy_rollout,
+    modified_mountain_car_optimum,
+    value_iteration,
+)
+
+
+def test_value_function_predicts_the_greedy_rollout_steps():
+    vf = value_iteration(MountainCar(1), 200, 200)
+    env = MountainCar(500, seed=1)
+    start = env.full_state.clone()
+    steps = greedy_rollout(vf, env)
+    predicted = vf.interpolate(start, torch.zeros(500, dtype=torch.int64))
+    assert bool((steps < 10_000).all())  # every start reaches the goal
+    assert float((predicted - steps).abs().mean()) < 1.0
+    # a car just below the goal moving right arrives in one step whatever it does
+    q = vf.q_values(torch.tensor([[0.49, 1.0]], dtype=torch.float64))
+    assert torch.equal(q, torch.ones(1, 3, dtype=torch.float64))
+
+
+def test_optimum_converges_with_the_grid():
+    means = []
+    for grid in (100, 200):
+        vf = value_iteration(MountainCar(1), grid, grid)
+        means.append(float(greedy_rollout(vf, MountainCar(2000, seed=0)).double().mean()))
+    assert abs(means[0] - means[1]) < 0.5
+    assert 24.5 < means[1] < 27  # SPEC §3: ≈ 25.6 from a 300 × 300 grid
+
+
+def test_modified_mountain_car_optimum_and_goal_shaping():
+    short = modified_mountain_car_optimum(120, goal_steps=3)
+    longer = modified_mountain_car_optimum(120, goal_steps=6)
+    assert short.mean_steps < longer.mean_steps < 10_000
+    vf = value_iteration(ModifiedMountainCar(1, goal_steps=3), 120, 120)
+    assert vf.values.shape == (3, 120, 120)
+
+
+def test_acrobot_heuristic_reaches_the_goal():
+    assert acrobot_heuristic_steps() < 5000
