@@ -116,8 +116,10 @@ def all_finite(value: torch.Tensor) -> bool:
 
 
 def batch_for_instances(name: str, batch: int, instances: int) -> None:
-    if instances > 1 and batch != instances:
+    """E instances serve a batch of B = k·E elements: element b uses instance b // k."""
+    if instances > 1 and (batch == 0 or batch % instances):
         raise ValueError(
             f"{name} has batch size {batch}, but the module holds {instances} independent "
-            f"instances and batch element b uses instance b: the batch size must be {instances}"
+            f"instances and element b uses instance b // (B / {instances}): the batch size "
+            f"must be a multiple of {instances}"
         )

@@ -21,8 +21,9 @@ class Readout(nn.Module):
     bias c is not penalised unless ``regularize_bias``.
 
     Shapes: ``z`` (B, ..., F) → ŷ (B, ..., O). With ``instances=E`` the module holds E
-    independent readouts, weight (E, O, F) and bias (E, O); batch element b uses readout b,
-    and ``fit`` solves the E problems as one batched solve.
+    independent readouts, weight (E, O, F) and bias (E, O); of a batch of B = k·E elements,
+    element b uses readout b // k (as in :class:`Reservoir`), and ``fit`` solves the E
+    problems (each pooling its k sequences) as one batched solve.
 
     Args:
         in_features: F. out_features: O.

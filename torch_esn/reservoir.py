@@ -37,8 +37,10 @@ class Reservoir(nn.Module):
     (B, hidden_size); feedback ŷ(t−1) is (B, T, feedback_size) or (B, feedback_size).
 
     **Instances.** ``instances=E`` holds E independent random reservoirs (their own weights
-    and coefficients) stepped as one tensor program; batch element b uses instance b, so the
-    batch size must be E. With E = 1 any batch size shares the one reservoir. Instance e is
+    and coefficients) stepped as one tensor program. A batch of B = k·E elements is laid
+    out instance-major: element b uses instance b // k (so with B = E, element b uses
+    instance b, and k > 1 runs k sequences, e.g. disturbed rollouts, per reservoir).
+    With E = 1 any batch size shares the one reservoir. Instance e is
     drawn from seed ``seed + e`` (or ``seed[e]`` when a sequence is given), so it equals a
     single reservoir built with that seed.
 
@@ -189,21 +191,16 @@ class Reservoir(nn.Module):
     # ------------------------------------------------------------------ update
     def drive(self, u: torch.Tensor, feedback: torch.Tensor | None = None) -> torch.Tensor:
         """The input drive W_in [u, b] + W_back ŷ for every step, (B, T, N) or (B, N)."""
+        E, N = self.instances, self.hidden_size
         weight = self.input_weight
-        squeeze = u.ndim == 2
-        if squeeze:
-            u = u.unsqueeze(1)
-            feedback = None if feedback is None else feedback.unsqueeze(1)
-        w_u = weight[..., : self.input_size]
-        pre = u @ w_u[0].mT if self.instances == 1 else torch.bmm(u, w_u.mT)
+        shape = (*u.shape[:-1], N)
+        rows = u.reshape(E, -1, u.shape[-1])  # (E, k·T, M): element b → instance b // k
+        pre = torch.bmm(rows, weight[..., : self.input_size].mT)
         if self.input_bias is not None:
             pre = pre + self.input_bias * weight[:, None, :, self.input_size]
         if feedback is not None:
-            w_fb = self.weight_fb
-            pre = pre + (
-                feedback @ w_fb[0].mT if self.instances == 1 else torch.bmm(feedback, w_fb.mT)
-            )
-        return pre.squeeze(1) if squeeze else pre
+            pre = pre + torch.bmm(feedback.reshape(E, -1, self.feedback_size), self.weight_fb.mT)
+        return pre.reshape(shape)
 
     def step(
         self, u: torch.Tensor, h: torch.Tensor, feedback: torch.Tensor | None = None
@@ -231,11 +228,11 @@ class Reservoir(nn.Module):
         return self._update(self.drive(u, feedback), h, weight)
 
     def _update(self, pre: torch.Tensor, h: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
-        if self.instances == 1:
-            activation = torch.addmm(pre, h, weight[0].mT)
-        else:
-            activation = torch.baddbmm(pre.unsqueeze(1), h.unsqueeze(1), weight.mT).squeeze(1)
-        return self.retain.unsqueeze(-1) * h + self.leak_rate.unsqueeze(-1) * torch.tanh(activation)
+        E, N = self.instances, self.hidden_size
+        h_e = h.reshape(E, -1, N)  # (E, k, N)
+        activation = torch.baddbmm(pre.reshape(E, -1, N), h_e, weight.mT)
+        retain, rate = self.retain[:, None, None], self.leak_rate[:, None, None]
+        return (retain * h_e + rate * torch.tanh(activation)).reshape(h.shape)
 
     def forward(
         self,

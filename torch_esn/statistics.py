@@ -52,8 +52,9 @@ class RidgeStatistics:
         """Statistics of the rows of ``z`` (T, F) or (B, T, F) and ``y`` (T, O) or (B, T, O).
 
         With ``instances == 1`` all B·T rows form one problem; with ``instances == E > 1``,
-        B must be E and row block b belongs to instance b. ``sample_weight`` (T,) or (B, T)
-        weights each row (≥ 0). Computed in ``dtype`` (float64 by default).
+        B must be a multiple k·E and the rows of element b belong to instance b // k.
+        ``sample_weight`` (T,) or (B, T) weights each row (≥ 0). Computed in ``dtype``
+        (float64 by default).
         """
         z, y, w = _rows(z, y, sample_weight, instances)
         z, y = z.to(dtype), y.to(dtype)

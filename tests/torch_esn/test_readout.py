@@ -139,7 +139,7 @@ def test_bad_arguments():
         readout.fit(z, torch.full_like(y, float("nan")))
     with pytest.raises(ValueError, match="sample_weight must be non-negative"):
         readout.fit(z, y, sample_weight=-torch.ones(200, dtype=torch.float64))
-    with pytest.raises(ValueError, match="batch size must be 3"):
+    with pytest.raises(ValueError, match="must be a multiple of 3"):
         Readout(6, 2, instances=3).fit(z.view(2, 100, 6).float(), y.view(2, 100, 2).float())
     stats = RidgeStatistics.from_data(z, y)
     with pytest.raises(ValueError, match="different problems"):

@@ -150,6 +150,21 @@ def test_instances_equal_separately_built_reservoirs(harvest_path):
         torch.testing.assert_close(states[e], single(u[e : e + 1])[0][0], rtol=0, atol=1e-13)
 
 
+def test_a_batch_of_k_sequences_per_instance(harvest_path):
+    E, k = 3, 4
+    multi = Reservoir(
+        1, 30, instances=E, seed=2, leak_rate=0.5, input_bias=0.2, dtype=torch.float64
+    )
+    u = torch.randn(E * k, 40, 1, dtype=torch.float64)
+    states, _ = multi(u)
+    for e in range(E):
+        single = Reservoir(1, 30, seed=2 + e, leak_rate=0.5, input_bias=0.2, dtype=torch.float64)
+        rows = slice(e * k, (e + 1) * k)  # instance-major: element b uses instance b // k
+        torch.testing.assert_close(states[rows], single(u[rows])[0], rtol=0, atol=1e-13)
+    h = multi.step(u[:, 0], multi.initial_state(E * k))
+    torch.testing.assert_close(h, states[:, 0], rtol=0, atol=1e-13)
+
+
 def test_step_matches_forward():
     res = Reservoir(2, 30, leak_rate=0.6, seed=1, instances=3, input_bias=0.2)
     u = torch.randn(3, 10, 2)
@@ -274,7 +289,7 @@ def test_bad_inputs_raise_clear_errors():
     with pytest.raises(TypeError, match=r"u must be a torch\.Tensor"):
         res([[0.0, 1.0]])
     multi = Reservoir(2, 10, density=0.5, seed=0, instances=3)
-    with pytest.raises(ValueError, match="batch size must be 3"):
+    with pytest.raises(ValueError, match="must be a multiple of 3"):
         multi(torch.randn(2, 5, 2))
 
 

@@ -128,7 +128,7 @@ def leaky_sequence(
     Args:
         x: (B, T, K) inputs (the input and any fed-back output, concatenated).
         input_weight: (E, N, K) input weights V; bias: (E, N) constant drive.
-        weight: (E, N, N) recurrent weights; batch element b uses instance b when E > 1.
+        weight: (E, N, N) recurrent weights; batch element b uses instance b // (B / E).
         retain, gain: (E,) per-instance coefficients.
         h0: (B, N) initial state.
 
@@ -143,7 +143,7 @@ def leaky_sequence(
     E, N, _ = weight.shape
     head = [t.contiguous() for t in (x, input_weight, bias)]
     tail = [t.contiguous() for t in (retain, gain, h0)]
-    instance = torch.arange(B) if E > 1 else torch.zeros(B, dtype=torch.int64)
+    instance = torch.arange(B) // (B // E)
     out = x.new_empty(B, T, N)
 
     nonzero = weight.nonzero()  # row-major order: (instance, row, col)
