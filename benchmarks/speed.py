@@ -1,7 +1,8 @@
 """Speed of torch_esn against peer libraries, measured in one process.
 
     python benchmarks/speed.py                 # every section, writes benchmarks/RESULTS.md
-    python benchmarks/speed.py --only harvest  # one section (harvest, instances, fit)
+    python benchmarks/speed.py --only harvest  # some sections (harvest, instances, fit,
+                                               # gates, envs); --only may repeat
 
 Needs the ``bench`` extra (reservoirpy, resdag); `make bench` installs it. Every peer is
 run at the same size, density, leak rate and sequence length as torch_esn; each figure is
@@ -25,6 +26,7 @@ from torch_esn import Readout, Reservoir, sparse_random
 warnings.filterwarnings("ignore")
 RESULTS = Path(__file__).with_name("RESULTS.md")
 DENSITY, LEAK, RADIUS = 0.1, 0.3, 0.9
+BEGIN, END = "<!-- speed:begin -->", "<!-- speed:end -->"
 
 
 def best_time(run: Callable[[], object], repeats: int) -> float:
@@ -293,7 +295,8 @@ def main() -> None:
     args = parser.parse_args()
     torch.manual_seed(0)
     header = [
-        "# Benchmarks",
+        BEGIN,
+        "## Speed",
         "",
         f"Written by `python benchmarks/speed.py` on {time.strftime('%Y-%m-%d')}: "
         f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} threads, "
@@ -308,8 +311,19 @@ def main() -> None:
         else:
             rows += SECTIONS[name](args.repeats, args.steps)
     if not args.no_write:
-        RESULTS.write_text("\n".join(header + rows) + "\n")
+        write_section("\n".join([*header, *rows, END]))
         print(f"wrote {RESULTS}")
+
+
+def write_section(section: str) -> None:
+    """Replace the speed section of RESULTS.md, keeping everything else (the experiments)."""
+    text = RESULTS.read_text() if RESULTS.exists() else "# Results\n\n"
+    if BEGIN in text and END in text:
+        head, rest = text.split(BEGIN, 1)
+        text = head + section + rest.split(END, 1)[1]
+    else:
+        text = text.rstrip() + "\n\n" + section + "\n"
+    RESULTS.write_text(text)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,48 @@
+"""Learning-performance records: escapes (goals) per 1000 steps, steps per goal, and the
+per-trial summaries of Tables 5.1 and 5.2 (SPEC §3, Metrics)."""
+
+from __future__ import annotations
+
+import torch
+
+
+class EscapeRecorder:
+    """Counts goals per trial and closes a record every ``every`` steps.
+
+    ``update(terminated)`` once per step with the (B,) goal flags; ``records`` is then a
+    (R, B) tensor of goals per ``every`` steps (EPT when every = 1000).
+    """
+
+    def __init__(self, num_trials: int, every: int = 1000) -> None:
+        self.every = every
+        self.count = torch.zeros(num_trials, dtype=torch.int64)
+        self.steps = 0
+        self._records: list[torch.Tensor] = []
+
+    def update(self, terminated: torch.Tensor) -> torch.Tensor | None:
+        """Count this step's goals; returns the closed record (B,) when one closes."""
+        self.count += terminated.to("cpu", torch.int64)
+        self.steps += 1
+        if self.steps % self.every:
+            return None
+        record, self.count = self.count.clone(), torch.zeros_like(self.count)
+        self._records.append(record)
+        return record
+
+    @property
+    def records(self) -> torch.Tensor:
+        if not self._records:
+            return torch.zeros(0, len(self.count), dtype=torch.int64)
+        return torch.stack(self._records)
+
+
+def final_five(records: torch.Tensor) -> torch.Tensor:
+    """Per trial, the mean of the last five records (R, B) → (B,) float64."""
+    if records.shape[0] < 5:
+        raise ValueError(f"need at least five records, got {records.shape[0]}")
+    return records[-5:].double().mean(0)
+
+
+def steps_per_goal(ept: torch.Tensor) -> torch.Tensor:
+    """1000 / EPT (inf where no goal was reached)."""
+    return 1000.0 / ept.double()
