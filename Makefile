@@ -15,7 +15,7 @@ $(INSTALLED): $(BIN)/python pyproject.toml constraints.txt
 	touch $@
 
 demo: $(INSTALLED)
-	$(BIN)/python examples/quickstart.py
+	$(BIN)/python examples/mountain_car.py
 
 test: $(INSTALLED) lint
 	$(BIN)/python -m pytest

@@ -45,18 +45,23 @@ class StreamRNG:
         self.keys = (torch.arange(num_streams, device=device) + self.seed) * _GOLDEN
         self.counters = torch.zeros(num_streams, dtype=torch.int64, device=device)
 
-    def bits(self, mask: torch.Tensor | None = None) -> torch.Tensor:
-        """One 64-bit draw per stream (B,) int64; only masked streams advance."""
-        out = splitmix64(self.keys + self.counters)
+    def bits(self, mask: torch.Tensor | None = None, n: int | None = None) -> torch.Tensor:
+        """64-bit draws: (B,) int64, or (B, n) for ``n`` draws at once (one tensor program,
+        the same numbers as n successive calls); only masked streams advance."""
+        count = 1 if n is None else n
+        offsets = torch.arange(count, device=self.keys.device)
+        out = splitmix64((self.keys + self.counters)[:, None] + offsets)
         if mask is None:
-            self.counters += 1
+            self.counters += count
         else:
-            self.counters += mask.to(torch.int64)
-        return out
+            self.counters += mask.to(torch.int64) * count
+        return out[:, 0] if n is None else out
 
-    def uniform(self, mask: torch.Tensor | None = None, dtype=torch.float64) -> torch.Tensor:
-        """U[0, 1) per stream (B,), from the top 53 bits."""
-        return (_shift_right(self.bits(mask), 11).to(torch.float64) * 2.0**-53).to(dtype)
+    def uniform(
+        self, mask: torch.Tensor | None = None, dtype=torch.float64, n: int | None = None
+    ) -> torch.Tensor:
+        """U[0, 1) per stream, (B,) or (B, n), from the top 53 bits."""
+        return (_shift_right(self.bits(mask, n), 11).to(torch.float64) * 2.0**-53).to(dtype)
 
     def integers(self, high: int, mask: torch.Tensor | None = None) -> torch.Tensor:
         """Uniform integers in [0, high) per stream (B,) int64."""

@@ -154,8 +154,20 @@ class Reservoir(nn.Module):
     # ------------------------------------------------------------------ weights
     @property
     def recurrent_weight(self) -> torch.Tensor:
-        """W = α W₀ / |λ_max(W₀)|, shape (E, N, N)."""
-        return self.spectral_radius[:, None, None] * self.weight_hh
+        """W = α W₀ / |λ_max(W₀)|, shape (E, N, N).
+
+        Outside autograd the product is cached until W₀ or α change (in-place edits bump
+        their version counters), so step-by-step loops do not rebuild it every step."""
+        if torch.is_grad_enabled() and self.spectral_radius.requires_grad:
+            return self.spectral_radius[:, None, None] * self.weight_hh
+        key = tuple(
+            (t.data_ptr(), t._version, t.dtype, t.device)
+            for t in (self.weight_hh, self.spectral_radius)
+        )
+        if getattr(self, "_weight_key", None) != key:
+            self._weight_cache = (self.spectral_radius[:, None, None] * self.weight_hh).detach()
+            self._weight_key = key
+        return self._weight_cache
 
     @property
     def input_weight(self) -> torch.Tensor:

@@ -147,7 +147,8 @@ class RidgeStatistics:
 
         :math:`D` is the identity, with a zero for the bias feature unless
         ``regularize_bias``. For λ > 0 the system is symmetric positive definite and is
-        solved by Cholesky; for λ = 0 (or should Cholesky fail) by ``torch.linalg.lstsq``
+        solved by Cholesky; for λ = 0 (or, per instance, where Cholesky fails) by
+        ``torch.linalg.lstsq``
         with the SVD-based ``gelsd`` driver, which returns the minimum-norm solution of a
         rank-deficient design, as ``numpy.linalg.lstsq`` does on the design itself.
         (QR-based ``gelsy`` is faster but misjudges the rank of a Gram matrix.)
@@ -176,16 +177,19 @@ class RidgeStatistics:
         solutions = []
         for lam in values:  # a handful of λ at most; each solve is one batched call over E
             system = self.gram + torch.diag(lam * penalty)
-            solution = None
+            failed = torch.ones(system.shape[:-2], dtype=torch.bool, device=system.device)
+            solution = torch.empty_like(self.cross)
             if lam > 0:
                 factor, info = torch.linalg.cholesky_ex(system)
-                if not bool(info.any()):
-                    solution = torch.cholesky_solve(self.cross, factor)
-            if solution is None:
-                # LAPACK's SVD driver runs on the CPU; the system is only F' x F'.
-                solution = torch.linalg.lstsq(
-                    system.cpu(), self.cross.cpu(), rcond=rcond, driver="gelsd"
-                ).solution.to(self.gram.device)
+                failed = info != 0
+                solution = torch.cholesky_solve(self.cross, factor)
+            if bool(failed.any()):
+                # Per instance, so one ill-conditioned problem does not change how the
+                # others are solved. LAPACK's SVD driver runs on the CPU (F' x F' only).
+                rescued = torch.linalg.lstsq(
+                    system[failed].cpu(), self.cross[failed].cpu(), rcond=rcond, driver="gelsd"
+                ).solution.to(solution)
+                solution[failed] = rescued
             solutions.append(solution)
         return torch.stack(solutions) if many else solutions[0]
 

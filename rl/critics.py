@@ -1,0 +1,164 @@
+"""Critics: map observations and the three candidate actions to Q values (B, 3), for B
+independent trials at once (thesis ch. 4–5, appendix A; SPEC §3, Critics)."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from torch_esn import EmbellishedState, Readout, Reservoir
+
+from .envs.base import ACTION_VALUES
+
+
+class TableCritic(nn.Module):
+    """Lookup table over (x, ẋ, a) with one table per trial, Q₀ = 0 (optimistic: every
+    step costs −1).
+
+    The grid of SPEC §3: x ∈ [−1.2, 0.5] in steps of 0.1 (18 points) and ẋ ∈ [−2.7, 2.7]
+    in steps of 0.1 (55 points), 2970 entries; a state is looked up at its nearest grid
+    point (values outside the grid clamp to its edge). Observations are the full state
+    (x, ẋ), (B, 2).
+    """
+
+    def __init__(
+        self,
+        num_trials: int,
+        *,
+        x_range: tuple[float, float] = (-1.2, 0.5),
+        v_range: tuple[float, float] = (-2.7, 2.7),
+        step: float = 0.1,
+        initial_value: float = 0.0,
+        dtype: torch.dtype = torch.float64,
+    ) -> None:
+        super().__init__()
+        self.x_low, self.v_low, self.step = x_range[0], v_range[0], step
+        self.x_bins = round((x_range[1] - x_range[0]) / step) + 1
+        self.v_bins = round((v_range[1] - v_range[0]) / step) + 1
+        self.initial_value = initial_value
+        table = torch.full((num_trials, self.x_bins, self.v_bins, 3), initial_value, dtype=dtype)
+        self.register_buffer("table", table)
+
+    def cells(self, obs: torch.Tensor) -> torch.Tensor:
+        """Flat (x, ẋ) cell index per trial, (B,) int64."""
+        i = torch.round((obs[:, 0] - self.x_low) / self.step).long().clamp(0, self.x_bins - 1)
+        j = torch.round((obs[:, 1] - self.v_low) / self.step).long().clamp(0, self.v_bins - 1)
+        return i * self.v_bins + j
+
+    def q_values(self, obs: torch.Tensor) -> torch.Tensor:
+        rows = torch.arange(len(obs), device=obs.device)
+        return self.table.view(len(obs), -1, 3)[rows, self.cells(obs)]
+
+    def commit(self, action: torch.Tensor) -> None:
+        """Stateless: nothing to commit."""
+
+    def reset(self, mask: torch.Tensor | None = None) -> None:
+        """Stateless between episodes."""
+
+    @torch.no_grad()
+    def update(self, obs, action, target, rate: float, mask=None) -> torch.Tensor:
+        """Q(s, a) ← Q(s, a) + rate (target − Q(s, a)) on the masked trials; the TD errors."""
+        B = len(obs)
+        flat = self.table.view(B, -1)
+        index = self.cells(obs) * 3 + action
+        rows = torch.arange(B, device=obs.device)
+        error = target - flat[rows, index]
+        step = rate * error if mask is None else torch.where(mask, rate * error, 0.0)
+        flat[rows, index] += step
+        return error
+
+
+class ESNCritic(nn.Module):
+    """An echo state network per trial, Q read out of the tentative next echo state.
+
+    Input u(t) = (x, a, b): the observed position, the candidate action and the bias
+    b = 0.2; features z = [u, x, u², x²], 2(M + N) = 206 for N = 100 (SPEC §1). Q for each
+    candidate action is the readout of the reservoir state that action would produce;
+    :meth:`commit` keeps the chosen one (Algorithm 3). Trial b uses reservoir instance b
+    (seed ``seed + b``). Defaults are the thesis's ch. 5.1.3: N = 100, ρ = 0.04 with
+    ±1 weights, α = 0.9, W_in density 0.5 on U[−0.14, 0.14].
+    """
+
+    def __init__(
+        self,
+        num_trials: int,
+        hidden_size: int = 100,
+        *,
+        observation_size: int = 1,
+        density: float = 0.04,
+        spectral_radius: float = 0.9,
+        distribution: str = "binary",
+        input_scale: float = 0.14,
+        input_density: float = 0.5,
+        bias: float = 0.2,
+        leak_rate: float = 1.0,
+        squares: bool = True,
+        seed: int | None = None,
+        dtype: torch.dtype = torch.float64,
+        device: torch.device | str | None = None,
+    ) -> None:
+        super().__init__()
+        self.reservoir = Reservoir(
+            observation_size + 1,
+            hidden_size,
+            spectral_radius=spectral_radius,
+            density=density,
+            distribution=distribution,
+            input_scale=input_scale,
+            input_density=input_density,
+            input_bias=bias,
+            leak_rate=leak_rate,
+            instances=num_trials,
+            seed=seed,
+            dtype=dtype,
+            device=device,
+        )
+        self.features = EmbellishedState(squares=squares)
+        inputs = observation_size + 2  # (observation, action, bias)
+        self.readout = Readout(
+            self.features.num_features(inputs, hidden_size),
+            1,
+            instances=num_trials,
+            dtype=dtype,
+            device=device,
+        )
+        self.bias = bias
+        self.register_buffer("h", torch.zeros(num_trials, hidden_size, dtype=dtype, device=device))
+        self.register_buffer("actions", torch.tensor(ACTION_VALUES, dtype=dtype, device=device))
+        self._tentative: torch.Tensor | None = None
+        self._features: torch.Tensor | None = None
+
+    @property
+    def num_features(self) -> int:
+        return self.readout.in_features
+
+    def candidate_features(self, obs: torch.Tensor) -> torch.Tensor:
+        """Tentative next states for the three actions and their features (B, 3, F)."""
+        B, N = self.h.shape
+        action = self.actions.view(1, 3, 1).expand(B, 3, 1)
+        u = torch.cat([obs.unsqueeze(1).expand(B, 3, obs.shape[-1]), action], -1)
+        u = u.reshape(B * 3, -1)  # element 3b + j uses reservoir instance b
+        h = self.reservoir.unchecked_step(u, self.h.repeat_interleave(3, 0))
+        z = self.features(torch.cat([u, u.new_full((B * 3, 1), self.bias)], -1), h)
+        self._tentative = h.view(B, 3, N)
+        self._features = z.view(B, 3, -1)
+        return self._features
+
+    @torch.no_grad()
+    def q_values(self, obs: torch.Tensor) -> torch.Tensor:
+        z = self.candidate_features(obs)
+        return self.readout(z.reshape(-1, z.shape[-1])).view(len(obs), 3)
+
+    def commit(self, action: torch.Tensor) -> torch.Tensor:
+        """Keep the tentative state of the chosen actions; returns their features (B, F)."""
+        if self._tentative is None:
+            raise RuntimeError("call q_values before commit")
+        rows = torch.arange(len(action), device=action.device)
+        self.h = self._tentative[rows, action]
+        chosen = self._features[rows, action]
+        self._tentative = self._features = None
+        return chosen
+
+    def reset(self, mask: torch.Tensor | None = None) -> None:
+        """Zero the echo state of the masked trials (a new episode, ch. 5.1.5)."""
+        self.h = torch.zeros_like(self.h) if mask is None else self.reservoir.reset(self.h, mask)

@@ -1,0 +1,276 @@
+"""Trainers: B independent trials of one critic on one batched environment, at once.
+
+Every trainer runs the loop of ARCHITECTURE.md: Q for the three actions, ε-greedy choice
+(flagged when random), ``critic.commit``, ``env.step``, learning, masked resets of finished
+episodes, and goal counting every 1000 steps. Each trial has its own random streams
+(:class:`rl.random.StreamRNG`), so trial b of a batched run equals a one-trial run seeded
+``seed + b``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+
+from torch_esn import RidgeStatistics, WindowedStatistics
+
+from .critics import ESNCritic, TableCritic
+from .metrics import EscapeRecorder
+from .random import StreamRNG
+
+_STREAM_OFFSET = 1_000_003  # trainer streams are keyed apart from the environment's
+
+
+@dataclass
+class Exploration:
+    """ε-greedy exploration. With ``hold > 1`` a random action, once drawn, is held for
+    U{1, …, hold} steps (all flagged random): SPEC §3 measures that per-step random actions
+    essentially never reach the Mountain Car goal while held ones do (≈ 2.5 EPT for
+    hold = 10)."""
+
+    epsilon: Callable[[int], float]
+    hold: int = 1
+
+
+class _Loop:
+    def __init__(
+        self, env, critic, exploration: Exploration, seed: int, writer=None, log_every: int = 1000
+    ) -> None:
+        self.env, self.critic, self.exploration = env, critic, exploration
+        B = env.num_envs
+        self.rng = StreamRNG(B, seed + _STREAM_OFFSET, env.device)
+        self.recorder = EscapeRecorder(B, log_every)
+        self.writer, self.log_every = writer, log_every
+        self.held = torch.zeros(B, dtype=torch.int64, device=env.device)
+        self.held_action = torch.zeros(B, dtype=torch.int64, device=env.device)
+        self.episode_steps = torch.zeros(B, dtype=torch.int64, device=env.device)
+        self.episode_lengths: list[torch.Tensor] = []
+
+    def choose(self, q: torch.Tensor, step: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """ε-greedy action (B,) with random ties among equal Q, and the random flags."""
+        eps = self.exploration.epsilon(step)
+        u = self.rng.uniform(n=6)  # 3 tie-breaks, the ε draw, the action, the hold length
+        greedy = (q + 1e-9 * u[:, :3].to(q)).argmax(-1)  # ties broken at random
+        start = (u[:, 3] < eps) & (self.held == 0)
+        draw = (u[:, 4] * 3).long().clamp(max=2)
+        length = 1 + (u[:, 5] * self.exploration.hold).long().clamp(max=self.exploration.hold - 1)
+        self.held_action = torch.where(start, draw, self.held_action)
+        self.held = torch.where(start, length, self.held)
+        random = self.held > 0
+        self.held = (self.held - 1).clamp(min=0)
+        return torch.where(random, self.held_action, greedy), random
+
+    def finish(self, step: int, terminated: torch.Tensor, done: torch.Tensor) -> None:
+        self.episode_steps += 1
+        if bool(done.any()):
+            self.episode_lengths.append(self.episode_steps[done].cpu())
+            self.episode_steps = torch.where(done, 0, self.episode_steps)
+        record = self.recorder.update(terminated)
+        if record is not None and self.writer is not None:
+            self._log(step + 1, record)
+
+    def _log(self, step: int, record: torch.Tensor) -> None:
+        ept = record.double()
+        w = self.writer
+        w.add_scalar("rollout/escapes_per_1000_steps", float(ept.mean()), step)
+        w.add_scalar("rollout/steps_per_goal", float(1000 / ept.mean().clamp(min=1e-9)), step)
+        if self.episode_lengths:
+            w.add_scalar(
+                "rollout/ep_len_mean", float(torch.cat(self.episode_lengths).double().mean()), step
+            )
+            self.episode_lengths.clear()
+        w.add_scalar("train/epsilon", self.exploration.epsilon(step - 1), step)
+        w.add_scalar(
+            "time/fps",
+            self.log_every * self.env.num_envs / max(time.perf_counter() - self._clock, 1e-9),
+            step,
+        )
+        self._clock = time.perf_counter()
+
+    def restart(self) -> torch.Tensor:
+        """Re-initialise every trial's episode (a stage repetition, SPEC §3 Schedules)."""
+        self.held.zero_()
+        self.episode_steps.zero_()
+        self.critic.reset()
+        return self.env.reset()
+
+    def run(self, steps: int, restarts=()) -> torch.Tensor:
+        """Train for ``steps`` steps; returns the EPT records (steps // 1000, B)."""
+        restarts = set(restarts)
+        self._clock = time.perf_counter()
+        obs = self.restart()
+        for step in range(steps):
+            if step in restarts and step > 0:
+                obs = self.restart()
+            obs = self.step(step, obs)
+        return self.recorder.records
+
+    def step(self, step: int, obs: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+
+class SarsaTrainer(_Loop):
+    """SARSA for the lookup table (Algorithm 1): Q(s, a) ← Q + α (r + γ Q(s', a') − Q),
+    the target r alone when s' ends the episode. SPEC orientation: α = 0.5, γ = 1."""
+
+    def __init__(
+        self,
+        env,
+        critic: TableCritic,
+        exploration: Exploration,
+        *,
+        rate: float = 0.5,
+        gamma: float = 1.0,
+        seed: int = 0,
+        writer=None,
+    ) -> None:
+        super().__init__(env, critic, exploration, seed, writer)
+        self.rate, self.gamma = rate, gamma
+        self.pending = None  # (obs, action, reward) of the last step, waiting for a'
+
+    def restart(self) -> torch.Tensor:
+        self.pending = None
+        return super().restart()
+
+    def step(self, step: int, obs: torch.Tensor) -> torch.Tensor:
+        q = self.critic.q_values(obs)
+        action, _ = self.choose(q, step)
+        if self.pending is not None:
+            prev_obs, prev_action, reward, live = self.pending
+            target = reward + self.gamma * q.gather(1, action[:, None])[:, 0]
+            error = self.critic.update(prev_obs, prev_action, target, self.rate, live)
+            if self.writer is not None and (step + 1) % self.log_every == 0:
+                self.writer.add_scalar("train/td_error", float(error[live].abs().mean()), step)
+        next_obs, reward, terminated, truncated, _ = self.env.step(action)
+        done = terminated | truncated
+        # terminal transitions learn at once with target r; the rest wait for a'
+        if bool(terminated.any()):
+            self.critic.update(obs, action, reward, self.rate, terminated)
+        self.pending = (obs, action, reward, ~done)
+        self.finish(step, terminated, done)
+        if bool(done.any()):
+            next_obs = self.env.reset(done)
+            self.critic.reset(done)
+        return next_obs
+
+
+def finite_horizon_targets(
+    rewards: torch.Tensor, dones: torch.Tensor, horizon: int, gamma: float = 1.0
+) -> tuple[torch.Tensor, torch.Tensor]:
+    r"""Finite-horizon returns :math:`\hat Q(t) = \sum_{k=1}^{h} \gamma^{k-1} r(t+k)`
+    that stop at the end of the episode (SPEC §3, Decision).
+
+    Args:
+        rewards, dones: (T, B); ``rewards[t]`` and ``dones[t]`` belong to the transition
+            that follows the action taken at row t.
+
+    Returns:
+        ``(targets, complete)``, (T, B): the returns, and whether each row's horizon is
+        fully observed (h rows ahead exist, or the episode ends within them).
+    """
+    T = rewards.shape[0]
+    targets = torch.zeros_like(rewards)
+    alive = torch.ones_like(rewards, dtype=torch.bool)  # the episode has not ended yet
+    complete = torch.zeros_like(alive)
+    discount = 1.0
+    for k in range(horizon):
+        if k >= T:
+            break
+        r = torch.zeros_like(rewards)
+        r[: T - k] = rewards[k:]
+        d = torch.zeros_like(alive)
+        d[: T - k] = dones[k:]
+        observed = torch.zeros_like(alive)
+        observed[: T - k] = True
+        targets = targets + torch.where(alive & observed, discount * r, 0.0)
+        complete |= alive & observed & d
+        alive = alive & ~d
+        discount *= gamma
+    rows = torch.arange(T, device=rewards.device)[:, None]
+    complete |= rows + horizon <= T  # all h rewards observed
+    return targets, complete
+
+
+class FiniteHorizonTrainer(_Loop):
+    """ESN_lr, Algorithm 3: windowed least squares on finite-horizon returns.
+
+    Each step records the committed features z(t), the reward, the done flag and the random
+    flag. Every ``fit_every`` steps the rows whose horizon is now complete are turned into
+    one block of sufficient statistics (random-action rows weighted 0) and pushed into a
+    sliding :class:`~torch_esn.WindowedStatistics` of ``window`` steps; the readout is
+    refitted from the window's total, costing O(F³), not O(window·F²).
+    """
+
+    def __init__(
+        self,
+        env,
+        critic: ESNCritic,
+        exploration: Exploration,
+        *,
+        horizon: int = 20,
+        window: int = 50_000,
+        fit_every: int = 1000,
+        gamma: float = 1.0,
+        ridge: float = 0.0,
+        seed: int = 0,
+        writer=None,
+    ) -> None:
+        super().__init__(env, critic, exploration, seed, writer)
+        self.horizon, self.fit_every, self.gamma, self.ridge = horizon, fit_every, gamma, ridge
+        self.window = WindowedStatistics(max(1, window // fit_every))
+        self.rows: list[tuple[torch.Tensor, ...]] = []  # rows not yet turned into statistics
+
+    def restart(self) -> torch.Tensor:
+        # A stage repetition ends every open horizon: mark the last recorded row done.
+        if self.rows:
+            z, r, d, rnd = self.rows[-1]
+            self.rows[-1] = (z, r, torch.ones_like(d), rnd)
+        return super().restart()
+
+    def step(self, step: int, obs: torch.Tensor) -> torch.Tensor:
+        q = self.critic.q_values(obs)
+        action, random = self.choose(q, step)
+        z = self.critic.commit(action)
+        next_obs, reward, terminated, truncated, _ = self.env.step(action)
+        done = terminated | truncated
+        self.rows.append((z, reward, done, random))
+        self.finish(step, terminated, done)
+        if bool(done.any()):
+            next_obs = self.env.reset(done)
+            self.critic.reset(done)
+        if (step + 1) % self.fit_every == 0:
+            self.fit(step + 1)
+        return next_obs
+
+    def fit(self, step: int | None = None) -> None:
+        """Turn the rows with complete horizons into a block and refit the readout."""
+        z = torch.stack([r[0] for r in self.rows])  # (T, B, F)
+        rewards = torch.stack([r[1] for r in self.rows])
+        dones = torch.stack([r[2] for r in self.rows])
+        random = torch.stack([r[3] for r in self.rows])
+        targets, _ = finite_horizon_targets(rewards, dones, self.horizon, self.gamma)
+        # Rows whose h following steps are all observed. (A row whose episode ended sooner
+        # is complete earlier, but waiting for the common prefix keeps every trial's
+        # blocks, and so its fits, independent of the other trials.)
+        ready = max(0, len(self.rows) - self.horizon + 1)
+        if ready == 0:
+            return
+        weight = (~random[:ready]).to(z.dtype).mT  # (B, ready): random rows left out
+        block = RidgeStatistics.from_data(
+            z[:ready].transpose(0, 1),
+            targets[:ready].mT.unsqueeze(-1),
+            weight,
+            instances=z.shape[1],
+            bias=self.critic.readout.bias is not None,
+        )
+        self.window.push(block)
+        self.rows = self.rows[ready:]
+        self.critic.readout.fit_statistics(self.window.total, ridge=self.ridge)
+        if self.writer is not None and step is not None:
+            total = self.window.total
+            residual = total.residual(self.critic.readout.coefficients().detach())[..., 0]
+            per_row = residual / total.count.clamp(min=1)
+            self.writer.add_scalar("train/fit_residual", float(per_row.mean()), step)

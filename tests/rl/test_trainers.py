@@ -1,0 +1,177 @@
+import torch
+
+from rl.critics import ESNCritic, TableCritic
+from rl.envs import MountainCar
+from rl.envs.base import BatchedEnv
+from rl.metrics import EscapeRecorder, final_five
+from rl.schedules import ESN_EPSILON, PiecewiseConstant, StagedSchedule
+from rl.trainers import Exploration, FiniteHorizonTrainer, SarsaTrainer, finite_horizon_targets
+from torch_esn import Readout
+
+
+def test_finite_horizon_targets_stop_at_episode_ends():
+    # one trial; the goal (reward 0, done) is reached at row 2, a new episode follows
+    rewards = torch.tensor([-1.0, -1.0, 0.0, -1.0, -1.0, -1.0]).view(6, 1)
+    dones = torch.tensor([False, False, True, False, False, False]).view(6, 1)
+    targets, complete = finite_horizon_targets(rewards, dones, horizon=3)
+    assert targets[:, 0].tolist() == [-2.0, -1.0, 0.0, -3.0, -2.0, -1.0]
+    assert complete[:, 0].tolist() == [True, True, True, True, False, False]
+    discounted, _ = finite_horizon_targets(rewards, dones, horizon=3, gamma=0.5)
+    assert discounted[:, 0].tolist()[:4] == [-1.5, -1.0, 0.0, -1.75]
+
+
+def test_schedules_switch_at_the_right_steps():
+    schedule = StagedSchedule(ESN_EPSILON, repeats=2)
+    assert schedule.total_steps == 62_000
+    assert schedule.restarts()[:4] == [0, 1000, 2000, 7000]
+    values = [schedule(s) for s in (0, 1999, 2000, 11_999, 12_000, 61_999)]
+    assert values == [0.8, 0.8, 0.8, 0.8, 0.5, 0.01]
+    mmcp = PiecewiseConstant.switched_at(
+        [0.8, 0.5, 0.3, 0.1, 0.05, 0.01, 0.0], [35_000, 50_000, 65_000, 80_000, 95_000, 110_000]
+    )
+    assert [mmcp(s) for s in (34_999, 35_000, 109_999, 110_000)] == [0.8, 0.5, 0.01, 0.0]
+
+
+def test_escape_recorder_and_final_five():
+    recorder = EscapeRecorder(2, every=10)
+    for t in range(70):
+        recorder.update(torch.tensor([t % 5 == 0, t % 10 == 0]))
+    assert recorder.records.shape == (7, 2)
+    assert final_five(recorder.records).tolist() == [2.0, 1.0]
+
+
+def test_tentative_q_of_the_chosen_action_equals_the_committed_readout():
+    critic = ESNCritic(4, 30, density=0.2, seed=0)
+    critic.readout.weight.data.normal_()
+    obs = torch.randn(4, 1, dtype=torch.float64)
+    q = critic.q_values(obs)
+    action = torch.tensor([0, 1, 2, 1])
+    z = critic.commit(action)
+    torch.testing.assert_close(
+        critic.readout(z)[:, 0], q[torch.arange(4), action], rtol=0, atol=1e-12
+    )
+    # and the committed state is the one the reservoir reaches with that action
+    u = torch.cat([obs, critic.actions[action].view(4, 1)], -1)
+    h = critic.reservoir.step(u, torch.zeros(4, 30, dtype=torch.float64))
+    torch.testing.assert_close(critic.h, h, rtol=0, atol=1e-12)
+
+
+class _LoggingTrainer(FiniteHorizonTrainer):
+    """Keeps every row and the row ranges of the pushed blocks."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.log, self.pushed, self._done = [], [], 0
+
+    def fit(self, step=None):
+        start = self._done
+        self.log.extend(self.rows)
+        kept = len(self.rows)
+        super().fit(step)
+        consumed = kept - len(self.rows)
+        self.pushed.append((start, start + consumed))
+        self._done += consumed
+        del self.log[self._done :]  # rows not consumed come back in the next fit
+
+
+def test_windowed_statistics_equal_a_fresh_regression_on_the_same_rows():
+    B, horizon = 2, 5
+    env = MountainCar(B, seed=0)
+    critic = ESNCritic(B, 20, density=0.2, seed=0)
+    trainer = _LoggingTrainer(
+        env,
+        critic,
+        Exploration(lambda s: 0.5, hold=5),
+        horizon=horizon,
+        window=1000,
+        fit_every=250,
+        ridge=1e-3,
+        seed=0,
+    )
+    trainer.run(2000)
+    start = trainer.pushed[-4][0]  # the window holds the last 1000 // 250 = 4 blocks
+    end = trainer.pushed[-1][1]
+    rows = trainer.log + trainer.rows  # the rows still waiting complete the last horizons
+    z = torch.stack([r[0] for r in rows])
+    rewards = torch.stack([r[1] for r in rows])
+    dones = torch.stack([r[2] for r in rows])
+    random = torch.stack([r[3] for r in rows])
+    targets, _ = finite_horizon_targets(rewards, dones, horizon)
+    fresh = Readout(critic.num_features, 1, instances=B, ridge=1e-3, dtype=torch.float64)
+    fresh.fit(
+        z[start:end].transpose(0, 1),
+        targets[start:end].mT.unsqueeze(-1),
+        sample_weight=(~random[start:end]).double().mT,
+    )
+    torch.testing.assert_close(critic.readout.weight, fresh.weight, rtol=1e-7, atol=1e-9)
+
+
+def test_batched_trials_equal_single_trial_runs():
+    probe = torch.tensor([[-1.0], [-0.3], [0.4]], dtype=torch.float64)
+
+    def run(trials, seed, obs):
+        env = MountainCar(trials, seed=seed)
+        # Well-conditioned on purpose: the batched and single fits round differently
+        # (1e-15), and a near-singular solve would amplify that into different greedy picks.
+        critic = ESNCritic(trials, 20, density=0.2, input_scale=1.0, seed=seed)
+        trainer = FiniteHorizonTrainer(
+            env,
+            critic,
+            Exploration(lambda s: 0.3, hold=5),
+            horizon=10,
+            window=2000,
+            fit_every=500,
+            ridge=1.0,
+            seed=seed,
+        )
+        records = trainer.run(3000)
+        critic.reset()
+        return records, critic.q_values(obs)
+
+    records, q = run(3, 5, probe)
+    for b in range(3):
+        single_records, single_q = run(1, 5 + b, probe[b : b + 1])
+        assert torch.equal(records[:, b], single_records[:, 0])
+        # the readouts predict the same Q (the constant features b and b² may split their
+        # weight differently by rounding, which changes no prediction)
+        torch.testing.assert_close(q[b], single_q[0], rtol=1e-7, atol=1e-7)
+
+
+class Corridor(BatchedEnv):
+    """A coarse problem with a known optimum: positions 0..9 on a line, actions move
+    −1, 0, +1, the goal is position 9. Observed as (x, ẋ) = (−1.2 + 0.1 p, 0) so every
+    position is its own TableCritic cell. Optimal steps to goal from p: 9 − p."""
+
+    state_size = 2
+
+    def _initial_state(self, mask):
+        p = (self.rng.uniform(mask, self.dtype) * 9).floor()
+        return torch.stack([p, torch.zeros_like(p)], -1)
+
+    def _advance(self, state, force):
+        p = (state[:, 0] + force).clamp(0, 9)
+        return torch.stack([p, state[:, 1]], -1)
+
+    def _terminated(self, state):
+        return state[:, 0] >= 9
+
+    @property
+    def observation(self):
+        return torch.stack([-1.2 + 0.1 * self.full_state[:, 0], self.full_state[:, 1]], -1)
+
+
+def test_table_critic_converges_to_the_optimal_values_on_a_coarse_problem():
+    env = Corridor(4, seed=0)
+    critic = TableCritic(4)
+    # SARSA learns the values of the policy it follows: explore, then follow the greedy one
+    schedule = PiecewiseConstant.switched_at([0.1, 0.0], [15_000])
+    SarsaTrainer(env, critic, Exploration(schedule), rate=0.5, gamma=1.0, seed=0).run(25_000)
+    p = torch.arange(9, dtype=torch.float64)
+    obs = torch.stack([-1.2 + 0.1 * p, torch.zeros(9, dtype=torch.float64)], -1)
+    for b in range(4):
+        table = TableCritic(1)
+        table.table.copy_(critic.table[b : b + 1])
+        q = torch.cat([table.q_values(o.view(1, 2)) for o in obs])
+        assert q.argmax(-1).tolist() == [2] * 9  # always +1: the optimal policy
+        # Q(p, +1) = −(steps after this one) = −(8 − p): rewards −1 per step, 0 on the goal
+        torch.testing.assert_close(q[:, 2], -(8 - p), rtol=0, atol=1e-3)
