@@ -63,6 +63,17 @@ class _Loop:
         self.held = (self.held - 1).clamp(min=0)
         return torch.where(random, self.held_action, greedy), random
 
+    def env_step(self, step: int, action: torch.Tensor):
+        """Step the environment, count goals, reset finished episodes (environment and
+        critic). Returns the next observations, rewards, goal flags and episode ends."""
+        next_obs, reward, terminated, truncated, _ = self.env.step(action)
+        done = terminated | truncated
+        self.finish(step, terminated, done)
+        if bool(done.any()):
+            next_obs = self.env.reset(done)
+            self.critic.reset(done)
+        return next_obs, reward, terminated, done
+
     def finish(self, step: int, terminated: torch.Tensor, done: torch.Tensor) -> None:
         self.episode_steps += 1
         if bool(done.any()):
@@ -144,16 +155,11 @@ class SarsaTrainer(_Loop):
             error = self.critic.update(prev_obs, prev_action, target, self.rate, live)
             if self.writer is not None and (step + 1) % self.log_every == 0:
                 self.writer.add_scalar("train/td_error", float(error[live].abs().mean()), step)
-        next_obs, reward, terminated, truncated, _ = self.env.step(action)
-        done = terminated | truncated
+        next_obs, reward, terminated, done = self.env_step(step, action)
         # terminal transitions learn at once with target r; the rest wait for a'
         if bool(terminated.any()):
             self.critic.update(obs, action, reward, self.rate, terminated)
         self.pending = (obs, action, reward, ~done)
-        self.finish(step, terminated, done)
-        if bool(done.any()):
-            next_obs = self.env.reset(done)
-            self.critic.reset(done)
         return next_obs
 
 
@@ -234,13 +240,8 @@ class FiniteHorizonTrainer(_Loop):
         q = self.critic.q_values(obs)
         action, random = self.choose(q, step)
         z = self.critic.commit(action)
-        next_obs, reward, terminated, truncated, _ = self.env.step(action)
-        done = terminated | truncated
+        next_obs, reward, _, done = self.env_step(step, action)
         self.rows.append((z, reward, done, random))
-        self.finish(step, terminated, done)
-        if bool(done.any()):
-            next_obs = self.env.reset(done)
-            self.critic.reset(done)
         if (step + 1) % self.fit_every == 0:
             self.fit(step + 1)
         return next_obs
