@@ -160,7 +160,7 @@ def main() -> None:
 
     # 3. NRMSE84
     start = time.perf_counter()
-    esn = ESN(reservoir(nrmse_size, 1, args.seed, args.device), 1, ridge=1e-10)
+    esn = ESN(reservoir(nrmse_size, 1, args.seed, args.device, NRMSE_CONFIG), 1, ridge=NRMSE_RIDGE)
     train = series[:, : train_steps + 1]
     esn.fit(train[:, :-1], train[:, 1:], washout=1000)
     error = float(nrmse84(esn, series[:, train_steps + 1 :], blocks=blocks, stride=200)[0])
