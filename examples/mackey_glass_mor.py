@@ -29,9 +29,13 @@ from torch_esn import ESN, KMeansGate, MixtureOfReadouts, Reservoir, delay_embed
 
 EMBEDDING = 13
 CONFIG = dict(spectral_radius=0.8, leak_rate=1.0, input_scale=1.0, input_bias=0.2)
+# For NRMSE84: the best of a small grid (radius 0.8–0.97, input scale 0.3–1, ridge
+# 1e-12–1e-8, bias 0.2–1) at N = 1000, seed 0.
+NRMSE_CONFIG = dict(CONFIG, spectral_radius=0.97)
+NRMSE_RIDGE = 1e-10
 
 
-def reservoir(n: int, instances: int, seed: int, device: str) -> Reservoir:
+def reservoir(n: int, instances: int, seed: int, device: str, config: dict = CONFIG):
     return Reservoir(
         1,
         n,
@@ -40,7 +44,7 @@ def reservoir(n: int, instances: int, seed: int, device: str) -> Reservoir:
         seed=seed,
         dtype=torch.float64,
         device=device,
-        **CONFIG,
+        **config,
     )
 
 
