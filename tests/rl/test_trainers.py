@@ -175,3 +175,8 @@ def test_table_critic_converges_to_the_optimal_values_on_a_coarse_problem():
         assert q.argmax(-1).tolist() == [2] * 9  # always +1: the optimal policy
         # Q(p, +1) = −(steps after this one) = −(8 − p): rewards −1 per step, 0 on the goal
         torch.testing.assert_close(q[:, 2], -(8 - p), rtol=0, atol=1e-3)
+
+
+def test_critic_sizes_match_the_thesis():
+    assert ESNCritic(2, 100, seed=0).num_features == 206  # 2 (M + N), M = 3: (x, a, b)
+    assert TableCritic(1).table[0].numel() == 2970  # 18 × 55 × 3
