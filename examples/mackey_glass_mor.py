@@ -152,7 +152,7 @@ def main() -> None:
 
     # 2. Fig. 7.4
     start = time.perf_counter()
-    ks = list(range(1, 11)) if full else [1, 2, 4, 8, 16]
+    ks = [1, 2, 3, 4, 6, 8, 12, 16, 24] if full else [1, 2, 4, 8, 16]
     rows = open_loop_against_k(series, 50, ks, args.seed, args.device, 1000, 2000)
     print("\nFig. 7.4: open-loop MSE of a K-means MoR (N = 50, 900 training steps)")
     print(f"{'K':>4} {'train MSE':>11} {'test MSE':>11}")
