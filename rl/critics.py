@@ -134,14 +134,13 @@ class ESNCritic(nn.Module):
 
     def candidate_features(self, obs: torch.Tensor) -> torch.Tensor:
         """Tentative next states for the three actions and their features (B, 3, F)."""
-        B, N = self.h.shape
+        B = self.h.shape[0]
         action = self.actions.view(1, 3, 1).expand(B, 3, 1)
-        u = torch.cat([obs.unsqueeze(1).expand(B, 3, obs.shape[-1]), action], -1)
-        u = u.reshape(B * 3, -1)  # element 3b + j uses reservoir instance b
-        h = self.reservoir.unchecked_step(u, self.h.repeat_interleave(3, 0))
-        z = self.features(torch.cat([u, u.new_full((B * 3, 1), self.bias)], -1), h)
-        self._tentative = h.view(B, 3, N)
-        self._features = z.view(B, 3, -1)
+        u = torch.cat([obs.unsqueeze(1).expand(B, 3, obs.shape[-1]), action], -1)  # (B, 3, M)
+        self._tentative = self.reservoir.candidate_steps(u, self.h)  # (B, 3, N)
+        self._features = self.features(
+            torch.cat([u, u.new_full((B, 3, 1), self.bias)], -1), self._tentative
+        )
         return self._features
 
     @torch.no_grad()

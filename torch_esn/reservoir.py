@@ -239,6 +239,21 @@ class Reservoir(nn.Module):
         weight = self.recurrent_weight if weight is None else weight
         return self._update(self.drive(u, feedback), h, weight)
 
+    def candidate_steps(self, u: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+        """Tentative next states for C candidate inputs from one state each (no checks).
+
+        ``u`` (B, C, M) and ``h`` (B, N) → (B, C, N): candidate c of element b is
+        ``step(u[b, c], h[b])``, with the recurrent term W h computed once per element, not
+        once per candidate (an RL critic evaluates every action this way each step)."""
+        E, N = self.instances, self.hidden_size
+        B = h.shape[0]
+        recurrent = torch.bmm(h.reshape(E, -1, N), self.recurrent_weight.mT).reshape(B, 1, N)
+        activation = self.drive(u) + recurrent
+        per_element = lambda c: c.repeat_interleave(B // E)[:, None, None]  # noqa: E731
+        return per_element(self.retain) * h.unsqueeze(1) + per_element(self.leak_rate) * torch.tanh(
+            activation
+        )
+
     def _update(self, pre: torch.Tensor, h: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
         E, N = self.instances, self.hidden_size
         h_e = h.reshape(E, -1, N)  # (E, k, N)

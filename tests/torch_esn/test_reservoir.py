@@ -300,3 +300,14 @@ def test_cuda_matches_cpu():
     assert torch.equal(cpu.weight_hh, gpu.weight_hh.cpu())
     u = torch.randn(4, 100, 2, dtype=torch.float64)
     torch.testing.assert_close(gpu(u.cuda())[0].cpu(), cpu(u)[0], rtol=0, atol=1e-10)
+
+
+def test_candidate_steps_equal_one_step_per_candidate():
+    res = Reservoir(
+        2, 25, instances=3, density=0.3, leak_rate=0.7, input_bias=0.2, seed=4, dtype=torch.float64
+    )
+    h = torch.randn(6, 25, dtype=torch.float64) * 0.3  # two elements per instance
+    u = torch.randn(6, 4, 2, dtype=torch.float64)  # four candidate inputs each
+    steps = res.candidate_steps(u, h)
+    for c in range(4):
+        torch.testing.assert_close(steps[:, c], res.step(u[:, c], h), rtol=0, atol=1e-13)
