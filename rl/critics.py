@@ -56,8 +56,9 @@ class TableCritic(nn.Module):
         """Stateless between episodes."""
 
     @torch.no_grad()
-    def update(self, obs, action, target, rate: float, mask=None) -> torch.Tensor:
-        """Q(s, a) ← Q(s, a) + rate (target − Q(s, a)) on the masked trials; the TD errors."""
+    def update(self, obs, action, target, rate: float, mask=None, previous=None) -> torch.Tensor:
+        """Q(s, a) ← Q(s, a) + rate (target − Q(s, a)) on the masked trials; the TD errors.
+        (``previous`` is accepted for the critics' common interface and unused.)"""
         B = len(obs)
         flat = self.table.view(B, -1)
         index = self.cells(obs) * 3 + action
@@ -161,3 +162,99 @@ class ESNCritic(nn.Module):
     def reset(self, mask: torch.Tensor | None = None) -> None:
         """Zero the echo state of the masked trials (a new episode, ch. 5.1.5)."""
         self.h = torch.zeros_like(self.h) if mask is None else self.reservoir.reset(self.h, mask)
+
+
+class FNNCritic(nn.Module):
+    """A feed-forward Q network per trial: one tanh hidden layer and a linear output,
+    input (observation…, a), weights U[−0.1, 0.1] (thesis ch. 4, Algorithm 2).
+
+    ``frames=2`` with a position-only environment feeds (x_t, x_{t−1}, a): the two-frame
+    baseline for the second-order-Markov Mountain Car (SPEC §3, Issue: a fair
+    non-Markovian baseline). The previous frame is zero at an episode's start.
+
+    :meth:`update` is a TD step on the masked trials, by hand-written backpropagation with
+    per-layer learning rates (0.05 hidden, 0.001 output in the thesis). Trial b's weights
+    are drawn from seed ``seed + b``.
+    """
+
+    def __init__(
+        self,
+        num_trials: int,
+        hidden_size: int = 25,
+        *,
+        observation_size: int = 2,
+        frames: int = 1,
+        hidden_rate: float = 0.05,
+        output_rate: float = 0.001,
+        init_scale: float = 0.1,
+        seed: int = 0,
+        dtype: torch.dtype = torch.float64,
+    ) -> None:
+        super().__init__()
+        if frames not in (1, 2):
+            raise ValueError(f"frames must be 1 or 2, got {frames!r}")
+        self.frames, self.observation_size = frames, observation_size
+        self.hidden_rate, self.output_rate = hidden_rate, output_rate
+        inputs = observation_size * frames + 1
+        draws = []
+        for b in range(num_trials):  # once, at construction: one generator per trial seed
+            g = torch.Generator().manual_seed(seed + b)
+            size = inputs * hidden_size + 2 * hidden_size + 1
+            draws.append((torch.rand(size, generator=g, dtype=torch.float64) * 2 - 1) * init_scale)
+        flat = torch.stack(draws).to(dtype)
+        n1 = inputs * hidden_size
+        self.register_buffer("w1", flat[:, :n1].reshape(num_trials, inputs, hidden_size).clone())
+        self.register_buffer("b1", flat[:, n1 : n1 + hidden_size].clone())
+        self.register_buffer("w2", flat[:, n1 + hidden_size : n1 + 2 * hidden_size].clone())
+        self.register_buffer("b2", flat[:, -1].clone())
+        self.register_buffer("previous", torch.zeros(num_trials, observation_size, dtype=dtype))
+        self.register_buffer("actions", torch.tensor(ACTION_VALUES, dtype=dtype))
+
+    def inputs(self, obs: torch.Tensor, action_values: torch.Tensor) -> torch.Tensor:
+        """Network inputs for observations (B, M) and action values (B, C) → (B, C, I)."""
+        frames = [obs] if self.frames == 1 else [obs, self.previous]
+        state = torch.cat(frames, -1).unsqueeze(1).expand(-1, action_values.shape[1], -1)
+        return torch.cat([state, action_values.unsqueeze(-1)], -1)
+
+    def _forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        hidden = torch.tanh(torch.baddbmm(self.b1.unsqueeze(1), x, self.w1))  # (B, C, H)
+        return hidden, (hidden * self.w2.unsqueeze(1)).sum(-1) + self.b2.unsqueeze(1)
+
+    @torch.no_grad()
+    def q_values(self, obs: torch.Tensor) -> torch.Tensor:
+        actions = self.actions.expand(len(obs), 3)
+        return self._forward(self.inputs(obs, actions))[1]
+
+    def commit(self, action: torch.Tensor) -> None:
+        """Stateless apart from the previous frame, which :meth:`observe` advances."""
+
+    def observe(self, obs: torch.Tensor) -> None:
+        """Remember the frame just acted on (two-frame input)."""
+        self.previous = obs.clone()
+
+    def reset(self, mask: torch.Tensor | None = None) -> None:
+        if mask is None:
+            self.previous = torch.zeros_like(self.previous)
+        else:
+            self.previous = self.previous.masked_fill(mask.unsqueeze(-1), 0.0)
+
+    @torch.no_grad()
+    def update(self, obs, action, target, rate: float = 1.0, mask=None, previous=None):
+        """One TD step towards ``target`` for Q(obs, action) on the masked trials; returns
+        the TD errors. ``rate`` scales both layer rates; ``previous`` is the frame before
+        ``obs`` (two-frame input), default the remembered one."""
+        if previous is not None:
+            kept, self.previous = self.previous, previous
+        x = self.inputs(obs, self.actions[action].unsqueeze(1))  # (B, 1, I)
+        if previous is not None:
+            self.previous = kept
+        hidden, q = self._forward(x)
+        hidden, q, x = hidden[:, 0], q[:, 0], x[:, 0]
+        error = target - q
+        step = error if mask is None else torch.where(mask, error, 0.0)
+        delta = step.unsqueeze(-1) * self.w2 * (1 - hidden.square())  # back through tanh
+        self.w2 += rate * self.output_rate * step.unsqueeze(-1) * hidden
+        self.b2 += rate * self.output_rate * step
+        self.w1 += rate * self.hidden_rate * x.unsqueeze(-1) * delta.unsqueeze(1)
+        self.b1 += rate * self.hidden_rate * delta
+        return error

@@ -17,7 +17,7 @@ import torch
 
 from torch_esn import RidgeStatistics, WindowedStatistics
 
-from .critics import ESNCritic, TableCritic
+from .critics import ESNCritic, FNNCritic, TableCritic
 from .metrics import EscapeRecorder
 from .random import StreamRNG
 
@@ -124,42 +124,54 @@ class _Loop:
 
 
 class SarsaTrainer(_Loop):
-    """SARSA for the lookup table (Algorithm 1): Q(s, a) ← Q + α (r + γ Q(s', a') − Q),
-    the target r alone when s' ends the episode. SPEC orientation: α = 0.5, γ = 1."""
+    """SARSA (Algorithms 1 and 2): Q(s, a) ← Q + α (r + γ Q(s', a') − Q), the target r
+    alone when s' ends the episode.
+
+    For the lookup table ``rate`` is α (SPEC orientation: α = 0.5, γ = 1). For an
+    :class:`~rl.critics.FNNCritic` the per-layer rates live in the critic and ``rate``
+    scales them (1.0); ``skip_random=True`` leaves random-action steps out of training, as
+    the thesis does for its networks.
+    """
 
     def __init__(
         self,
         env,
-        critic: TableCritic,
+        critic: TableCritic | FNNCritic,
         exploration: Exploration,
         *,
         rate: float = 0.5,
         gamma: float = 1.0,
+        skip_random: bool = False,
         seed: int = 0,
         writer=None,
     ) -> None:
         super().__init__(env, critic, exploration, seed, writer)
-        self.rate, self.gamma = rate, gamma
-        self.pending = None  # (obs, action, reward) of the last step, waiting for a'
+        self.rate, self.gamma, self.skip_random = rate, gamma, skip_random
+        self.pending = None  # the last transition, waiting for a'
 
     def restart(self) -> torch.Tensor:
         self.pending = None
         return super().restart()
 
     def step(self, step: int, obs: torch.Tensor) -> torch.Tensor:
-        q = self.critic.q_values(obs)
-        action, _ = self.choose(q, step)
+        critic = self.critic
+        q = critic.q_values(obs)
+        action, random = self.choose(q, step)
+        frame = getattr(critic, "previous", None)  # the frame before obs (two-frame nets)
         if self.pending is not None:
-            prev_obs, prev_action, reward, live = self.pending
+            prev_obs, prev_action, reward, live, prev_frame = self.pending
             target = reward + self.gamma * q.gather(1, action[:, None])[:, 0]
-            error = self.critic.update(prev_obs, prev_action, target, self.rate, live)
-            if self.writer is not None and (step + 1) % self.log_every == 0:
+            error = critic.update(prev_obs, prev_action, target, self.rate, live, prev_frame)
+            if self.writer is not None and (step + 1) % self.log_every == 0 and bool(live.any()):
                 self.writer.add_scalar("train/td_error", float(error[live].abs().mean()), step)
+        if hasattr(critic, "observe"):
+            critic.observe(obs)
+        trainable = ~random if self.skip_random else torch.ones_like(random)
         next_obs, reward, terminated, done = self.env_step(step, action)
         # terminal transitions learn at once with target r; the rest wait for a'
-        if bool(terminated.any()):
-            self.critic.update(obs, action, reward, self.rate, terminated)
-        self.pending = (obs, action, reward, ~done)
+        if bool((terminated & trainable).any()):
+            critic.update(obs, action, reward, self.rate, terminated & trainable, frame)
+        self.pending = (obs, action, reward, ~done & trainable, frame)
         return next_obs
 
 

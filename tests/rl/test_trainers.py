@@ -180,3 +180,37 @@ def test_table_critic_converges_to_the_optimal_values_on_a_coarse_problem():
 def test_critic_sizes_match_the_thesis():
     assert ESNCritic(2, 100, seed=0).num_features == 206  # 2 (M + N), M = 3: (x, a, b)
     assert TableCritic(1).table[0].numel() == 2970  # 18 × 55 × 3
+
+
+def test_fnn_td_step_equals_an_autograd_gradient_step():
+    from rl.critics import FNNCritic
+
+    critic = FNNCritic(3, 5, seed=0)
+    obs = torch.randn(3, 2, dtype=torch.float64)
+    action = torch.tensor([0, 2, 1])
+    target = torch.tensor([-3.0, -1.0, 0.5], dtype=torch.float64)
+    params = {n: getattr(critic, n).clone().requires_grad_() for n in ("w1", "b1", "w2", "b2")}
+    x = critic.inputs(obs, critic.actions[action].unsqueeze(1))[:, 0]
+    hidden = torch.tanh(torch.einsum("bi,bih->bh", x, params["w1"]) + params["b1"])
+    q = (hidden * params["w2"]).sum(-1) + params["b2"]
+    (0.5 * (target - q).square()).sum().backward()
+    mask = torch.tensor([True, True, False])
+    critic.update(obs, action, target, 1.0, mask)
+    rates = {"w1": 0.05, "b1": 0.05, "w2": 0.001, "b2": 0.001}
+    for name, p in params.items():
+        expected = p.detach() - rates[name] * p.grad
+        expected[2] = p.detach()[2]  # the masked-out trial is untouched
+        torch.testing.assert_close(getattr(critic, name), expected, rtol=0, atol=1e-12)
+
+
+def test_two_frame_fnn_sees_the_previous_position():
+    from rl.critics import FNNCritic
+
+    critic = FNNCritic(2, 4, observation_size=1, frames=2, seed=1)
+    first = torch.tensor([[0.1], [0.2]], dtype=torch.float64)
+    second = torch.tensor([[0.3], [0.4]], dtype=torch.float64)
+    critic.observe(first)
+    x = critic.inputs(second, critic.actions.expand(2, 3))
+    assert x[0, 0].tolist() == [0.3, 0.1, -1.0]
+    critic.reset(torch.tensor([True, False]))
+    assert critic.inputs(second, critic.actions.expand(2, 3))[:, 0, 1].tolist() == [0.0, 0.2]
