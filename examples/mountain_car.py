@@ -14,7 +14,10 @@ Critics: ``table`` (SARSA, α = 0.5, γ = 1, greedy on its optimistic Q₀ = 0, 
 horizon 20, refit every 1000 steps on a 50k-step window, ESN ε schedule). ``--hold`` holds
 each random action for U{1…hold} steps, the exploration that lets the ESN find the goal at
 all (SPEC §3); ``--hold 1`` is the thesis's per-step exploration. The NN critics
-(NN₂₅, NN₅₀, two-frame NN) and ESN_td are not implemented yet.
+``nn25``/``nn50`` (SARSA with TD backprop, full state, rates 0.05 / 0.001, NN ε schedule,
+random steps not trained on, γ = ``--nn-gamma``) and ``nn-2frame`` (the same network fed
+(x_t, x_{t−1}, a): position only, the fair non-Markovian baseline) run with ``--critic``;
+they are implemented but untuned and not yet part of ``--full``. ESN_td is not implemented.
 """
 
 from __future__ import annotations
@@ -25,29 +28,63 @@ import time
 
 from torch.utils.tensorboard import SummaryWriter
 
-from rl.critics import ESNCritic, TableCritic
+from rl.critics import ESNCritic, FNNCritic, TableCritic
 from rl.envs import MountainCar
 from rl.metrics import final_five
 from rl.optimal import mountain_car_optimum
-from rl.schedules import ESN_EPSILON, PiecewiseConstant, StagedSchedule
+from rl.schedules import ESN_EPSILON, NN_EPSILON, PiecewiseConstant, StagedSchedule
 from rl.trainers import Exploration, FiniteHorizonTrainer, SarsaTrainer
 
 THESIS = {  # SPEC §6, Tables 5.1 / 5.2 at the 155k schedule: (mean, std, max) EPT
     "table": (49.9, 3.1, 56.5),
+    "nn25": (27.9, 8.2, 35.8),
+    "nn50": (30.1, 3.2, 36.1),
+    "nn-2frame": ("—", "—", "—"),
     "esn-lr": (29.0, 12.3, 42.6),
 }
+CRITICS = ["table", "nn25", "nn50", "nn-2frame", "esn-lr"]
 
 
 def run_critic(name, trials, repeats, args, writer):
-    schedule = StagedSchedule(ESN_EPSILON, repeats=repeats)
     if name == "table":
+        schedule = StagedSchedule(ESN_EPSILON, repeats=repeats)  # only its length is used
         env = MountainCar(trials, seed=args.seed, observe="full", device=args.device)
-        critic = TableCritic(trials).to(args.device)
         greedy = Exploration(PiecewiseConstant((0.0,), ()))
         trainer = SarsaTrainer(
-            env, critic, greedy, rate=0.5, gamma=1.0, seed=args.seed, writer=writer
+            env,
+            TableCritic(trials).to(args.device),
+            greedy,
+            rate=0.5,
+            gamma=1.0,
+            seed=args.seed,
+            writer=writer,
+        )
+    elif name.startswith("nn"):
+        schedule = StagedSchedule(NN_EPSILON, repeats=repeats)
+        two_frame = name == "nn-2frame"
+        env = MountainCar(
+            trials, seed=args.seed, observe="position" if two_frame else "full", device=args.device
+        )
+        critic = FNNCritic(
+            trials,
+            25 if name in ("nn25", "nn-2frame") else 50,
+            observation_size=1 if two_frame else 2,
+            frames=2 if two_frame else 1,
+            seed=args.seed,
+        ).to(args.device)
+        exploration = Exploration(schedule.as_piecewise(), hold=args.hold)
+        trainer = SarsaTrainer(
+            env,
+            critic,
+            exploration,
+            rate=1.0,
+            gamma=args.nn_gamma,
+            skip_random=True,
+            seed=args.seed,
+            writer=writer,
         )
     else:
+        schedule = StagedSchedule(ESN_EPSILON, repeats=repeats)
         env = MountainCar(trials, seed=args.seed, device=args.device)
         critic = ESNCritic(trials, 100, seed=args.seed, device=args.device)
         exploration = Exploration(schedule.as_piecewise(), hold=args.hold)
@@ -69,7 +106,9 @@ def run_critic(name, trials, repeats, args, writer):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--critic", choices=["table", "esn-lr", "all"], default="all")
+    parser.add_argument(
+        "--critic", choices=[*CRITICS, "all"], nargs="+", default=["table", "esn-lr"]
+    )
     parser.add_argument("--trials", type=int, default=30)
     parser.add_argument(
         "--repeats",
@@ -85,12 +124,18 @@ def main() -> None:
     )
     parser.add_argument("--hold", type=int, default=10)
     parser.add_argument("--ridge", type=float, default=0.0)
+    parser.add_argument(
+        "--nn-gamma",
+        type=float,
+        default=0.99,
+        help="γ for the networks' TD targets (not stated in the thesis)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--logdir", default="runs/mountain_car")
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
-    critics = ["table", "esn-lr"] if args.critic == "all" else [args.critic]
+    critics = CRITICS if "all" in args.critic else args.critic
     repeats = args.repeats or ([1, 2, 3, 4, 5] if args.full else [1])
 
     optimum = mountain_car_optimum(300)
