@@ -77,4 +77,13 @@ class StagedSchedule:
         return PiecewiseConstant(tuple(values), tuple(starts[1:]))
 
     def __call__(self, step: int) -> float:
-        return self.as_piecewise()(step)
+        # built once: a trainer calls this every step
+        return self._piecewise(step)
+
+    @property
+    def _piecewise(self) -> PiecewiseConstant:
+        cached = self.__dict__.get("_cached")
+        if cached is None:
+            cached = self.as_piecewise()
+            object.__setattr__(self, "_cached", cached)  # frozen dataclass: cache by hand
+        return cached

@@ -37,6 +37,11 @@ class _CarPhysics:
             + a * (self.force / self.mass)
         )
 
+    @property
+    def observation(self) -> torch.Tensor:
+        """x (B, 1) with ``observe="position"``, (x, ẋ) (B, 2) with ``"full"``."""
+        return self.full_state[:, :1] if self.observe == "position" else self.full_state
+
     def _integrate(self, x, v, a):
         if self.integrator == "semi-implicit":  # velocity first, then position with it
             v = v + self.dt * self.acceleration(x, v, a)
@@ -101,10 +106,6 @@ class MountainCar(_CarPhysics, BatchedEnv):
         self.start_low = default_low if start_low is None else float(start_low)
         self.start_high = default_high if start_high is None else float(start_high)
         super().__init__(num_envs, **kwargs)
-
-    @property
-    def observation(self) -> torch.Tensor:
-        return self.full_state[:, :1] if self.observe == "position" else self.full_state
 
     def _initial_state(self, mask):
         x = self.start_low + (self.start_high - self.start_low) * self.rng.uniform(mask, self.dtype)
@@ -176,10 +177,6 @@ class ModifiedMountainCar(_CarPhysics, BatchedEnv):
         if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
             raise ValueError(f"goal_steps must be a positive integer, got {value!r}")
         self._goal_steps = value
-
-    @property
-    def observation(self) -> torch.Tensor:
-        return self.full_state[:, :1] if self.observe == "position" else self.full_state
 
     def wrap(self, x: torch.Tensor) -> torch.Tensor:
         return torch.remainder(x - self.x_low, self.period) + self.x_low
