@@ -1,8 +1,8 @@
 """Chapter 5: Mountain Car seen through its position only, learned by an ESN (ESN_lr),
-beside the full-state lookup table and the value-iteration optimum.
+beside the full-state lookup table, the network critics and the value-iteration optimum.
 
     python examples/mountain_car.py                 # quick: 30 trials, 31k steps (~1 min)
-    python examples/mountain_car.py --full          # schedules 31k…155k, 150-trial ESN_lr
+    python examples/mountain_car.py --full          # Tables 5.1/5.2, 150-trial comparison
 
 Every trial is independent (its own environment, reservoir and random streams, seeded
 ``seed + trial``) and all trials run as one batched program. Performance is the thesis's:
@@ -11,13 +11,20 @@ and reported as a fraction of the optimum of the same dynamics (``rl.optimal``).
 
 Critics: ``table`` (SARSA, α = 0.5, γ = 1, greedy on its optimistic Q₀ = 0, full state
 (x, ẋ)); ``esn-lr`` (Algorithm 3: N = 100, input (x, a, 0.2), features [u, x, u², x²],
-horizon 20, refit every 1000 steps on a 50k-step window, ESN ε schedule). ``--hold`` holds
-each random action for U{1…hold} steps, the exploration that lets the ESN find the goal at
-all (SPEC §3); ``--hold 1`` is the thesis's per-step exploration. The NN critics
-``nn25``/``nn50`` (SARSA with TD backprop, full state, rates 0.05 / 0.001, NN ε schedule,
-random steps not trained on, γ = ``--nn-gamma``) and ``nn-2frame`` (the same network fed
-(x_t, x_{t−1}, a): position only, the fair non-Markovian baseline) run with ``--critic``;
-they are implemented but untuned and not yet part of ``--full``. ESN_td is not implemented.
+refit every 1000 steps on a 50k-step window, ESN ε schedule); ``esn-td`` (the same
+reservoir, readout trained by TD-error gradient, rate 0.0005, γ = 0.9); ``nn25``/``nn50``
+(SARSA with TD backprop, full state, rates 0.05 / 0.001, NN ε schedule, γ = ``--nn-gamma``)
+and ``nn-2frame`` (the same network fed (x_t, x_{t−1}, a): position only, the fair
+non-Markovian baseline).
+
+Exploration and ESN_lr's regression go beyond the thesis by default (each change is
+measured in ``benchmarks/mountain_car_ablation.py``): random actions are held for
+U{1…``--hold``} steps (the thesis's per-step exploration, ``--hold 1``, essentially never
+finds the goal, SPEC §3); ESN_lr keeps random-action rows in its fit, uses horizon 60 and
+ridge 1e-6 on standardised features; the TD learners also learn from random-action steps
+(``--train-random``: skipping them, as the thesis does, also skips every goal reached by a
+random action, the only goals there are early on). The literal thesis recipe is
+``--hold 1 --horizon 20 --no-fit-random --ridge 0 --no-standardize --no-train-random``.
 """
 
 from __future__ import annotations
@@ -26,11 +33,12 @@ import argparse
 import json
 import time
 
+import torch
 from torch.utils.tensorboard import SummaryWriter
 
 from rl.critics import ESNCritic, FNNCritic, TableCritic
 from rl.envs import MountainCar
-from rl.metrics import final_five
+from rl.metrics import compare, final_five
 from rl.optimal import mountain_car_optimum
 from rl.schedules import ESN_EPSILON, NN_EPSILON, PiecewiseConstant, StagedSchedule
 from rl.trainers import Exploration, FiniteHorizonTrainer, SarsaTrainer
@@ -41,8 +49,9 @@ THESIS = {  # SPEC §6, Tables 5.1 / 5.2 at the 155k schedule: (mean, std, max) 
     "nn50": (30.1, 3.2, 36.1),
     "nn-2frame": ("—", "—", "—"),
     "esn-lr": (29.0, 12.3, 42.6),
+    "esn-td": (11.74, 2.75, "—"),  # ch. 5.3.1, 150 trials
 }
-CRITICS = ["table", "nn25", "nn50", "nn-2frame", "esn-lr"]
+CRITICS = ["table", "nn25", "nn50", "nn-2frame", "esn-lr", "esn-td"]
 
 
 def run_critic(name, trials, repeats, args, writer):
@@ -79,7 +88,22 @@ def run_critic(name, trials, repeats, args, writer):
             exploration,
             rate=1.0,
             gamma=args.nn_gamma,
-            skip_random=True,
+            skip_random=not args.train_random,
+            seed=args.seed,
+            writer=writer,
+        )
+    elif name == "esn-td":
+        schedule = StagedSchedule(ESN_EPSILON, repeats=repeats)
+        env = MountainCar(trials, seed=args.seed, device=args.device)
+        critic = ESNCritic(trials, 100, seed=args.seed, device=args.device)
+        exploration = Exploration(schedule.as_piecewise(), hold=args.hold)
+        trainer = SarsaTrainer(
+            env,
+            critic,
+            exploration,
+            rate=0.0005,
+            gamma=0.9,
+            skip_random=not args.train_random,
             seed=args.seed,
             writer=writer,
         )
@@ -92,16 +116,41 @@ def run_critic(name, trials, repeats, args, writer):
             env,
             critic,
             exploration,
-            horizon=20,
+            horizon=args.horizon,
             window=50_000,
             fit_every=1000,
             ridge=args.ridge,
+            standardize=args.standardize,
+            fit_random=args.fit_random,
             seed=args.seed,
             writer=writer,
         )
     start = time.perf_counter()
     records = trainer.run(schedule.total_steps, schedule.restarts())
     return final_five(records), time.perf_counter() - start, schedule.total_steps
+
+
+def significance(results) -> None:
+    """ESN_lr against NN₅₀ and the two-frame NN on each schedule both ran."""
+    by_key = {(r["critic"], r["schedule_steps"], r["trials"]): r for r in results}
+    lines = []
+    for (critic, steps, trials), r in by_key.items():
+        if critic != "esn-lr":
+            continue
+        for other in ("nn50", "nn-2frame"):
+            if (other, steps, trials) in by_key:
+                a = torch.tensor(r["final_five_ept"])
+                b = torch.tensor(by_key[other, steps, trials]["final_five_ept"])
+                c = compare(a, b)
+                r.setdefault("versus", {})[other] = c
+                lines.append(
+                    f"{steps:>7} esn-lr − {other:<9} {c['difference']:+6.1f} EPT "
+                    f"[{c['low']:+.1f}, {c['high']:+.1f}]  Welch p = {c['welch_p']:.1e}  "
+                    f"Mann–Whitney p = {c['mann_whitney_p']:.1e}"
+                )
+    if lines:
+        print("\nESN_lr against the networks (difference of mean final-five EPT, 95 % CI):")
+        print("\n".join(lines))
 
 
 def main() -> None:
@@ -120,10 +169,29 @@ def main() -> None:
     parser.add_argument(
         "--full",
         action="store_true",
-        help="n = 1…5 for every critic, then 150 ESN_lr trials at n = 5",
+        help="n = 1…5 for every critic, then 150 ESN_lr and ESN_td trials at n = 5",
     )
-    parser.add_argument("--hold", type=int, default=10)
-    parser.add_argument("--ridge", type=float, default=0.0)
+    parser.add_argument("--hold", type=int, default=5, help="hold random actions U{1..hold}")
+    parser.add_argument("--horizon", type=int, default=60, help="ESN_lr horizon h")
+    parser.add_argument(
+        "--fit-random",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="keep random-action rows in ESN_lr's fit",
+    )
+    parser.add_argument("--ridge", type=float, default=1e-6, help="ESN_lr ridge λ")
+    parser.add_argument(
+        "--train-random",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="TD learners (networks, ESN_td) also learn from random-action steps",
+    )
+    parser.add_argument(
+        "--standardize",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="ESN_lr's ridge on standardised features",
+    )
     parser.add_argument(
         "--nn-gamma",
         type=float,
@@ -135,7 +203,7 @@ def main() -> None:
     parser.add_argument("--logdir", default="runs/mountain_car")
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
-    critics = CRITICS if "all" in args.critic else args.critic
+    critics = CRITICS if "all" in args.critic or args.full else args.critic
     repeats = args.repeats or ([1, 2, 3, 4, 5] if args.full else [1])
 
     optimum = mountain_car_optimum(300)
@@ -143,9 +211,11 @@ def main() -> None:
         f"value-iteration optimum (300×300 grid): {optimum.mean_steps:.2f} steps to goal, "
         f"EPT {optimum.escapes_per_1000_steps:.1f}"
     )
-    runs = [(c, args.trials, n) for n in repeats for c in critics]
-    if args.full and "esn-lr" in critics:
-        runs.append(("esn-lr", 150, 5))
+    runs = [(c, args.trials, n) for n in repeats for c in critics if c != "esn-td"]
+    if args.full:  # ch. 5.3.1: 150 trials at the 155k schedule
+        runs += [("esn-lr", 150, 5), ("esn-td", 150, 5)]
+    elif "esn-td" in critics:
+        runs += [("esn-td", args.trials, n) for n in repeats]
 
     print(
         f"\n{'critic':>8} {'trials':>6} {'steps':>7} {'mean EPT':>15} {'max':>6} "
@@ -178,6 +248,7 @@ def main() -> None:
                 seconds=seconds,
             )
         )
+    significance(results)
     print(
         f"\nThe thesis's table reaches {THESIS['table'][0]} EPT, above this simulator's "
         "optimum: its dynamics differed in an unstated way (SPEC §3), so compare fractions."

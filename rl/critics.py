@@ -1,5 +1,16 @@
 """Critics: map observations and the three candidate actions to Q values (B, 3), for B
-independent trials at once (thesis ch. 4–5, appendix A; SPEC §3, Critics)."""
+independent trials at once (thesis ch. 4–5, appendix A; SPEC §3, Critics).
+
+Every critic has the same four-call interface, used by the trainers once per step:
+
+- ``q_values(obs)`` → (B, 3): Q for the three candidate actions;
+- ``commit(action)`` → the *memory* of the choice (B, …): what :meth:`update` needs to
+  move Q(s, a) later — a table index, a network input, an echo-state feature vector;
+  recurrent critics also advance their state here;
+- ``update(memory, target, rate, mask)`` → TD errors (B,): a step of Q(s, a) towards
+  ``target`` on the masked trials (closed-form critics are fitted by their trainer);
+- ``reset(mask)``: a new episode for the masked trials.
+"""
 
 from __future__ import annotations
 
@@ -47,22 +58,24 @@ class TableCritic(nn.Module):
 
     def q_values(self, obs: torch.Tensor) -> torch.Tensor:
         rows = torch.arange(len(obs), device=obs.device)
-        return self.table.view(len(obs), -1, 3)[rows, self.cells(obs)]
+        self._cells = self.cells(obs)
+        return self.table.view(len(obs), -1, 3)[rows, self._cells]
 
-    def commit(self, action: torch.Tensor) -> None:
-        """Stateless: nothing to commit."""
+    def commit(self, action: torch.Tensor) -> torch.Tensor:
+        """The flat table index of (s, a) per trial, (B,) int64."""
+        return self._cells * 3 + action
 
     def reset(self, mask: torch.Tensor | None = None) -> None:
         """Stateless between episodes."""
 
     @torch.no_grad()
-    def update(self, obs, action, target, rate: float, mask=None, previous=None) -> torch.Tensor:
-        """Q(s, a) ← Q(s, a) + rate (target − Q(s, a)) on the masked trials; the TD errors.
-        (``previous`` is accepted for the critics' common interface and unused.)"""
-        B = len(obs)
+    def update(self, memory, target, rate: float, mask=None) -> torch.Tensor:
+        """Q(s, a) ← Q(s, a) + rate (target − Q(s, a)) on the masked trials, for the
+        entries ``memory`` returned by :meth:`commit`; returns the TD errors."""
+        B = len(memory)
         flat = self.table.view(B, -1)
-        index = self.cells(obs) * 3 + action
-        rows = torch.arange(B, device=obs.device)
+        rows = torch.arange(B, device=memory.device)
+        index = memory
         error = target - flat[rows, index]
         step = rate * error if mask is None else torch.where(mask, rate * error, 0.0)
         flat[rows, index] += step
@@ -76,8 +89,10 @@ class ESNCritic(nn.Module):
     b = 0.2; features z = [u, x, u², x²], 2(M + N) = 206 for N = 100 (SPEC §1). Q for each
     candidate action is the readout of the reservoir state that action would produce;
     :meth:`commit` keeps the chosen one (Algorithm 3). Trial b uses reservoir instance b
-    (seed ``seed + b``). Defaults are the thesis's ch. 5.1.3: N = 100, ρ = 0.04 with
-    ±1 weights, α = 0.9, W_in density 0.5 on U[−0.14, 0.14].
+    (seed ``seed + b``). Defaults are the thesis's ch. 5.1.3: N = 100, density 0.04 with
+    ±1 weights, spectral radius α = 0.9, W_in density 0.5 on U[−0.14, 0.14]; the update
+    is plain tanh (``leak_rate`` 1) unless ``leak_rate`` or the thesis's leaky-integrator
+    constants (``time_constant=0.44, leak=0.9, dt=0.1`` in ch. 5.1.3) are given.
     """
 
     def __init__(
@@ -92,7 +107,10 @@ class ESNCritic(nn.Module):
         input_scale: float = 0.14,
         input_density: float = 0.5,
         bias: float = 0.2,
-        leak_rate: float = 1.0,
+        leak_rate: float | None = None,
+        time_constant: float | None = None,
+        dt: float | None = None,
+        leak: float = 1.0,
         squares: bool = True,
         seed: int | None = None,
         dtype: torch.dtype = torch.float64,
@@ -108,7 +126,10 @@ class ESNCritic(nn.Module):
             input_scale=input_scale,
             input_density=input_density,
             input_bias=bias,
-            leak_rate=leak_rate,
+            leak_rate=1.0 if leak_rate is None and time_constant is None else leak_rate,
+            time_constant=time_constant,
+            dt=dt,
+            leak=leak,
             instances=num_trials,
             seed=seed,
             dtype=dtype,
@@ -136,21 +157,25 @@ class ESNCritic(nn.Module):
     def candidate_features(self, obs: torch.Tensor) -> torch.Tensor:
         """Tentative next states for the three actions and their features (B, 3, F)."""
         B = self.h.shape[0]
-        action = self.actions.view(1, 3, 1).expand(B, 3, 1)
-        u = torch.cat([obs.unsqueeze(1).expand(B, 3, obs.shape[-1]), action], -1)  # (B, 3, M)
-        self._tentative = self.reservoir.candidate_steps(u, self.h)  # (B, 3, N)
-        self._features = self.features(
-            torch.cat([u, u.new_full((B, 3, 1), self.bias)], -1), self._tentative
-        )
+        if getattr(self, "_action_bias", None) is None or len(self._action_bias) != B:
+            columns = [self.actions.view(1, 3, 1), self.actions.new_full((1, 3, 1), self.bias)]
+            self._action_bias = torch.cat(columns, -1).expand(B, 3, 2)  # the (a, b) of u
+        u = torch.cat([obs.unsqueeze(1).expand(B, 3, obs.shape[-1]), self._action_bias], -1)
+        self._tentative = self.reservoir.candidate_steps(u[..., :-1], self.h)  # (B, 3, N)
+        self._features = self.features(u, self._tentative)
         return self._features
 
     @torch.no_grad()
     def q_values(self, obs: torch.Tensor) -> torch.Tensor:
-        z = self.candidate_features(obs)
-        return self.readout(z.reshape(-1, z.shape[-1])).view(len(obs), 3)
+        z = self.candidate_features(obs)  # (B, 3, F), trial b read by readout b
+        readout = self.readout
+        if readout.bias is None:
+            return torch.bmm(z, readout.weight.mT)[..., 0]
+        return torch.baddbmm(readout.bias.unsqueeze(1), z, readout.weight.mT)[..., 0]
 
     def commit(self, action: torch.Tensor) -> torch.Tensor:
-        """Keep the tentative state of the chosen actions; returns their features (B, F)."""
+        """Keep the tentative state of the chosen actions; returns their features z (B, F),
+        the memory of the choice: Q(s, a) = readout(z)."""
         if self._tentative is None:
             raise RuntimeError("call q_values before commit")
         rows = torch.arange(len(action), device=action.device)
@@ -163,6 +188,19 @@ class ESNCritic(nn.Module):
         """Zero the echo state of the masked trials (a new episode, ch. 5.1.5)."""
         self.h = torch.zeros_like(self.h) if mask is None else self.reservoir.reset(self.h, mask)
 
+    @torch.no_grad()
+    def update(self, memory, target, rate: float, mask=None) -> torch.Tensor:
+        """ESN_td: one TD-error gradient step of the readout on the masked trials,
+        W ← W + rate (target − Q) z, c ← c + rate (target − Q), for the features z
+        (``memory``, (B, F)) of the chosen actions; returns the TD errors (B,)."""
+        readout = self.readout
+        error = target - readout(memory)[:, 0]
+        step = rate * (error if mask is None else torch.where(mask, error, 0.0))
+        readout.weight += (step.unsqueeze(-1) * memory).unsqueeze(1)  # (B, 1, F)
+        if readout.bias is not None:
+            readout.bias += step.unsqueeze(-1)
+        return error
+
 
 class FNNCritic(nn.Module):
     """A feed-forward Q network per trial: one tanh hidden layer and a linear output,
@@ -173,8 +211,8 @@ class FNNCritic(nn.Module):
     non-Markovian baseline). The previous frame is zero at an episode's start.
 
     :meth:`update` is a TD step on the masked trials, by hand-written backpropagation with
-    per-layer learning rates (0.05 hidden, 0.001 output in the thesis). Trial b's weights
-    are drawn from seed ``seed + b``.
+    per-layer learning rates (0.05 hidden, 0.001 output in the thesis); the memory of a
+    choice is the network input (B, I). Trial b's weights are drawn from seed ``seed + b``.
     """
 
     def __init__(
@@ -222,15 +260,17 @@ class FNNCritic(nn.Module):
 
     @torch.no_grad()
     def q_values(self, obs: torch.Tensor) -> torch.Tensor:
-        actions = self.actions.expand(len(obs), 3)
-        return self._forward(self.inputs(obs, actions))[1]
+        self._candidates = self.inputs(obs, self.actions.expand(len(obs), 3))  # (B, 3, I)
+        self._obs = obs
+        return self._forward(self._candidates)[1]
 
-    def commit(self, action: torch.Tensor) -> None:
-        """Stateless apart from the previous frame, which :meth:`observe` advances."""
-
-    def observe(self, obs: torch.Tensor) -> None:
-        """Remember the frame just acted on (two-frame input)."""
-        self.previous = obs.clone()
+    def commit(self, action: torch.Tensor) -> torch.Tensor:
+        """The network input of the chosen actions (B, I); the observation acted on
+        becomes the previous frame."""
+        rows = torch.arange(len(action), device=action.device)
+        chosen = self._candidates[rows, action]
+        self.previous = self._obs.clone()
+        return chosen
 
     def reset(self, mask: torch.Tensor | None = None) -> None:
         if mask is None:
@@ -239,17 +279,12 @@ class FNNCritic(nn.Module):
             self.previous = self.previous.masked_fill(mask.unsqueeze(-1), 0.0)
 
     @torch.no_grad()
-    def update(self, obs, action, target, rate: float = 1.0, mask=None, previous=None):
-        """One TD step towards ``target`` for Q(obs, action) on the masked trials; returns
-        the TD errors. ``rate`` scales both layer rates; ``previous`` is the frame before
-        ``obs`` (two-frame input), default the remembered one."""
-        if previous is not None:
-            kept, self.previous = self.previous, previous
-        x = self.inputs(obs, self.actions[action].unsqueeze(1))  # (B, 1, I)
-        if previous is not None:
-            self.previous = kept
-        hidden, q = self._forward(x)
-        hidden, q, x = hidden[:, 0], q[:, 0], x[:, 0]
+    def update(self, memory, target, rate: float = 1.0, mask=None) -> torch.Tensor:
+        """One TD step towards ``target`` for the inputs ``memory`` (B, I) on the masked
+        trials; returns the TD errors. ``rate`` scales both layer rates."""
+        x = memory
+        hidden, q = self._forward(x.unsqueeze(1))
+        hidden, q = hidden[:, 0], q[:, 0]
         error = target - q
         step = error if mask is None else torch.where(mask, error, 0.0)
         delta = step.unsqueeze(-1) * self.w2 * (1 - hidden.square())  # back through tanh

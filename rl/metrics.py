@@ -46,3 +46,23 @@ def final_five(records: torch.Tensor) -> torch.Tensor:
 def steps_per_goal(ept: torch.Tensor) -> torch.Tensor:
     """1000 / EPT (inf where no goal was reached)."""
     return 1000.0 / ept.double()
+
+
+def compare(a: torch.Tensor, b: torch.Tensor) -> dict[str, float]:
+    """Is the mean of per-trial scores ``a`` above that of ``b``? Welch's unequal-variance
+    t-test (two-sided, scipy) and the Mann–Whitney U test (two-sided; no normality
+    assumption), with the difference of means and its 95 % confidence interval."""
+    from scipy import stats
+
+    a, b = a.double().cpu().numpy(), b.double().cpu().numpy()
+    if len(a) < 2 or len(b) < 2:
+        raise ValueError(f"need at least two trials per group, got {len(a)} and {len(b)}")
+    welch = stats.ttest_ind(a, b, equal_var=False)
+    interval = welch.confidence_interval(0.95)
+    return dict(
+        difference=float(a.mean() - b.mean()),
+        low=float(interval.low),
+        high=float(interval.high),
+        welch_p=float(welch.pvalue),
+        mann_whitney_p=float(stats.mannwhitneyu(a, b, alternative="two-sided").pvalue),
+    )

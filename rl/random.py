@@ -63,6 +63,15 @@ class StreamRNG:
         """U[0, 1) per stream, (B,) or (B, n), from the top 53 bits."""
         return (_shift_right(self.bits(mask, n), 11).to(torch.float64) * 2.0**-53).to(dtype)
 
+    def uniform_blocks(self, n: int, steps: int = 256):
+        """An iterator of (B, n) uniforms that draws ``steps`` of them at a time: the same
+        numbers as one ``uniform(n=n)`` call per step, with one tensor program per block
+        instead of one per step. Nothing else may draw from this generator meanwhile."""
+        while True:
+            block = self.uniform(n=n * steps).view(-1, steps, n)
+            for i in range(steps):
+                yield block[:, i]
+
     def integers(self, high: int, mask: torch.Tensor | None = None) -> torch.Tensor:
         """Uniform integers in [0, high) per stream (B,) int64."""
         return (self.uniform(mask) * high).to(torch.int64).clamp_(max=high - 1)

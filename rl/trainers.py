@@ -42,6 +42,8 @@ class _Loop:
         self.env, self.critic, self.exploration = env, critic, exploration
         B = env.num_envs
         self.rng = StreamRNG(B, seed + _STREAM_OFFSET, env.device)
+        # 3 tie-breaks, the ε draw, the action, the hold length per step
+        self.draws = self.rng.uniform_blocks(6)
         self.recorder = EscapeRecorder(B, log_every)
         self.writer, self.log_every = writer, log_every
         self.held = torch.zeros(B, dtype=torch.int64, device=env.device)
@@ -52,7 +54,7 @@ class _Loop:
     def choose(self, q: torch.Tensor, step: int) -> tuple[torch.Tensor, torch.Tensor]:
         """ε-greedy action (B,) with random ties among equal Q, and the random flags."""
         eps = self.exploration.epsilon(step)
-        u = self.rng.uniform(n=6)  # 3 tie-breaks, the ε draw, the action, the hold length
+        u = next(self.draws)
         greedy = (q + 1e-9 * u[:, :3].to(q)).argmax(-1)  # ties broken at random
         start = (u[:, 3] < eps) & (self.held == 0)
         draw = (u[:, 4] * 3).long().clamp(max=2)
@@ -129,14 +131,16 @@ class SarsaTrainer(_Loop):
 
     For the lookup table ``rate`` is α (SPEC orientation: α = 0.5, γ = 1). For an
     :class:`~rl.critics.FNNCritic` the per-layer rates live in the critic and ``rate``
-    scales them (1.0); ``skip_random=True`` leaves random-action steps out of training, as
-    the thesis does for its networks.
+    scales them (1.0). For an :class:`~rl.critics.ESNCritic` this is ESN_td: the readout
+    follows the TD-error gradient with ``rate`` (thesis: 0.0005, γ = 0.9).
+    ``skip_random=True`` leaves random-action steps out of training, as the thesis does
+    for its networks.
     """
 
     def __init__(
         self,
         env,
-        critic: TableCritic | FNNCritic,
+        critic: TableCritic | FNNCritic | ESNCritic,
         exploration: Exploration,
         *,
         rate: float = 0.5,
@@ -157,21 +161,19 @@ class SarsaTrainer(_Loop):
         critic = self.critic
         q = critic.q_values(obs)
         action, random = self.choose(q, step)
-        frame = getattr(critic, "previous", None)  # the frame before obs (two-frame nets)
+        memory = critic.commit(action)
         if self.pending is not None:
-            prev_obs, prev_action, reward, live, prev_frame = self.pending
+            prev_memory, reward, live = self.pending
             target = reward + self.gamma * q.gather(1, action[:, None])[:, 0]
-            error = critic.update(prev_obs, prev_action, target, self.rate, live, prev_frame)
+            error = critic.update(prev_memory, target, self.rate, live)
             if self.writer is not None and (step + 1) % self.log_every == 0 and bool(live.any()):
                 self.writer.add_scalar("train/td_error", float(error[live].abs().mean()), step)
-        if hasattr(critic, "observe"):
-            critic.observe(obs)
         trainable = ~random if self.skip_random else torch.ones_like(random)
         next_obs, reward, terminated, done = self.env_step(step, action)
         # terminal transitions learn at once with target r; the rest wait for a'
         if bool((terminated & trainable).any()):
-            critic.update(obs, action, reward, self.rate, terminated & trainable, frame)
-        self.pending = (obs, action, reward, ~done & trainable, frame)
+            critic.update(memory, reward, self.rate, terminated & trainable)
+        self.pending = (memory, reward, ~done & trainable)
         return next_obs
 
 
@@ -212,6 +214,41 @@ def finite_horizon_targets(
     return targets, complete
 
 
+class _RowBuffer:
+    """The rows not yet turned into statistics, preallocated: features (B, capacity, F),
+    rewards, done and random flags (B, capacity). Rows are appended at ``len``; ``drop``
+    removes the oldest ones by moving the few that remain to the front."""
+
+    def __init__(self, trials: int, capacity: int, features: int, dtype, device) -> None:
+        new = dict(device=device)
+        self.z = torch.empty(trials, capacity, features, dtype=dtype, **new)
+        self.rewards = torch.empty(trials, capacity, dtype=dtype, **new)
+        self.dones = torch.empty(trials, capacity, dtype=torch.bool, **new)
+        self.random = torch.empty(trials, capacity, dtype=torch.bool, **new)
+        self.len = 0
+
+    def append(self, z, reward, done, random) -> None:
+        if self.len == self.z.shape[1]:
+            raise RuntimeError(f"row buffer full ({self.len} rows): fit before appending")
+        t = self.len
+        self.z[:, t] = z
+        self.rewards[:, t] = reward
+        self.dones[:, t] = done
+        self.random[:, t] = random
+        self.len += 1
+
+    def rows(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Views of the stored rows: z (B, T, F), rewards, dones, random (B, T)."""
+        n = self.len
+        return self.z[:, :n], self.rewards[:, :n], self.dones[:, :n], self.random[:, :n]
+
+    def drop(self, count: int) -> None:
+        keep = self.len - count
+        for buffer in (self.z, self.rewards, self.dones, self.random):
+            buffer[:, :keep] = buffer[:, count : self.len].clone()
+        self.len = keep
+
+
 class FiniteHorizonTrainer(_Loop):
     """ESN_lr, Algorithm 3: windowed least squares on finite-horizon returns.
 
@@ -220,6 +257,12 @@ class FiniteHorizonTrainer(_Loop):
     one block of sufficient statistics (random-action rows weighted 0) and pushed into a
     sliding :class:`~torch_esn.WindowedStatistics` of ``window`` steps; the readout is
     refitted from the window's total, costing O(F³), not O(window·F²).
+
+    Options beyond the thesis (``benchmarks/mountain_car_ablation.py`` measures each):
+    ``fit_random`` keeps random-action rows in the fit (their returns are honest samples
+    of the behaviour policy, and the only rows showing non-greedy actions);
+    ``standardize`` puts ``ridge`` on standardised features
+    (:meth:`torch_esn.RidgeStatistics.solve`).
     """
 
     def __init__(
@@ -233,19 +276,27 @@ class FiniteHorizonTrainer(_Loop):
         fit_every: int = 1000,
         gamma: float = 1.0,
         ridge: float = 0.0,
+        standardize: bool = False,
+        fit_random: bool = False,
         seed: int = 0,
         writer=None,
     ) -> None:
         super().__init__(env, critic, exploration, seed, writer)
         self.horizon, self.fit_every, self.gamma, self.ridge = horizon, fit_every, gamma, ridge
+        self.standardize, self.fit_random = standardize, fit_random
         self.window = WindowedStatistics(max(1, window // fit_every))
-        self.rows: list[tuple[torch.Tensor, ...]] = []  # rows not yet turned into statistics
+        self.buffer = _RowBuffer(
+            env.num_envs,
+            fit_every + horizon,
+            critic.num_features,
+            critic.h.dtype,
+            critic.h.device,
+        )
 
     def restart(self) -> torch.Tensor:
         # A stage repetition ends every open horizon: mark the last recorded row done.
-        if self.rows:
-            z, r, d, rnd = self.rows[-1]
-            self.rows[-1] = (z, r, torch.ones_like(d), rnd)
+        if self.buffer.len:
+            self.buffer.dones[:, self.buffer.len - 1] = True
         return super().restart()
 
     def step(self, step: int, obs: torch.Tensor) -> torch.Tensor:
@@ -253,35 +304,34 @@ class FiniteHorizonTrainer(_Loop):
         action, random = self.choose(q, step)
         z = self.critic.commit(action)
         next_obs, reward, _, done = self.env_step(step, action)
-        self.rows.append((z, reward, done, random))
+        self.buffer.append(z, reward, done, random)
         if (step + 1) % self.fit_every == 0:
             self.fit(step + 1)
         return next_obs
 
     def fit(self, step: int | None = None) -> None:
         """Turn the rows with complete horizons into a block and refit the readout."""
-        z = torch.stack([r[0] for r in self.rows])  # (T, B, F)
-        rewards = torch.stack([r[1] for r in self.rows])
-        dones = torch.stack([r[2] for r in self.rows])
-        random = torch.stack([r[3] for r in self.rows])
-        targets, _ = finite_horizon_targets(rewards, dones, self.horizon, self.gamma)
+        z, rewards, dones, random = self.buffer.rows()  # (B, T, ·)
+        targets, _ = finite_horizon_targets(rewards.mT, dones.mT, self.horizon, self.gamma)
         # Rows whose h following steps are all observed. (A row whose episode ended sooner
         # is complete earlier, but waiting for the common prefix keeps every trial's
         # blocks, and so its fits, independent of the other trials.)
-        ready = max(0, len(self.rows) - self.horizon + 1)
+        ready = max(0, self.buffer.len - self.horizon + 1)
         if ready == 0:
             return
-        weight = (~random[:ready]).to(z.dtype).mT  # (B, ready): random rows left out
+        weight = None if self.fit_random else (~random[:, :ready]).to(z.dtype)
         block = RidgeStatistics.from_data(
-            z[:ready].transpose(0, 1),
+            z[:, :ready],
             targets[:ready].mT.unsqueeze(-1),
             weight,
-            instances=z.shape[1],
+            instances=z.shape[0],
             bias=self.critic.readout.bias is not None,
         )
         self.window.push(block)
-        self.rows = self.rows[ready:]
-        self.critic.readout.fit_statistics(self.window.total, ridge=self.ridge)
+        self.buffer.drop(ready)
+        self.critic.readout.fit_statistics(
+            self.window.total, ridge=self.ridge, standardize=self.standardize
+        )
         if self.writer is not None and step is not None:
             total = self.window.total
             residual = total.residual(self.critic.readout.coefficients().detach())[..., 0]

@@ -38,9 +38,11 @@ class EmbellishedState(nn.Module):
     def forward(
         self, u: torch.Tensor, x: torch.Tensor, y_prev: torch.Tensor | None = None
     ) -> torch.Tensor:
-        parts = [u, x] if self.input else [x]
-        if self.squares:
-            parts += [p * p for p in parts]
+        if self.squares:  # one concatenation, squared in one operation
+            base = torch.cat([u, x], -1) if self.input else x
+            parts = [base, base * base]
+        else:
+            parts = [u, x] if self.input else [x]
         if self.previous_output:
             if y_prev is None:
                 raise ValueError(

@@ -115,8 +115,12 @@ class Readout(nn.Module):
         return self.fit_statistics(self.statistics(z, y, sample_weight), ridge=ridge)
 
     @torch.no_grad()
-    def fit_statistics(self, stats: RidgeStatistics, *, ridge: float | None = None) -> Readout:
-        """Fit from accumulated statistics (streaming or windowed fits); returns ``self``."""
+    def fit_statistics(
+        self, stats: RidgeStatistics, *, ridge: float | None = None, standardize: bool = False
+    ) -> Readout:
+        """Fit from accumulated statistics (streaming or windowed fits); returns ``self``.
+        ``standardize`` scales the ridge penalty by each feature's variance
+        (:meth:`RidgeStatistics.solve`)."""
         expected = (self.instances, self.in_features + (self.bias is not None), self.out_features)
         if tuple(stats.cross.shape) != expected or stats.bias != (self.bias is not None):
             raise ValueError(
@@ -125,7 +129,10 @@ class Readout(nn.Module):
                 f"bias={self.bias is not None}"
             )
         lam = self.ridge if ridge is None else ridge
-        self.set_coefficients(stats.solve(lam, regularize_bias=self.regularize_bias))
+        coefficients = stats.solve(
+            lam, regularize_bias=self.regularize_bias, standardize=standardize
+        )
+        self.set_coefficients(coefficients)
         return self
 
     @torch.no_grad()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Iterable, Sequence
 
 import torch
@@ -244,15 +245,63 @@ class Reservoir(nn.Module):
 
         ``u`` (B, C, M) and ``h`` (B, N) → (B, C, N): candidate c of element b is
         ``step(u[b, c], h[b])``, with the recurrent term W h computed once per element, not
-        once per candidate (an RL critic evaluates every action this way each step)."""
+        once per candidate (an RL critic evaluates every action this way each step).
+        Outside autograd the weights are taken from a cache (:meth:`_step_operator`): a
+        sparse W is applied as one block-diagonal CSR product over all instances."""
         E, N = self.instances, self.hidden_size
-        B = h.shape[0]
-        recurrent = torch.bmm(h.reshape(E, -1, N), self.recurrent_weight.mT).reshape(B, 1, N)
-        activation = self.drive(u) + recurrent
-        per_element = lambda c: c.repeat_interleave(B // E)[:, None, None]  # noqa: E731
-        return per_element(self.retain) * h.unsqueeze(1) + per_element(self.leak_rate) * torch.tanh(
-            activation
+        B, C, M = u.shape
+        k = B // E
+        if torch.is_grad_enabled():
+            recurrent = torch.bmm(h.reshape(E, -1, N), self.recurrent_weight.mT)
+            drive = self.drive(u).reshape(E, k, C, N)
+        else:
+            operator, input_t, bias, plain = self._step_operator()
+            if operator is None:
+                recurrent = torch.bmm(h.reshape(E, k, N), self.recurrent_weight.mT)
+            elif k == 1:
+                recurrent = torch.mv(operator, h.reshape(-1)).view(E, 1, N)
+            else:  # columns are the k elements of each instance
+                columns = h.reshape(E, k, N).transpose(1, 2).reshape(E * N, k)
+                recurrent = (operator @ columns).view(E, N, k).transpose(1, 2)
+            drive = torch.baddbmm(bias, u.reshape(E, k * C, M), input_t).view(E, k, C, N)
+        activation = drive + recurrent.reshape(E, k, 1, N)
+        if not torch.is_grad_enabled() and plain:  # leak rate 1: x(t+1) = tanh(·)
+            return torch.tanh(activation).reshape(B, C, N)
+        retain = self.retain.view(E, 1, 1, 1)
+        rate = self.leak_rate.view(E, 1, 1, 1)
+        new = retain * h.reshape(E, k, 1, N) + rate * torch.tanh(activation)
+        return new.reshape(B, C, N)
+
+    def _step_operator(self):
+        """Weights for steps outside autograd, rebuilt only when a parameter changes:
+        the block-diagonal CSR form of W over all instances (None when W is dense enough
+        that a batched dense product is faster), W_inᵀ (E, M, N), the bias drive
+        (E, 1, N), and whether every instance has leak rate 1 (a plain tanh update)."""
+        parts = (
+            self.weight_hh,
+            self.spectral_radius,
+            self.weight_ih,
+            self.input_scale,
+            self.leak_rate,
+            self.leak,
         )
+        key = tuple((t.data_ptr(), t._version, t.dtype, t.device) for t in parts)
+        if getattr(self, "_operator_key", None) != key:
+            with torch.no_grad():
+                weight = self.recurrent_weight
+                operator = None
+                if self.density <= 0.1:
+                    operator = _block_diagonal_csr(weight)
+                w_in = self.input_weight
+                input_t = w_in[..., : self.input_size].mT.contiguous()
+                if self.input_bias is None:
+                    bias = w_in.new_zeros(self.instances, 1, self.hidden_size)
+                else:
+                    bias = (self.input_bias * w_in[..., self.input_size]).unsqueeze(1)
+                plain = bool((self.retain == 0).all() and (self.leak_rate == 1).all())
+            self._operator_cache = (operator, input_t, bias, plain)
+            self._operator_key = key
+        return self._operator_cache
 
     def _update(self, pre: torch.Tensor, h: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
         E, N = self.instances, self.hidden_size
@@ -396,3 +445,14 @@ def _generators(seed, generator, instances):
     else:
         raise ValueError(f"seed must be an int or a sequence of {instances} ints, got {seed!r}")
     return [torch.Generator().manual_seed(s) for s in seeds]
+
+
+def _block_diagonal_csr(weight: torch.Tensor) -> torch.Tensor:
+    """The (E·N, E·N) block-diagonal matrix of E weight matrices (E, N, N), as CSR."""
+    E, N, _ = weight.shape
+    e, i, j = weight.nonzero(as_tuple=True)  # row-major order: sorted by (e, i)
+    indices = torch.stack([e * N + i, e * N + j])
+    with warnings.catch_warnings():  # torch flags its sparse CSR support as beta
+        warnings.simplefilter("ignore", UserWarning)
+        coo = torch.sparse_coo_tensor(indices, weight[e, i, j], (E * N, E * N), is_coalesced=True)
+        return coo.to_sparse_csr()

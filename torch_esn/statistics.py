@@ -141,21 +141,29 @@ class RidgeStatistics:
         ridge: float | Sequence[float] = 0.0,
         *,
         regularize_bias: bool = False,
+        standardize: bool = False,
         rcond: float | None = None,
     ) -> torch.Tensor:
         r"""Coefficients :math:`C = (G + \lambda D)^{+} X`.
 
         :math:`D` is the identity, with a zero for the bias feature unless
-        ``regularize_bias``. For λ > 0 the system is symmetric positive definite and is
-        solved by Cholesky; for λ = 0 (or, per instance, where Cholesky fails) by
-        ``torch.linalg.lstsq``
-        with the SVD-based ``gelsd`` driver, which returns the minimum-norm solution of a
+        ``regularize_bias``. With ``standardize`` it is :math:`n\,\mathrm{diag}(\sigma_i^2)`
+        instead, :math:`n = \sum_t w_t` and :math:`\sigma_i^2` feature i's weighted
+        variance (its second moment without ``bias``): ridge regression on standardised
+        features with λ per unit of mean squared error, so one λ suits features of any
+        scale. A constant feature (σ² = 0, collinear with the bias) is penalised as if
+        σ² = 1, which keeps the system positive definite.
+
+        For λ > 0 the system is symmetric positive definite and is solved by Cholesky; for
+        λ = 0 (or, per instance, where Cholesky fails) by ``torch.linalg.lstsq`` with the
+        SVD-based ``gelsd`` driver, which returns the minimum-norm solution of a
         rank-deficient design, as ``numpy.linalg.lstsq`` does on the design itself.
         (QR-based ``gelsy`` is faster but misjudges the rank of a Gram matrix.)
 
         Args:
             ridge: λ ≥ 0, or a sequence of L values solved from the same statistics.
             regularize_bias: penalise the bias coefficient too.
+            standardize: scale each feature's penalty by its variance (see above).
             rcond: with λ = 0, directions whose eigenvalue is below ``rcond`` times the
                 largest are treated as null. The Gram matrix squares the design's condition
                 number and carries rounding of order ε·‖G‖, so the default is
@@ -169,14 +177,14 @@ class RidgeStatistics:
             _checks.finite_number("ridge", r, minimum=0.0) for r in (ridge if many else [ridge])
         ]
         f = self.gram.shape[-1]
-        penalty = torch.ones(f, dtype=self.gram.dtype, device=self.gram.device)
+        penalty = self._penalty(standardize)
         if self.bias and not regularize_bias:
-            penalty[-1] = 0.0
+            penalty[..., -1] = 0.0
         if rcond is None:
             rcond = 1000 * f * torch.finfo(self.gram.dtype).eps
         solutions = []
         for lam in values:  # a handful of λ at most; each solve is one batched call over E
-            system = self.gram + torch.diag(lam * penalty)
+            system = self.gram + torch.diag_embed(lam * penalty).expand_as(self.gram)
             failed = torch.ones(system.shape[:-2], dtype=torch.bool, device=system.device)
             solution = torch.empty_like(self.cross)
             if lam > 0:
@@ -192,6 +200,19 @@ class RidgeStatistics:
                 solution[failed] = rescued
             solutions.append(solution)
         return torch.stack(solutions) if many else solutions[0]
+
+    def _penalty(self, standardize: bool) -> torch.Tensor:
+        """The diagonal of D, (F',) or (E, F') when standardised."""
+        f = self.gram.shape[-1]
+        if not standardize:
+            return torch.ones(f, dtype=self.gram.dtype, device=self.gram.device)
+        n = self.count.clamp(min=torch.finfo(self.gram.dtype).tiny).unsqueeze(-1)  # (E, 1)
+        variance = torch.diagonal(self.gram, dim1=-2, dim2=-1) / n
+        if self.bias:
+            variance = variance - (self.gram[..., -1] / n).square()
+        scale = variance.amax(-1, keepdim=True).clamp(min=torch.finfo(self.gram.dtype).tiny)
+        constant = variance <= 1e-12 * scale  # rounding, not spread
+        return n * torch.where(constant, 1.0, variance)
 
     def residual(self, coefficients: torch.Tensor) -> torch.Tensor:
         r"""Weighted sum of squared residuals :math:`\sum_t w_t \|y_t - C^\top\tilde z_t\|^2`,

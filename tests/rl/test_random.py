@@ -35,3 +35,10 @@ def test_uniform_range_and_moments():
     assert float(u.min()) >= 0 and float(u.max()) < 1
     assert abs(float(u.mean()) - 0.5) < 0.01
     assert abs(float(u.var()) - 1 / 12) < 0.005
+
+
+def test_uniform_blocks_equal_one_draw_per_step():
+    blocks = StreamRNG(3, seed=7).uniform_blocks(6, steps=4)
+    single = StreamRNG(3, seed=7)
+    for _ in range(10):  # across block boundaries
+        assert torch.equal(next(blocks), single.uniform(n=6))

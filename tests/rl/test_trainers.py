@@ -1,3 +1,4 @@
+import pytest
 import torch
 
 from rl.critics import ESNCritic, TableCritic
@@ -57,24 +58,29 @@ def test_tentative_q_of_the_chosen_action_equals_the_committed_readout():
 
 
 class _LoggingTrainer(FiniteHorizonTrainer):
-    """Keeps every row and the row ranges of the pushed blocks."""
+    """Keeps a copy of every row and the row ranges of the pushed blocks."""
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
-        self.log, self.pushed, self._done = [], [], 0
+        self.pushed, self.consumed = [], 0
+        self.log = [torch.empty(0)] * 4  # z, rewards, dones, random; (B, rows, ·)
 
     def fit(self, step=None):
-        start = self._done
-        self.log.extend(self.rows)
-        kept = len(self.rows)
+        rows = [r.clone() for r in self.buffer.rows()]
+        before = self.buffer.len
         super().fit(step)
-        consumed = kept - len(self.rows)
-        self.pushed.append((start, start + consumed))
-        self._done += consumed
-        del self.log[self._done :]  # rows not consumed come back in the next fit
+        used = before - self.buffer.len
+        # the rows fitted now; the rest come back at the next fit
+        self.log = [
+            r if not len(log) else torch.cat([log[:, : self.consumed], r], 1)
+            for log, r in zip(self.log, rows, strict=True)
+        ]
+        self.pushed.append((self.consumed, self.consumed + used))
+        self.consumed += used
 
 
-def test_windowed_statistics_equal_a_fresh_regression_on_the_same_rows():
+@pytest.mark.parametrize("fit_random, standardize", [(False, False), (True, True)])
+def test_windowed_statistics_equal_a_fresh_regression_on_the_same_rows(fit_random, standardize):
     B, horizon = 2, 5
     env = MountainCar(B, seed=0)
     critic = ESNCritic(B, 20, density=0.2, seed=0)
@@ -86,23 +92,23 @@ def test_windowed_statistics_equal_a_fresh_regression_on_the_same_rows():
         window=1000,
         fit_every=250,
         ridge=1e-3,
+        fit_random=fit_random,
+        standardize=standardize,
         seed=0,
     )
     trainer.run(2000)
     start = trainer.pushed[-4][0]  # the window holds the last 1000 // 250 = 4 blocks
     end = trainer.pushed[-1][1]
-    rows = trainer.log + trainer.rows  # the rows still waiting complete the last horizons
-    z = torch.stack([r[0] for r in rows])
-    rewards = torch.stack([r[1] for r in rows])
-    dones = torch.stack([r[2] for r in rows])
-    random = torch.stack([r[3] for r in rows])
-    targets, _ = finite_horizon_targets(rewards, dones, horizon)
+    z, rewards, dones, random = trainer.log  # ends with the rows that completed the horizons
+    targets, _ = finite_horizon_targets(rewards.mT, dones.mT, horizon)
     fresh = Readout(critic.num_features, 1, instances=B, ridge=1e-3, dtype=torch.float64)
-    fresh.fit(
-        z[start:end].transpose(0, 1),
+    stats = fresh.statistics(
+        z[:, start:end],
         targets[start:end].mT.unsqueeze(-1),
-        sample_weight=(~random[start:end]).double().mT,
+        None if fit_random else (~random[:, start:end]).double(),
     )
+    fresh.fit_statistics(stats, standardize=standardize)
+    assert bool(random[:, start:end].any())  # random rows were there to be left out or kept
     torch.testing.assert_close(critic.readout.weight, fresh.weight, rtol=1e-7, atol=1e-9)
 
 
@@ -195,7 +201,8 @@ def test_fnn_td_step_equals_an_autograd_gradient_step():
     q = (hidden * params["w2"]).sum(-1) + params["b2"]
     (0.5 * (target - q).square()).sum().backward()
     mask = torch.tensor([True, True, False])
-    critic.update(obs, action, target, 1.0, mask)
+    critic.q_values(obs)
+    critic.update(critic.commit(action), target, 1.0, mask)
     rates = {"w1": 0.05, "b1": 0.05, "w2": 0.001, "b2": 0.001}
     for name, p in params.items():
         expected = p.detach() - rates[name] * p.grad
@@ -209,8 +216,63 @@ def test_two_frame_fnn_sees_the_previous_position():
     critic = FNNCritic(2, 4, observation_size=1, frames=2, seed=1)
     first = torch.tensor([[0.1], [0.2]], dtype=torch.float64)
     second = torch.tensor([[0.3], [0.4]], dtype=torch.float64)
-    critic.observe(first)
+    critic.q_values(first)
+    critic.commit(torch.tensor([1, 1]))  # acting on a frame makes it the previous one
     x = critic.inputs(second, critic.actions.expand(2, 3))
     assert x[0, 0].tolist() == [0.3, 0.1, -1.0]
     critic.reset(torch.tensor([True, False]))
     assert critic.inputs(second, critic.actions.expand(2, 3))[:, 0, 1].tolist() == [0.0, 0.2]
+
+
+def test_esn_td_step_equals_an_autograd_gradient_step_of_the_readout():
+    critic = ESNCritic(3, 10, density=0.3, seed=0)
+    critic.readout.weight.data.normal_(0, 0.1)
+    obs = torch.randn(3, 1, dtype=torch.float64)
+    critic.q_values(obs)
+    z = critic.commit(torch.tensor([0, 2, 1]))
+    target = torch.tensor([-2.0, 0.0, -1.0], dtype=torch.float64)
+    weight = critic.readout.weight.detach().clone().requires_grad_()
+    bias = critic.readout.bias.detach().clone().requires_grad_()
+    q = torch.einsum("bf,bf->b", z, weight[:, 0]) + bias[:, 0]
+    (0.5 * (target - q).square()).sum().backward()
+    mask = torch.tensor([True, False, True])
+    error = critic.update(z, target, 0.01, mask)
+    torch.testing.assert_close(error, (target - q).detach(), rtol=0, atol=1e-12)
+    expected = weight.detach() - 0.01 * weight.grad * mask.view(3, 1, 1)
+    torch.testing.assert_close(critic.readout.weight, expected, rtol=0, atol=1e-12)
+    torch.testing.assert_close(
+        critic.readout.bias, bias.detach() - 0.01 * bias.grad * mask.view(3, 1), rtol=0, atol=1e-12
+    )
+
+
+def test_esn_td_learns_the_values_of_a_fixed_policy_on_the_corridor():
+    # Always +1 from random starts: Q(p, +1) = −(8 − p) with γ = 1 and rewards −1, 0 at
+    # the goal. The reservoir sees the position; TD(0) on its readout should approach the
+    # true values in the states the policy visits.
+    env = Corridor(2, seed=0)
+    critic = ESNCritic(2, 30, observation_size=2, density=0.3, input_scale=0.5, seed=0)
+    trainer = SarsaTrainer(env, critic, Exploration(lambda s: 0.0), rate=0.02, gamma=1.0, seed=0)
+    trainer.choose = lambda q, step: (torch.full((2,), 2), torch.zeros(2, dtype=torch.bool))
+    trainer.run(20_000)
+    errors = []
+    for p in range(9):
+        critic.reset()
+        obs = torch.tensor([[-1.2 + 0.1 * p, 0.0]] * 2, dtype=torch.float64)
+        errors.append(critic.q_values(obs)[:, 2] + (8 - p))
+    assert torch.stack(errors).abs().max() < 1.0
+
+
+def test_compare_matches_scipy_and_orders_groups():
+    from scipy import stats
+
+    from rl.metrics import compare
+
+    g = torch.Generator().manual_seed(0)
+    a = 30 + 3 * torch.randn(30, generator=g, dtype=torch.float64)
+    b = 20 + 8 * torch.randn(25, generator=g, dtype=torch.float64)
+    result = compare(a, b)
+    assert result["welch_p"] == stats.ttest_ind(a.numpy(), b.numpy(), equal_var=False).pvalue
+    assert result["low"] < result["difference"] < result["high"]
+    assert result["welch_p"] < 1e-3 and result["mann_whitney_p"] < 1e-3  # 10 apart: clear
+    same = compare(a, a.flip(0))
+    assert same["welch_p"] > 0.99 and abs(same["difference"]) < 1e-12

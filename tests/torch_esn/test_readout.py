@@ -50,6 +50,29 @@ def test_ridge_equals_closed_form_and_sklearn(ridge):
     np.testing.assert_allclose(full.coefficients()[0].detach().numpy(), expected, atol=1e-9)
 
 
+@pytest.mark.parametrize("ridge", [1e-3, 0.5])
+def test_standardized_ridge_equals_sklearn_on_standardised_features(ridge):
+    from sklearn.preprocessing import StandardScaler
+
+    z, y = design()
+    z = z * torch.tensor([1e-3, 0.1, 1.0, 10.0, 1e3, 1.0], dtype=torch.float64) + 5.0
+    z = torch.cat([z, torch.full((200, 1), 0.2, dtype=torch.float64)], 1)  # a constant column
+    weights = torch.rand(200, dtype=torch.float64) + 0.5
+    readout = Readout(7, 2, dtype=torch.float64)
+    readout.fit_statistics(readout.statistics(z, y, weights), ridge=ridge, standardize=True)
+
+    scaler = StandardScaler().fit(z.numpy(), sample_weight=weights.numpy())
+    n = float(weights.sum())  # λ is per unit of (weighted) mean squared error
+    reference = Ridge(alpha=ridge * n).fit(
+        scaler.transform(z.numpy()), y.numpy(), sample_weight=weights.numpy()
+    )
+    expected = reference.predict(scaler.transform(z.numpy()))
+    np.testing.assert_allclose(readout(z).detach().numpy(), expected, atol=1e-8)
+    np.testing.assert_allclose(
+        readout.weight[0].detach().numpy(), reference.coef_ / scaler.scale_, rtol=1e-6, atol=1e-9
+    )
+
+
 def test_instances_fit_independently_in_one_batched_solve():
     problems = [design(seed=s) for s in range(3)]
     z = torch.stack([p[0] for p in problems])

@@ -302,12 +302,31 @@ def test_cuda_matches_cpu():
     torch.testing.assert_close(gpu(u.cuda())[0].cpu(), cpu(u)[0], rtol=0, atol=1e-10)
 
 
-def test_candidate_steps_equal_one_step_per_candidate():
+@pytest.mark.parametrize(
+    "density, leak_rate, per_instance", [(0.3, 0.7, 2), (0.05, 1.0, 2), (0.05, 0.7, 1)]
+)
+def test_candidate_steps_equal_one_step_per_candidate(density, leak_rate, per_instance):
+    # dense and block-diagonal CSR recurrent products; leaky and plain tanh updates
     res = Reservoir(
-        2, 25, instances=3, density=0.3, leak_rate=0.7, input_bias=0.2, seed=4, dtype=torch.float64
+        2,
+        25,
+        instances=3,
+        density=density,
+        leak_rate=leak_rate,
+        input_bias=0.2,
+        seed=4,
+        dtype=torch.float64,
     )
-    h = torch.randn(6, 25, dtype=torch.float64) * 0.3  # two elements per instance
-    u = torch.randn(6, 4, 2, dtype=torch.float64)  # four candidate inputs each
-    steps = res.candidate_steps(u, h)
-    for c in range(4):
-        torch.testing.assert_close(steps[:, c], res.step(u[:, c], h), rtol=0, atol=1e-13)
+    B = 3 * per_instance
+    h = torch.randn(B, 25, dtype=torch.float64) * 0.3
+    u = torch.randn(B, 4, 2, dtype=torch.float64)  # four candidate inputs each
+    for grad in (True, False):  # the autograd path and the cached no-grad path
+        with torch.set_grad_enabled(grad):
+            steps = res.candidate_steps(u, h)
+        for c in range(4):
+            torch.testing.assert_close(steps[:, c], res.step(u[:, c], h), rtol=0, atol=1e-13)
+    with torch.no_grad():  # the cache follows in-place edits of the weights
+        res.spectral_radius.mul_(0.5)
+        res.input_scale.mul_(2.0)
+        steps = res.candidate_steps(u, h)
+    torch.testing.assert_close(steps[:, 1], res.step(u[:, 1], h), rtol=0, atol=1e-13)
