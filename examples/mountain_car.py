@@ -21,10 +21,9 @@ Exploration and ESN_lr's regression go beyond the thesis by default (each change
 measured in ``benchmarks/mountain_car_ablation.py``): random actions are held for
 U{1…``--hold``} steps (the thesis's per-step exploration, ``--hold 1``, essentially never
 finds the goal, SPEC §3); ESN_lr keeps random-action rows in its fit, uses horizon 60 and
-ridge 1e-6 on standardised features; the TD learners also learn from random-action steps
-(``--train-random``: skipping them, as the thesis does, also skips every goal reached by a
-random action, the only goals there are early on). The literal thesis recipe is
-``--hold 1 --horizon 20 --no-fit-random --ridge 0 --no-standardize --no-train-random``.
+ridge 1e-6 on standardised features. The TD learners skip random-action steps as the
+thesis does (``--train-random`` trains on them too). The literal thesis recipe is
+``--hold 1 --horizon 20 --no-fit-random --ridge 0 --no-standardize``.
 """
 
 from __future__ import annotations
@@ -183,7 +182,7 @@ def main() -> None:
     parser.add_argument(
         "--train-random",
         action=argparse.BooleanOptionalAction,
-        default=True,
+        default=False,
         help="TD learners (networks, ESN_td) also learn from random-action steps",
     )
     parser.add_argument(
@@ -195,8 +194,8 @@ def main() -> None:
     parser.add_argument(
         "--nn-gamma",
         type=float,
-        default=0.99,
-        help="γ for the networks' TD targets (not stated in the thesis)",
+        default=0.95,
+        help="γ for the networks' TD targets (not stated in the thesis; 0.95 screened best)",
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu")

@@ -215,37 +215,39 @@ def finite_horizon_targets(
 
 
 class _RowBuffer:
-    """The rows not yet turned into statistics, preallocated: features (B, capacity, F),
-    rewards, done and random flags (B, capacity). Rows are appended at ``len``; ``drop``
-    removes the oldest ones by moving the few that remain to the front."""
+    """The rows not yet turned into statistics, preallocated and time-major: features
+    (capacity, B, F), rewards, done and random flags (capacity, B), so appending a step
+    writes one contiguous block. ``drop`` removes the oldest rows by moving the few that
+    remain to the front."""
 
     def __init__(self, trials: int, capacity: int, features: int, dtype, device) -> None:
         new = dict(device=device)
-        self.z = torch.empty(trials, capacity, features, dtype=dtype, **new)
-        self.rewards = torch.empty(trials, capacity, dtype=dtype, **new)
-        self.dones = torch.empty(trials, capacity, dtype=torch.bool, **new)
-        self.random = torch.empty(trials, capacity, dtype=torch.bool, **new)
+        self.z = torch.empty(capacity, trials, features, dtype=dtype, **new)
+        self.rewards = torch.empty(capacity, trials, dtype=dtype, **new)
+        self.dones = torch.empty(capacity, trials, dtype=torch.bool, **new)
+        self.random = torch.empty(capacity, trials, dtype=torch.bool, **new)
         self.len = 0
 
     def append(self, z, reward, done, random) -> None:
-        if self.len == self.z.shape[1]:
+        if self.len == self.z.shape[0]:
             raise RuntimeError(f"row buffer full ({self.len} rows): fit before appending")
         t = self.len
-        self.z[:, t] = z
-        self.rewards[:, t] = reward
-        self.dones[:, t] = done
-        self.random[:, t] = random
+        self.z[t] = z
+        self.rewards[t] = reward
+        self.dones[t] = done
+        self.random[t] = random
         self.len += 1
 
     def rows(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Views of the stored rows: z (B, T, F), rewards, dones, random (B, T)."""
+        """Trial-major views of the stored rows: z (B, T, F), rewards, dones, random (B, T)."""
         n = self.len
-        return self.z[:, :n], self.rewards[:, :n], self.dones[:, :n], self.random[:, :n]
+        parts = (self.z, self.rewards, self.dones, self.random)
+        return tuple(part[:n].transpose(0, 1) for part in parts)
 
     def drop(self, count: int) -> None:
         keep = self.len - count
         for buffer in (self.z, self.rewards, self.dones, self.random):
-            buffer[:, :keep] = buffer[:, count : self.len].clone()
+            buffer[:keep] = buffer[count : self.len].clone()
         self.len = keep
 
 
@@ -296,7 +298,7 @@ class FiniteHorizonTrainer(_Loop):
     def restart(self) -> torch.Tensor:
         # A stage repetition ends every open horizon: mark the last recorded row done.
         if self.buffer.len:
-            self.buffer.dones[:, self.buffer.len - 1] = True
+            self.buffer.dones[self.buffer.len - 1] = True
         return super().restart()
 
     def step(self, step: int, obs: torch.Tensor) -> torch.Tensor:

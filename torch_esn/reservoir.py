@@ -448,11 +448,18 @@ def _generators(seed, generator, instances):
 
 
 def _block_diagonal_csr(weight: torch.Tensor) -> torch.Tensor:
-    """The (E·N, E·N) block-diagonal matrix of E weight matrices (E, N, N), as CSR."""
+    """The (E·N, E·N) block-diagonal matrix of E weight matrices (E, N, N), as CSR.
+
+    Indices are int32 where they fit: the CPU sparse kernels convert int64 indices to int32
+    on every product otherwise."""
     E, N, _ = weight.shape
     e, i, j = weight.nonzero(as_tuple=True)  # row-major order: sorted by (e, i)
-    indices = torch.stack([e * N + i, e * N + j])
+    rows = e * N + i
+    index = torch.int32 if E * N < 2**31 and len(rows) < 2**31 else torch.int64
+    counts = torch.bincount(rows, minlength=E * N)
+    crow = torch.cat([counts.new_zeros(1), counts.cumsum(0)]).to(index)
     with warnings.catch_warnings():  # torch flags its sparse CSR support as beta
         warnings.simplefilter("ignore", UserWarning)
-        coo = torch.sparse_coo_tensor(indices, weight[e, i, j], (E * N, E * N), is_coalesced=True)
-        return coo.to_sparse_csr()
+        return torch.sparse_csr_tensor(
+            crow, (e * N + j).to(index), weight[e, i, j], (E * N, E * N), check_invariants=False
+        )
