@@ -9,21 +9,26 @@ Every trial is independent (its own environment, reservoir and random streams, s
 goals per 1000 steps (EPT), each trial summarised by the mean of its final five records,
 and reported as a fraction of the optimum of the same dynamics (``rl.optimal``).
 
-Critics: ``table`` (SARSA, α = 0.5, γ = 1, greedy on its optimistic Q₀ = 0, full state
-(x, ẋ)); ``esn-lr`` (Algorithm 3: N = 100, input (x, a, 0.2), features [u, x, u², x²],
-refit every 1000 steps on a 50k-step window, ESN ε schedule); ``esn-td`` (the same
-reservoir, readout trained by TD-error gradient, rate 0.0005, γ = 0.9); ``nn25``/``nn50``
-(SARSA with TD backprop, full state, rates 0.05 / 0.001, NN ε schedule, γ = ``--nn-gamma``)
-and ``nn-2frame`` (the same network fed (x_t, x_{t−1}, a): position only, the fair
-non-Markovian baseline).
+Critics: ``table`` (SARSA, α = ``--table-rate`` = 0.5, γ = 1, greedy on its optimistic
+Q₀ = 0, full state (x, ẋ)); ``esn-lr`` (Algorithm 3: N = 100, input (x, a, 0.2),
+features [u, x, u², x²], refit every 1000 steps on a 50k-step window, ESN ε schedule);
+``esn-td`` (the same reservoir, readout trained by TD-error gradient, rate 0.0005,
+γ = 0.9); ``nn25``/``nn50`` (SARSA with TD backprop, full state, rates 0.05 / 0.001, NN ε
+schedule, γ = ``--nn-gamma``) and ``nn-2frame`` (the same network fed (x_t, x_{t−1}, a):
+position only, the fair non-Markovian baseline).
 
 Exploration and ESN_lr's regression go beyond the thesis by default (each change is
 measured in ``benchmarks/mountain_car_ablation.py``): random actions are held for
 U{1…``--hold``} steps (the thesis's per-step exploration, ``--hold 1``, essentially never
 finds the goal, SPEC §3); ESN_lr keeps random-action rows in its fit, uses horizon 60 and
-ridge 1e-6 on standardised features. The TD learners skip random-action steps as the
-thesis does (``--train-random`` trains on them too). The literal thesis recipe is
-``--hold 1 --horizon 20 --no-fit-random --ridge 0 --no-standardize``.
+ridge 1e-6 on standardised features. The TD learners (networks, ESN_td) learn with goal
+shaping in the manner of ch. 6 (``--goal-shaping``: the goal at x ≥ 0 for the first two
+stages, x ≥ 0.25 for the next two, the thesis's 0.5 from then on) and from random-action
+steps too (``--train-random``; the thesis skips them, which skips the goals random actions
+reach). With both, NN₂₅ learns; with neither no network does, and either alone did not
+help in a 31k-step screen (``benchmarks/RESULTS.md``). The literal thesis recipe is
+``--hold 1 --horizon 20 --no-fit-random --ridge 0 --no-standardize --no-goal-shaping
+--no-train-random``.
 """
 
 from __future__ import annotations
@@ -39,7 +44,13 @@ from rl.critics import ESNCritic, FNNCritic, TableCritic
 from rl.envs import MountainCar
 from rl.metrics import compare, final_five
 from rl.optimal import mountain_car_optimum
-from rl.schedules import ESN_EPSILON, NN_EPSILON, PiecewiseConstant, StagedSchedule
+from rl.schedules import (
+    ESN_EPSILON,
+    MOUNTAIN_CAR_GOALS,
+    NN_EPSILON,
+    PiecewiseConstant,
+    StagedSchedule,
+)
 from rl.trainers import Exploration, FiniteHorizonTrainer, SarsaTrainer
 
 THESIS = {  # SPEC §6, Tables 5.1 / 5.2 at the 155k schedule: (mean, std, max) EPT
@@ -51,6 +62,7 @@ THESIS = {  # SPEC §6, Tables 5.1 / 5.2 at the 155k schedule: (mean, std, max) 
     "esn-td": (11.74, 2.75, "—"),  # ch. 5.3.1, 150 trials
 }
 CRITICS = ["table", "nn25", "nn50", "nn-2frame", "esn-lr", "esn-td"]
+TD_LEARNERS = ("nn25", "nn50", "nn-2frame", "esn-td")
 
 
 def run_critic(name, trials, repeats, args, writer):
@@ -62,7 +74,7 @@ def run_critic(name, trials, repeats, args, writer):
             env,
             TableCritic(trials).to(args.device),
             greedy,
-            rate=0.5,
+            rate=args.table_rate,
             gamma=1.0,
             seed=args.seed,
             writer=writer,
@@ -124,8 +136,11 @@ def run_critic(name, trials, repeats, args, writer):
             seed=args.seed,
             writer=writer,
         )
+    shaping = {}
+    if args.goal_shaping and name in TD_LEARNERS:
+        shaping["x_goal"] = StagedSchedule(MOUNTAIN_CAR_GOALS, repeats=repeats)
     start = time.perf_counter()
-    records = trainer.run(schedule.total_steps, schedule.restarts())
+    records = trainer.run(schedule.total_steps, schedule.restarts(), shaping)
     return final_five(records), time.perf_counter() - start, schedule.total_steps
 
 
@@ -170,6 +185,13 @@ def main() -> None:
         action="store_true",
         help="n = 1…5 for every critic, then 150 ESN_lr and ESN_td trials at n = 5",
     )
+    parser.add_argument("--table-rate", type=float, default=0.5, help="the table's SARSA α")
+    parser.add_argument(
+        "--goal-shaping",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="the TD learners start with an easier goal (x ≥ 0, then 0.25)",
+    )
     parser.add_argument("--hold", type=int, default=5, help="hold random actions U{1..hold}")
     parser.add_argument("--horizon", type=int, default=60, help="ESN_lr horizon h")
     parser.add_argument(
@@ -182,7 +204,7 @@ def main() -> None:
     parser.add_argument(
         "--train-random",
         action=argparse.BooleanOptionalAction,
-        default=False,
+        default=True,
         help="TD learners (networks, ESN_td) also learn from random-action steps",
     )
     parser.add_argument(

@@ -75,10 +75,9 @@ class TableCritic(nn.Module):
         B = len(memory)
         flat = self.table.view(B, -1)
         rows = torch.arange(B, device=memory.device)
-        index = memory
-        error = target - flat[rows, index]
+        error = target - flat[rows, memory]
         step = rate * error if mask is None else torch.where(mask, rate * error, 0.0)
-        flat[rows, index] += step
+        flat[rows, memory] += step
         return error
 
 
@@ -147,6 +146,9 @@ class ESNCritic(nn.Module):
         self.bias = bias
         self.register_buffer("h", torch.zeros(num_trials, hidden_size, dtype=dtype, device=device))
         self.register_buffer("actions", torch.tensor(ACTION_VALUES, dtype=dtype, device=device))
+        # the (a, b) columns of the three candidate inputs u = (x, a, b)
+        action_bias = torch.stack([self.actions, torch.full_like(self.actions, bias)], -1)
+        self.register_buffer("action_bias", action_bias.unsqueeze(0), persistent=False)
         self._tentative: torch.Tensor | None = None
         self._features: torch.Tensor | None = None
 
@@ -157,10 +159,8 @@ class ESNCritic(nn.Module):
     def candidate_features(self, obs: torch.Tensor) -> torch.Tensor:
         """Tentative next states for the three actions and their features (B, 3, F)."""
         B = self.h.shape[0]
-        if getattr(self, "_action_bias", None) is None or len(self._action_bias) != B:
-            columns = [self.actions.view(1, 3, 1), self.actions.new_full((1, 3, 1), self.bias)]
-            self._action_bias = torch.cat(columns, -1).expand(B, 3, 2)  # the (a, b) of u
-        u = torch.cat([obs.unsqueeze(1).expand(B, 3, obs.shape[-1]), self._action_bias], -1)
+        state = obs.unsqueeze(1).expand(B, 3, obs.shape[-1])
+        u = torch.cat([state, self.action_bias.expand(B, 3, 2)], -1)  # (B, 3, M + 1)
         self._tentative = self.reservoir.candidate_steps(u[..., :-1], self.h)  # (B, 3, N)
         self._features = self.features(u, self._tentative)
         return self._features

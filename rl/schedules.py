@@ -10,6 +10,9 @@ from dataclasses import dataclass
 MOUNTAIN_CAR_STAGES = (1000, 5000, 5000, 5000, 5000, 5000, 5000)
 ESN_EPSILON = (0.8, 0.8, 0.5, 0.3, 0.1, 0.05, 0.01)
 NN_EPSILON = (0.8, 0.8, 0.5, 0.1, 0.01, 0.01, 0.01)
+# Goal shaping for Mountain Car in the manner of ch. 6 (an easier goal first): the goal
+# position x_goal per stage, the thesis's 0.5 for the last three stages.
+MOUNTAIN_CAR_GOALS = (0.0, 0.0, 0.25, 0.25, 0.5, 0.5, 0.5)
 
 
 @dataclass(frozen=True)

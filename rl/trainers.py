@@ -110,12 +110,26 @@ class _Loop:
         self.critic.reset()
         return self.env.reset()
 
-    def run(self, steps: int, restarts=()) -> torch.Tensor:
-        """Train for ``steps`` steps; returns the EPT records (steps // 1000, B)."""
-        restarts = set(restarts)
+    def run(self, steps: int, restarts=(), shaping=None) -> torch.Tensor:
+        """Train for ``steps`` steps; returns the EPT records (steps // 1000, B).
+
+        Args:
+            restarts: steps at which every trial's episode is re-initialised.
+            shaping: ``{attribute: schedule}``: environment attributes set from schedules
+                of the step as training goes (goal shaping, ch. 6: e.g. ``goal_steps`` of
+                the Modified Mountain Car, ``x_goal`` of the Mountain Car).
+        """
+        restarts, shaping = set(restarts), dict(shaping or {})
+        for name in shaping:
+            if not hasattr(self.env, name):
+                raise ValueError(f"shaping names {name!r}, which the environment lacks")
         self._clock = time.perf_counter()
         obs = self.restart()
         for step in range(steps):
+            for name, schedule in shaping.items():
+                value = schedule(step)
+                if getattr(self.env, name) != value:
+                    setattr(self.env, name, value)
             if step in restarts and step > 0:
                 obs = self.restart()
             obs = self.step(step, obs)

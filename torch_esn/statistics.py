@@ -184,7 +184,8 @@ class RidgeStatistics:
             rcond = 1000 * f * torch.finfo(self.gram.dtype).eps
         solutions = []
         for lam in values:  # a handful of λ at most; each solve is one batched call over E
-            system = self.gram + torch.diag_embed(lam * penalty).expand_as(self.gram)
+            system = self.gram.clone()
+            system.diagonal(dim1=-2, dim2=-1).add_(lam * penalty)
             failed = torch.ones(system.shape[:-2], dtype=torch.bool, device=system.device)
             solution = torch.empty_like(self.cross)
             if lam > 0:

@@ -276,3 +276,52 @@ def test_compare_matches_scipy_and_orders_groups():
     assert result["welch_p"] < 1e-3 and result["mann_whitney_p"] < 1e-3  # 10 apart: clear
     same = compare(a, a.flip(0))
     assert same["welch_p"] > 0.99 and abs(same["difference"]) < 1e-12
+
+
+@pytest.mark.parametrize("critic_name", ["table", "fnn", "esn-td"])
+def test_batched_sarsa_trials_equal_single_trial_runs(critic_name):
+    from rl.critics import FNNCritic
+
+    def run(trials, seed):
+        if critic_name == "table":
+            env, critic, rate = (
+                MountainCar(trials, seed=seed, observe="full"),
+                TableCritic(trials),
+                0.5,
+            )
+        elif critic_name == "fnn":
+            env = MountainCar(trials, seed=seed, observe="full")
+            critic, rate = FNNCritic(trials, 8, seed=seed), 1.0
+        else:
+            env = MountainCar(trials, seed=seed)
+            critic, rate = ESNCritic(trials, 20, density=0.2, seed=seed), 0.01
+        trainer = SarsaTrainer(
+            env, critic, Exploration(lambda s: 0.5, hold=5), rate=rate, gamma=0.95, seed=seed
+        )
+        records = trainer.run(3000)
+        return records, trainer.pending[0]  # and the memory of the last choice
+
+    records, memory = run(3, 11)
+    assert records.sum() > 0  # goals were reached: there was something to learn from
+    for b in range(3):
+        single_records, single_memory = run(1, 11 + b)
+        assert torch.equal(records[:, b], single_records[:, 0])
+        torch.testing.assert_close(memory[b], single_memory[0], rtol=1e-9, atol=1e-12)
+
+
+def test_goal_shaping_sets_the_environment_attribute_on_schedule():
+    from rl.envs import ModifiedMountainCar
+
+    seen = []
+
+    class Watched(ModifiedMountainCar):
+        def step(self, action):
+            seen.append(self.goal_steps)
+            return super().step(action)
+
+    env = Watched(2, seed=0, observe="full")
+    trainer = SarsaTrainer(env, TableCritic(2), Exploration(lambda s: 1.0), seed=0)
+    trainer.run(30, shaping={"goal_steps": PiecewiseConstant((3, 5, 7), (10, 20))})
+    assert seen == [3] * 10 + [5] * 10 + [7] * 10
+    with pytest.raises(ValueError, match="x_goal"):
+        trainer.run(5, shaping={"x_goal": lambda s: 0.0})
