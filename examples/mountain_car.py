@@ -103,39 +103,36 @@ def run_critic(name, trials, repeats, args, writer):
             seed=args.seed,
             writer=writer,
         )
-    elif name == "esn-td":
+    else:  # the two ESN critics: one reservoir per trial, position only
         schedule = StagedSchedule(ESN_EPSILON, repeats=repeats)
         env = MountainCar(trials, seed=args.seed, device=args.device)
         critic = ESNCritic(trials, 100, seed=args.seed, device=args.device)
         exploration = Exploration(schedule.as_piecewise(), hold=args.hold)
-        trainer = SarsaTrainer(
-            env,
-            critic,
-            exploration,
-            rate=0.0005,
-            gamma=0.9,
-            skip_random=not args.train_random,
-            seed=args.seed,
-            writer=writer,
-        )
-    else:
-        schedule = StagedSchedule(ESN_EPSILON, repeats=repeats)
-        env = MountainCar(trials, seed=args.seed, device=args.device)
-        critic = ESNCritic(trials, 100, seed=args.seed, device=args.device)
-        exploration = Exploration(schedule.as_piecewise(), hold=args.hold)
-        trainer = FiniteHorizonTrainer(
-            env,
-            critic,
-            exploration,
-            horizon=args.horizon,
-            window=50_000,
-            fit_every=1000,
-            ridge=args.ridge,
-            standardize=args.standardize,
-            fit_random=args.fit_random,
-            seed=args.seed,
-            writer=writer,
-        )
+        if name == "esn-td":
+            trainer = SarsaTrainer(
+                env,
+                critic,
+                exploration,
+                rate=0.0005,
+                gamma=0.9,
+                skip_random=not args.train_random,
+                seed=args.seed,
+                writer=writer,
+            )
+        else:
+            trainer = FiniteHorizonTrainer(
+                env,
+                critic,
+                exploration,
+                horizon=args.horizon,
+                window=50_000,
+                fit_every=1000,
+                ridge=args.ridge,
+                standardize=args.standardize,
+                fit_random=args.fit_random,
+                seed=args.seed,
+                writer=writer,
+            )
     shaping = {}
     if args.goal_shaping and name in TD_LEARNERS:
         shaping["x_goal"] = StagedSchedule(MOUNTAIN_CAR_GOALS, repeats=repeats)
