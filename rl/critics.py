@@ -167,7 +167,11 @@ class ESNCritic(nn.Module):
 
     @torch.no_grad()
     def q_values(self, obs: torch.Tensor) -> torch.Tensor:
-        z = self.candidate_features(obs)  # (B, 3, F), trial b read by readout b
+        return self._q(self.candidate_features(obs))
+
+    def _q(self, z: torch.Tensor) -> torch.Tensor:
+        """Q of features z (B, C, F) → (B, C), trial b read by readout b (no checks: the
+        critic built z itself)."""
         readout = self.readout
         if readout.bias is None:
             return torch.bmm(z, readout.weight.mT)[..., 0]
@@ -194,7 +198,7 @@ class ESNCritic(nn.Module):
         W ← W + rate (target − Q) z, c ← c + rate (target − Q), for the features z
         (``memory``, (B, F)) of the chosen actions; returns the TD errors (B,)."""
         readout = self.readout
-        error = target - readout(memory)[:, 0]
+        error = target - self._q(memory.unsqueeze(1))[:, 0]
         step = rate * (error if mask is None else torch.where(mask, error, 0.0))
         readout.weight += (step.unsqueeze(-1) * memory).unsqueeze(1)  # (B, 1, F)
         if readout.bias is not None:

@@ -253,10 +253,9 @@ class _RowBuffer:
         self.len += 1
 
     def rows(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Trial-major views of the stored rows: z (B, T, F), rewards, dones, random (B, T)."""
+        """Views of the stored rows: z (T, B, F), rewards, dones, random (T, B)."""
         n = self.len
-        parts = (self.z, self.rewards, self.dones, self.random)
-        return tuple(part[:n].transpose(0, 1) for part in parts)
+        return self.z[:n], self.rewards[:n], self.dones[:n], self.random[:n]
 
     def drop(self, count: int) -> None:
         keep = self.len - count
@@ -327,20 +326,20 @@ class FiniteHorizonTrainer(_Loop):
 
     def fit(self, step: int | None = None) -> None:
         """Turn the rows with complete horizons into a block and refit the readout."""
-        z, rewards, dones, random = self.buffer.rows()  # (B, T, ·)
-        targets, _ = finite_horizon_targets(rewards.mT, dones.mT, self.horizon, self.gamma)
+        z, rewards, dones, random = self.buffer.rows()  # (T, B, ·)
+        targets, _ = finite_horizon_targets(rewards, dones, self.horizon, self.gamma)
         # Rows whose h following steps are all observed. (A row whose episode ended sooner
         # is complete earlier, but waiting for the common prefix keeps every trial's
         # blocks, and so its fits, independent of the other trials.)
         ready = max(0, self.buffer.len - self.horizon + 1)
         if ready == 0:
             return
-        weight = None if self.fit_random else (~random[:, :ready]).to(z.dtype)
+        weight = None if self.fit_random else (~random[:ready]).to(z.dtype).mT
         block = RidgeStatistics.from_data(
-            z[:, :ready],
+            z[:ready].transpose(0, 1),  # (B, ready, F), a view
             targets[:ready].mT.unsqueeze(-1),
             weight,
-            instances=z.shape[0],
+            instances=z.shape[1],
             bias=self.critic.readout.bias is not None,
         )
         self.window.push(block)

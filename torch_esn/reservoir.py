@@ -161,10 +161,7 @@ class Reservoir(nn.Module):
         their version counters), so step-by-step loops do not rebuild it every step."""
         if torch.is_grad_enabled() and self.spectral_radius.requires_grad:
             return self.spectral_radius[:, None, None] * self.weight_hh
-        key = tuple(
-            (t.data_ptr(), t._version, t.dtype, t.device)
-            for t in (self.weight_hh, self.spectral_radius)
-        )
+        key = _version_key(self.weight_hh, self.spectral_radius)
         if getattr(self, "_weight_key", None) != key:
             self._weight_cache = (self.spectral_radius[:, None, None] * self.weight_hh).detach()
             self._weight_key = key
@@ -285,7 +282,7 @@ class Reservoir(nn.Module):
             self.leak_rate,
             self.leak,
         )
-        key = tuple((t.data_ptr(), t._version, t.dtype, t.device) for t in parts)
+        key = _version_key(*parts)
         if getattr(self, "_operator_key", None) != key:
             with torch.no_grad():
                 weight = self.recurrent_weight
@@ -445,6 +442,12 @@ def _generators(seed, generator, instances):
     else:
         raise ValueError(f"seed must be an int or a sequence of {instances} ints, got {seed!r}")
     return [torch.Generator().manual_seed(s) for s in seeds]
+
+
+def _version_key(*tensors: torch.Tensor) -> tuple:
+    """Identifies the contents of tensors for a cache: storage, in-place edit count (the
+    version counter), dtype and device."""
+    return tuple((t.data_ptr(), t._version, t.dtype, t.device) for t in tensors)
 
 
 def _block_diagonal_csr(weight: torch.Tensor) -> torch.Tensor:

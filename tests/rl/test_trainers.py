@@ -66,7 +66,7 @@ class _LoggingTrainer(FiniteHorizonTrainer):
         self.log = [torch.empty(0)] * 4  # z, rewards, dones, random; (B, rows, ·)
 
     def fit(self, step=None):
-        rows = [r.clone() for r in self.buffer.rows()]
+        rows = [r.transpose(0, 1).clone() for r in self.buffer.rows()]  # (B, T, ·)
         before = self.buffer.len
         super().fit(step)
         used = before - self.buffer.len
