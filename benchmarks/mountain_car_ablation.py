@@ -96,6 +96,14 @@ VARIANTS = {  # name: (what changes, configuration)
     ),
     "ours-N-200": ("200 reservoir units", changed(OURS, critic=dict(hidden_size=200))),
     "ours-input-0.07": ("input scale 0.07", changed(OURS, critic=dict(input_scale=0.07))),
+    "ours-input-0.3": ("input scale 0.3", changed(OURS, critic=dict(input_scale=0.3))),
+    "ours-input-0.6": ("input scale 0.6", changed(OURS, critic=dict(input_scale=0.6))),
+    "ours-radius-0.6": ("spectral radius 0.6", changed(OURS, critic=dict(spectral_radius=0.6))),
+    "ours-radius-0.99": ("spectral radius 0.99", changed(OURS, critic=dict(spectral_radius=0.99))),
+    "ours-gamma-0.98-horizon-100": (
+        "γ = 0.98, horizon 100",
+        changed(OURS, trainer=dict(gamma=0.98, horizon=100)),
+    ),
 }
 
 

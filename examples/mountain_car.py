@@ -35,7 +35,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
+import os
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import torch
 from torch.utils.tensorboard import SummaryWriter
@@ -66,6 +69,8 @@ TD_LEARNERS = ("nn25", "nn50", "nn-2frame", "esn-td")
 
 
 def run_critic(name, trials, repeats, args, writer):
+    """Train one critic on ``trials`` trials of the 31k·``repeats`` schedule; returns the
+    per-trial final-five EPT, the training wall time and the schedule's length."""
     if name == "table":
         schedule = StagedSchedule(ESN_EPSILON, repeats=repeats)  # only its length is used
         env = MountainCar(trials, seed=args.seed, observe="full", device=args.device)
@@ -139,6 +144,64 @@ def run_critic(name, trials, repeats, args, writer):
     start = time.perf_counter()
     records = trainer.run(schedule.total_steps, schedule.restarts(), shaping)
     return final_five(records), time.perf_counter() - start, schedule.total_steps
+
+
+def run_row(name, trials, n, args, threads=None) -> dict:
+    """One row of the table: a critic on one schedule, logged to its own TensorBoard run.
+    ``threads`` sets torch's thread count (in a worker process)."""
+    if threads is not None:
+        torch.set_num_threads(threads)
+    writer = SummaryWriter(f"{args.logdir}/{name}_n{n}_trials{trials}")
+    ept, seconds, steps = run_critic(name, trials, n, args, writer)
+    writer.close()
+    return dict(
+        critic=name,
+        trials=trials,
+        schedule_steps=steps,
+        repeats=n,
+        final_five_ept=ept.tolist(),
+        mean=float(ept.mean()),
+        std=float(ept.std()),
+        max=float(ept.max()),
+        seconds=seconds,
+    )
+
+
+def run_rows(runs, args):
+    """Yield the rows' results as they finish: in order in this process, or spread over
+    ``args.workers`` processes (each with its share of the cores), longest runs first."""
+    if args.workers <= 1:
+        for run in runs:
+            yield run_row(*run, args)
+        return
+    threads = max(1, _cores() // args.workers)
+    longest_first = sorted(runs, key=lambda run: -run[2] * (1 + run[1] / 60))
+    context = multiprocessing.get_context("spawn")  # a forked torch thread pool can hang
+    with ProcessPoolExecutor(args.workers, mp_context=context) as pool:
+        futures = [pool.submit(run_row, *run, args, threads) for run in longest_first]
+        for future in as_completed(futures):
+            yield future.result()
+
+
+def _cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+
+
+def print_row(r, optimum: float) -> None:
+    name, mean, best = r["critic"], r["mean"], r["max"]
+    thesis = THESIS[name]
+    print(
+        f"{name:>8} {r['trials']:>6} {r['schedule_steps']:>7} {mean:>8.1f} ± {r['std']:<4.1f} "
+        f"{best:>6.1f} {mean / optimum:>8.2f} {best / optimum:>7.2f} {r['seconds']:>8.1f}   "
+        f"{thesis[0]} ± {thesis[1]} ({thesis[2]})",
+        flush=True,
+    )
+
+
+HEADER = (
+    f"{'critic':>8} {'trials':>6} {'steps':>7} {'mean EPT':>15} {'max':>6} "
+    f"{'mean/opt':>8} {'max/opt':>7} {'time (s)':>8}   thesis @155k mean (max)"
+)
 
 
 def significance(results) -> None:
@@ -216,6 +279,12 @@ def main() -> None:
         default=0.95,
         help="γ for the networks' TD targets (not stated in the thesis; 0.95 screened best)",
     )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="processes running rows side by side (default: 1, all cores with --full)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--logdir", default="runs/mountain_car")
@@ -223,6 +292,10 @@ def main() -> None:
     args = parser.parse_args()
     critics = CRITICS if "all" in args.critic or args.full else args.critic
     repeats = args.repeats or ([1, 2, 3, 4, 5] if args.full else [1])
+    if args.workers is None:
+        args.workers = _cores() if args.full else 1
+    if args.workers < 1:
+        parser.error(f"--workers must be at least 1, got {args.workers}")
 
     optimum = mountain_car_optimum(300)
     print(
@@ -235,37 +308,20 @@ def main() -> None:
     elif "esn-td" in critics:
         runs += [("esn-td", args.trials, n) for n in repeats]
 
-    print(
-        f"\n{'critic':>8} {'trials':>6} {'steps':>7} {'mean EPT':>15} {'max':>6} "
-        f"{'mean/opt':>8} {'max/opt':>7} {'time (s)':>8}   thesis @155k mean (max)"
-    )
-    results = []
-    for name, trials, n in runs:
-        writer = SummaryWriter(f"{args.logdir}/{name}_n{n}_trials{trials}")
-        ept, seconds, steps = run_critic(name, trials, n, args, writer)
-        writer.close()
-        mean, std, best = float(ept.mean()), float(ept.std()), float(ept.max())
-        opt = optimum.escapes_per_1000_steps
-        thesis = THESIS[name]
-        print(
-            f"{name:>8} {trials:>6} {steps:>7} {mean:>8.1f} ± {std:<4.1f} {best:>6.1f} "
-            f"{mean / opt:>8.2f} {best / opt:>7.2f} {seconds:>8.1f}   "
-            f"{thesis[0]} ± {thesis[1]} ({thesis[2]})"
-        )
-        results.append(
-            dict(
-                critic=name,
-                trials=trials,
-                schedule_steps=steps,
-                repeats=n,
-                final_five_ept=ept.tolist(),
-                mean=mean,
-                std=std,
-                max=best,
-                optimum_ept=opt,
-                seconds=seconds,
-            )
-        )
+    print("\n" + HEADER)
+    opt = optimum.escapes_per_1000_steps
+    results, start = [], time.perf_counter()
+    for r in run_rows(runs, args):
+        print_row(r, opt)
+        results.append(dict(r, optimum_ept=opt))
+    if args.workers > 1:  # rows came in the order they finished: the table again, in order
+        order = {run: i for i, run in enumerate(runs)}
+        results.sort(key=lambda r: order[r["critic"], r["trials"], r["repeats"]])
+        print(f"\nin order ({args.workers} workers; times are each row's own):\n" + HEADER)
+        for r in results:
+            print_row(r, opt)
+    total = time.perf_counter() - start
+    print(f"\nall rows: {total:.0f} s of wall time ({args.workers} worker(s))")
     significance(results)
     print(
         f"\nThe thesis's table reaches {THESIS['table'][0]} EPT, above this simulator's "
@@ -273,7 +329,11 @@ def main() -> None:
     )
     if args.json:
         with open(args.json, "w") as f:
-            json.dump(dict(config=vars(args), optimum=vars(optimum), results=results), f, indent=2)
+            json.dump(
+                dict(config=vars(args), optimum=vars(optimum), results=results, seconds=total),
+                f,
+                indent=2,
+            )
 
 
 if __name__ == "__main__":

@@ -259,8 +259,10 @@ class FNNCritic(nn.Module):
         return torch.cat([state, action_values.unsqueeze(-1)], -1)
 
     def _forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        hidden = torch.tanh(torch.baddbmm(self.b1.unsqueeze(1), x, self.w1))  # (B, C, H)
-        return hidden, (hidden * self.w2.unsqueeze(1)).sum(-1) + self.b2.unsqueeze(1)
+        """Hidden activations (B, C, H) and Q (B, C) for inputs x (B, C, I)."""
+        hidden = torch.baddbmm(self.b1.unsqueeze(1), x, self.w1).tanh_()
+        q = torch.baddbmm(self.b2[:, None, None], hidden, self.w2.unsqueeze(-1))
+        return hidden, q[..., 0]
 
     @torch.no_grad()
     def q_values(self, obs: torch.Tensor) -> torch.Tensor:
@@ -273,14 +275,15 @@ class FNNCritic(nn.Module):
         becomes the previous frame."""
         rows = torch.arange(len(action), device=action.device)
         chosen = self._candidates[rows, action]
-        self.previous = self._obs.clone()
+        if self.frames == 2:
+            self.previous.copy_(self._obs)
         return chosen
 
     def reset(self, mask: torch.Tensor | None = None) -> None:
         if mask is None:
-            self.previous = torch.zeros_like(self.previous)
+            self.previous.zero_()
         else:
-            self.previous = self.previous.masked_fill(mask.unsqueeze(-1), 0.0)
+            self.previous.masked_fill_(mask.unsqueeze(-1), 0.0)
 
     @torch.no_grad()
     def update(self, memory, target, rate: float = 1.0, mask=None) -> torch.Tensor:
@@ -291,9 +294,11 @@ class FNNCritic(nn.Module):
         hidden, q = hidden[:, 0], q[:, 0]
         error = target - q
         step = error if mask is None else torch.where(mask, error, 0.0)
-        delta = step.unsqueeze(-1) * self.w2 * (1 - hidden.square())  # back through tanh
-        self.w2 += rate * self.output_rate * step.unsqueeze(-1) * hidden
-        self.b2 += rate * self.output_rate * step
-        self.w1 += rate * self.hidden_rate * x.unsqueeze(-1) * delta.unsqueeze(1)
-        self.b1 += rate * self.hidden_rate * delta
+        # back through tanh: δ = step · w2 · (1 − hidden²), (B, H)
+        delta = (step.unsqueeze(-1) * self.w2).mul_(1 - hidden.square())
+        output_rate, hidden_rate = rate * self.output_rate, rate * self.hidden_rate
+        self.w2.addcmul_(step.unsqueeze(-1), hidden, value=output_rate)
+        self.b2.add_(step, alpha=output_rate)
+        self.w1.baddbmm_(x.unsqueeze(-1), delta.unsqueeze(1), alpha=hidden_rate)  # x δᵀ
+        self.b1.add_(delta, alpha=hidden_rate)
         return error

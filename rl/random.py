@@ -28,6 +28,14 @@ def splitmix64(x: torch.Tensor) -> torch.Tensor:
     return z ^ _shift_right(z, 31)
 
 
+_CACHE_SIZE = 64
+
+
+def _to_unit(bits: torch.Tensor) -> torch.Tensor:
+    """U[0, 1) float64 from the top 53 of 64 bits."""
+    return _shift_right(bits, 11).to(torch.float64) * 2.0**-53
+
+
 class StreamRNG:
     """B independent counter-based streams of uniform numbers.
 
@@ -44,6 +52,8 @@ class StreamRNG:
         self.seed = int(seed)
         self.keys = (torch.arange(num_streams, device=device) + self.seed) * _GOLDEN
         self.counters = torch.zeros(num_streams, dtype=torch.int64, device=device)
+        self._cache: torch.Tensor | None = None  # uniforms for counters base … base + K − 1
+        self._cache_base = self.counters
 
     def bits(self, mask: torch.Tensor | None = None, n: int | None = None) -> torch.Tensor:
         """64-bit draws: (B,) int64, or (B, n) for ``n`` draws at once (one tensor program,
@@ -61,16 +71,23 @@ class StreamRNG:
         self, mask: torch.Tensor | None = None, dtype=torch.float64, n: int | None = None
     ) -> torch.Tensor:
         """U[0, 1) per stream, (B,) or (B, n), from the top 53 bits."""
-        return (_shift_right(self.bits(mask, n), 11).to(torch.float64) * 2.0**-53).to(dtype)
+        if n is None:
+            return self._next_uniform(mask).to(dtype)
+        return _to_unit(self.bits(mask, n)).to(dtype)
 
-    def uniform_blocks(self, n: int, steps: int = 256):
-        """An iterator of (B, n) uniforms that draws ``steps`` of them at a time: the same
-        numbers as one ``uniform(n=n)`` call per step, with one tensor program per block
-        instead of one per step. Nothing else may draw from this generator meanwhile."""
-        while True:
-            block = self.uniform(n=n * steps).view(-1, steps, n)
-            for i in range(steps):
-                yield block[:, i]
+    def _next_uniform(self, mask: torch.Tensor | None) -> torch.Tensor:
+        """One draw per stream, read from a cache of each stream's next draws (the same
+        numbers, computed ``_CACHE_SIZE`` at a time: masked draws, e.g. episode starts,
+        come one step at a time and would otherwise cost a whole hash per step)."""
+        offset = self.counters - self._cache_base
+        if self._cache is None or bool((offset >= _CACHE_SIZE).any()):
+            self._cache_base = self.counters.clone()
+            self._cache = _to_unit(self.bits(n=_CACHE_SIZE))
+            self.counters.copy_(self._cache_base)  # bits advanced them; the reads below do
+            offset = torch.zeros_like(offset)
+        out = self._cache.gather(1, offset.unsqueeze(1))[:, 0]
+        self.counters += 1 if mask is None else mask.to(torch.int64)
+        return out
 
     def integers(self, high: int, mask: torch.Tensor | None = None) -> torch.Tensor:
         """Uniform integers in [0, high) per stream (B,) int64."""
@@ -84,3 +101,4 @@ class StreamRNG:
         n = self.counters.numel()
         self.keys = (torch.arange(n, device=self.counters.device) + self.seed) * _GOLDEN
         self.counters.copy_(state["counters"])
+        self._cache = None

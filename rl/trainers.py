@@ -42,8 +42,7 @@ class _Loop:
         self.env, self.critic, self.exploration = env, critic, exploration
         B = env.num_envs
         self.rng = StreamRNG(B, seed + _STREAM_OFFSET, env.device)
-        # 3 tie-breaks, the ε draw, the action, the hold length per step
-        self.draws = self.rng.uniform_blocks(6)
+        self.draws = self._exploration_draws()
         self.recorder = EscapeRecorder(B, log_every)
         self.writer, self.log_every = writer, log_every
         self.held = torch.zeros(B, dtype=torch.int64, device=env.device)
@@ -51,14 +50,25 @@ class _Loop:
         self.episode_steps = torch.zeros(B, dtype=torch.int64, device=env.device)
         self.episode_lengths: list[torch.Tensor] = []
 
+    def _exploration_draws(self, steps: int = 256):
+        """Per step: tie-break noise (B, 3), the ε draw (B,), a random action (B,) and a
+        hold length (B,), from six uniforms per step and trial, turned into these in blocks
+        of ``steps`` steps (one tensor program per block, not per step)."""
+        hold = self.exploration.hold
+        while True:
+            u = self.rng.uniform(n=6 * steps).view(-1, steps, 6)
+            tie_break = 1e-9 * u[..., :3]
+            draw = (u[..., 4] * 3).long().clamp(max=2)
+            length = 1 + (u[..., 5] * hold).long().clamp(max=hold - 1)
+            for i in range(steps):
+                yield tie_break[:, i], u[:, i, 3], draw[:, i], length[:, i]
+
     def choose(self, q: torch.Tensor, step: int) -> tuple[torch.Tensor, torch.Tensor]:
         """ε-greedy action (B,) with random ties among equal Q, and the random flags."""
         eps = self.exploration.epsilon(step)
-        u = next(self.draws)
-        greedy = (q + 1e-9 * u[:, :3].to(q)).argmax(-1)  # ties broken at random
-        start = (u[:, 3] < eps) & (self.held == 0)
-        draw = (u[:, 4] * 3).long().clamp(max=2)
-        length = 1 + (u[:, 5] * self.exploration.hold).long().clamp(max=self.exploration.hold - 1)
+        tie_break, u_eps, draw, length = next(self.draws)
+        greedy = (q + tie_break.to(q)).argmax(-1)  # ties broken at random
+        start = (u_eps < eps) & (self.held == 0)
         self.held_action = torch.where(start, draw, self.held_action)
         self.held = torch.where(start, length, self.held)
         random = self.held > 0

@@ -38,9 +38,8 @@ class EmbellishedState(nn.Module):
     def forward(
         self, u: torch.Tensor, x: torch.Tensor, y_prev: torch.Tensor | None = None
     ) -> torch.Tensor:
-        if self.squares:  # one concatenation, squared in one operation
-            base = torch.cat([u, x], -1) if self.input else x
-            parts = [base, base * base]
+        if self.squares:  # [u, x, u², x²] in one concatenation
+            parts = [u, x, u * u, x * x] if self.input else [x, x * x]
         else:
             parts = [u, x] if self.input else [x]
         if self.previous_output:

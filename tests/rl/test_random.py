@@ -37,8 +37,27 @@ def test_uniform_range_and_moments():
     assert abs(float(u.var()) - 1 / 12) < 0.005
 
 
-def test_uniform_blocks_equal_one_draw_per_step():
-    blocks = StreamRNG(3, seed=7).uniform_blocks(6, steps=4)
-    single = StreamRNG(3, seed=7)
-    for _ in range(10):  # across block boundaries
-        assert torch.equal(next(blocks), single.uniform(n=6))
+def test_masked_single_draws_follow_each_stream_across_cache_refills():
+    reference = StreamRNG(3, seed=7).uniform(n=400)  # each stream's first 400 draws
+    rng = StreamRNG(3, seed=7)
+    taken = [0, 0, 0]
+    for step in range(400):  # well past the cache size, with streams at different counts
+        mask = torch.tensor([True, step % 3 == 0, step % 7 != 0])
+        draws = rng.uniform(mask)
+        for b in range(3):
+            if mask[b]:
+                assert float(draws[b]) == float(reference[b, taken[b]])
+                taken[b] += 1
+    assert rng.counters.tolist() == taken
+
+
+def test_state_dict_round_trip_resumes_the_streams():
+    rng = StreamRNG(2, seed=3)
+    for _ in range(70):
+        rng.uniform()
+    state = rng.state_dict()
+    expected = rng.uniform(n=5)
+    other = StreamRNG(2, seed=99)
+    other.uniform()  # fills its cache from the wrong streams
+    other.load_state_dict(state)
+    assert torch.equal(torch.stack([other.uniform() for _ in range(5)], 1), expected)
