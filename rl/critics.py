@@ -149,8 +149,9 @@ class ESNCritic(nn.Module):
         # the (a, b) columns of the three candidate inputs u = (x, a, b)
         action_bias = torch.stack([self.actions, torch.full_like(self.actions, bias)], -1)
         self.register_buffer("action_bias", action_bias.unsqueeze(0), persistent=False)
-        self._tentative: torch.Tensor | None = None
         self._features: torch.Tensor | None = None
+        # z = [u, x, u², x²] (or [u, x]): where the echo state x sits in z
+        self._state_columns = slice(inputs, inputs + hidden_size)
 
     @property
     def num_features(self) -> int:
@@ -161,8 +162,8 @@ class ESNCritic(nn.Module):
         B = self.h.shape[0]
         state = obs.unsqueeze(1).expand(B, 3, obs.shape[-1])
         u = torch.cat([state, self.action_bias.expand(B, 3, 2)], -1)  # (B, 3, M + 1)
-        self._tentative = self.reservoir.candidate_steps(u[..., :-1], self.h)  # (B, 3, N)
-        self._features = self.features(u, self._tentative)
+        tentative = self.reservoir.candidate_steps(u[..., :-1], self.h)  # (B, 3, N)
+        self._features = self.features(u, tentative)
         return self._features
 
     @torch.no_grad()
@@ -180,17 +181,20 @@ class ESNCritic(nn.Module):
     def commit(self, action: torch.Tensor) -> torch.Tensor:
         """Keep the tentative state of the chosen actions; returns their features z (B, F),
         the memory of the choice: Q(s, a) = readout(z)."""
-        if self._tentative is None:
+        if self._features is None:
             raise RuntimeError("call q_values before commit")
         rows = torch.arange(len(action), device=action.device)
-        self.h = self._tentative[rows, action]
         chosen = self._features[rows, action]
-        self._tentative = self._features = None
+        self.h.copy_(chosen[:, self._state_columns])
+        self._features = None
         return chosen
 
     def reset(self, mask: torch.Tensor | None = None) -> None:
         """Zero the echo state of the masked trials (a new episode, ch. 5.1.5)."""
-        self.h = torch.zeros_like(self.h) if mask is None else self.reservoir.reset(self.h, mask)
+        if mask is None:
+            self.h.zero_()
+        else:
+            self.h.masked_fill_(mask.unsqueeze(-1), 0.0)
 
     @torch.no_grad()
     def update(self, memory, target, rate: float, mask=None) -> torch.Tensor:

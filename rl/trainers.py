@@ -151,7 +151,8 @@ class _Loop:
 
 class SarsaTrainer(_Loop):
     """SARSA (Algorithms 1 and 2): Q(s, a) ← Q + α (r + γ Q(s', a') − Q), the target r
-    alone when s' ends the episode.
+    alone when s' is a goal (an episode cut off at ``max_steps`` is not learned from).
+    Each step makes one update: the previous transition's, once a' has been chosen.
 
     For the lookup table ``rate`` is α (SPEC orientation: α = 0.5, γ = 1). For an
     :class:`~rl.critics.FNNCritic` the per-layer rates live in the critic and ``rate``
@@ -186,18 +187,19 @@ class SarsaTrainer(_Loop):
         q = critic.q_values(obs)
         action, random = self.choose(q, step)
         memory = critic.commit(action)
-        if self.pending is not None:
-            prev_memory, reward, live = self.pending
-            target = reward + self.gamma * q.gather(1, action[:, None])[:, 0]
-            error = critic.update(prev_memory, target, self.rate, live)
-            if self.writer is not None and (step + 1) % self.log_every == 0 and bool(live.any()):
-                self.writer.add_scalar("train/td_error", float(error[live].abs().mean()), step)
-        trainable = ~random if self.skip_random else torch.ones_like(random)
+        if self.pending is not None:  # the previous transition, now that a' is known
+            prev_memory, reward, bootstrap, learn = self.pending
+            q_next = q.gather(1, action[:, None])[:, 0]
+            target = torch.where(bootstrap, reward + self.gamma * q_next, reward)
+            error = critic.update(prev_memory, target, self.rate, learn)
+            if self.writer is not None and (step + 1) % self.log_every == 0 and bool(learn.any()):
+                self.writer.add_scalar("train/td_error", float(error[learn].abs().mean()), step)
         next_obs, reward, terminated, done = self.env_step(step, action)
-        # terminal transitions learn at once with target r; the rest wait for a'
-        if bool((terminated & trainable).any()):
-            critic.update(memory, reward, self.rate, terminated & trainable)
-        self.pending = (memory, reward, ~done & trainable)
+        # A goal ends the episode (target r alone); a time-out is not learned from.
+        learn = terminated | ~done
+        if self.skip_random:
+            learn = learn & ~random
+        self.pending = (memory, reward, ~terminated, learn)
         return next_obs
 
 

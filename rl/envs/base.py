@@ -119,7 +119,8 @@ class BatchedEnv:
             )
         if action.dtype.is_floating_point or action.dtype == torch.bool:
             raise ValueError(f"action must hold integer indices 0, 1, 2, got dtype {action.dtype}")
-        if bool(((action < 0) | (action >= self.num_actions)).any()):
+        low, high = torch.aminmax(action)
+        if low < 0 or high >= self.num_actions:
             bad = action[(action < 0) | (action >= self.num_actions)][:5].tolist()
             raise ValueError(f"action indices must be in [0, {self.num_actions}), got {bad}")
         return action
