@@ -183,6 +183,18 @@ def test_table_critic_converges_to_the_optimal_values_on_a_coarse_problem():
         torch.testing.assert_close(q[:, 2], -(8 - p), rtol=0, atol=1e-3)
 
 
+def test_sarsa_learns_nothing_from_a_time_out():
+    greedy = Exploration(PiecewiseConstant((0.0,), ()))
+    # one-step episodes: every transition is cut off (or reaches the goal with r = 0 = Q₀)
+    critic = TableCritic(4)
+    SarsaTrainer(Corridor(4, seed=0, max_steps=1), critic, greedy, rate=0.5, seed=0).run(500)
+    assert bool((critic.table == 0).all())
+    # two-step episodes: the first transition bootstraps from the second and is learned
+    critic = TableCritic(4)
+    SarsaTrainer(Corridor(4, seed=0, max_steps=2), critic, greedy, rate=0.5, seed=0).run(500)
+    assert float(critic.table.min()) < -0.4
+
+
 def test_critic_sizes_match_the_thesis():
     assert ESNCritic(2, 100, seed=0).num_features == 206  # 2 (M + N), M = 3: (x, a, b)
     assert TableCritic(1).table[0].numel() == 2970  # 18 × 55 × 3
