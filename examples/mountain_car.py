@@ -5,7 +5,9 @@ beside the full-state lookup table, the network critics and the value-iteration 
     python examples/mountain_car.py --full          # Tables 5.1/5.2, 150-trial comparison
 
 Every trial is independent (its own environment, reservoir and random streams, seeded
-``seed + trial``) and all trials run as one batched program. Performance is the thesis's:
+``seed + trial``) and all trials of a row run as one batched program; ``--full`` runs its
+rows side by side in ``--workers`` processes (default: one per core), which changes no
+figure, only the wall time. Performance is the thesis's:
 goals per 1000 steps (EPT), each trial summarised by the mean of its final five records,
 and reported as a fraction of the optimum of the same dynamics (``rl.optimal``).
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import torch
@@ -189,15 +190,17 @@ class RidgeStatistics:
             failed = torch.ones(system.shape[:-2], dtype=torch.bool, device=system.device)
             solution = torch.empty_like(self.cross)
             if lam > 0:
-                factor, info = torch.linalg.cholesky_ex(system)
+                with _one_thread_on_cpu(system.device):
+                    factor, info = torch.linalg.cholesky_ex(system)
+                    solution = torch.cholesky_solve(self.cross, factor)
                 failed = info != 0
-                solution = torch.cholesky_solve(self.cross, factor)
             if bool(failed.any()):
                 # Per instance, so one ill-conditioned problem does not change how the
                 # others are solved. LAPACK's SVD driver runs on the CPU (F' x F' only).
-                rescued = torch.linalg.lstsq(
-                    system[failed].cpu(), self.cross[failed].cpu(), rcond=rcond, driver="gelsd"
-                ).solution.to(solution)
+                with _one_thread_on_cpu("cpu"):
+                    rescued = torch.linalg.lstsq(
+                        system[failed].cpu(), self.cross[failed].cpu(), rcond=rcond, driver="gelsd"
+                    ).solution.to(solution)
                 solution[failed] = rescued
             solutions.append(solution)
         return torch.stack(solutions) if many else solutions[0]
@@ -255,6 +258,22 @@ class WindowedStatistics:
         if self._total is None:
             raise ValueError("no block has been pushed yet")
         return self._total
+
+
+@contextmanager
+def _one_thread_on_cpu(device: torch.device | str):
+    """Run LAPACK single-threaded on the CPU: its blocked Cholesky splits the work by
+    thread count, so its rounding — and every trajectory a refit steers, e.g. ESN_lr's —
+    would otherwise depend on how many threads torch uses."""
+    threads = torch.get_num_threads()
+    if torch.device(device).type != "cpu" or threads == 1:
+        yield
+        return
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 def _symmetric_product(a: torch.Tensor) -> torch.Tensor:

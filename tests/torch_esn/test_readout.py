@@ -167,3 +167,21 @@ def test_bad_arguments():
     stats = RidgeStatistics.from_data(z, y)
     with pytest.raises(ValueError, match="different problems"):
         stats + RidgeStatistics.from_data(z[:, :5], y)
+
+
+def test_ridge_solutions_do_not_depend_on_the_thread_count():
+    # LAPACK's blocked Cholesky rounds differently with more threads; a refit that steers
+    # a trajectory (ESN_lr) must give the same bits however many threads torch uses.
+    g = torch.Generator().manual_seed(0)
+    z = torch.randn(150, 1000, 206, generator=g, dtype=torch.float64)
+    y = torch.randn(150, 1000, 1, generator=g, dtype=torch.float64)
+    stats = RidgeStatistics.from_data(z, y, instances=150)
+    threads = torch.get_num_threads()
+    try:
+        solutions = []
+        for count in (1, 2, 4):
+            torch.set_num_threads(count)
+            solutions.append(stats.solve([1e-3, 0.0], standardize=True))  # Cholesky, SVD
+    finally:
+        torch.set_num_threads(threads)
+    assert torch.equal(solutions[0], solutions[1]) and torch.equal(solutions[0], solutions[2])
