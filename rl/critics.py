@@ -22,6 +22,22 @@ from torch_esn import EmbellishedState, Readout, Reservoir
 from .envs.base import ACTION_VALUES
 
 
+def _trial_mask(mask, num_trials: int) -> torch.Tensor:
+    """``mask`` if it is a (num_trials,) bool tensor; a clear error otherwise."""
+    if (
+        not isinstance(mask, torch.Tensor)
+        or mask.dtype != torch.bool
+        or mask.shape != (num_trials,)
+    ):
+        got = (
+            f"{mask.dtype} of shape {tuple(mask.shape)}"
+            if isinstance(mask, torch.Tensor)
+            else type(mask).__name__
+        )
+        raise ValueError(f"mask must be a bool tensor of shape ({num_trials},), got {got}")
+    return mask
+
+
 class TableCritic(nn.Module):
     """Lookup table over (x, ẋ, a) with one table per trial, Q₀ = 0 (optimistic: every
     step costs −1).
@@ -194,7 +210,7 @@ class ESNCritic(nn.Module):
         if mask is None:
             self.h.zero_()
         else:
-            self.h.masked_fill_(mask.unsqueeze(-1), 0.0)
+            self.h.masked_fill_(_trial_mask(mask, len(self.h)).unsqueeze(-1), 0.0)
 
     @torch.no_grad()
     def update(self, memory, target, rate: float, mask=None) -> torch.Tensor:
@@ -287,7 +303,7 @@ class FNNCritic(nn.Module):
         if mask is None:
             self.previous.zero_()
         else:
-            self.previous.masked_fill_(mask.unsqueeze(-1), 0.0)
+            self.previous.masked_fill_(_trial_mask(mask, len(self.previous)).unsqueeze(-1), 0.0)
 
     @torch.no_grad()
     def update(self, memory, target, rate: float = 1.0, mask=None) -> torch.Tensor:

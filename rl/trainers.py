@@ -53,9 +53,10 @@ class _Loop:
     def _exploration_draws(self, steps: int = 256):
         """Per step: tie-break noise (B, 3), the ε draw (B,), a random action (B,) and a
         hold length (B,), from six uniforms per step and trial, turned into these in blocks
-        of ``steps`` steps (one tensor program per block, not per step)."""
-        hold = self.exploration.hold
+        of ``steps`` steps (one tensor program per block, not per step). ``exploration.hold``
+        is read once per block."""
         while True:
+            hold = self.exploration.hold
             u = self.rng.uniform(n=6 * steps).view(-1, steps, 6)
             tie_break = 1e-9 * u[..., :3]
             draw = (u[..., 4] * 3).long().clamp(max=2)

@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from rl.critics import ESNCritic, TableCritic
+from rl.critics import ESNCritic, FNNCritic, TableCritic
 from rl.envs import MountainCar
 from rl.envs.base import BatchedEnv
 from rl.metrics import EscapeRecorder, final_five
@@ -337,3 +337,22 @@ def test_goal_shaping_sets_the_environment_attribute_on_schedule():
     assert seen == [3] * 10 + [5] * 10 + [7] * 10
     with pytest.raises(ValueError, match="x_goal"):
         trainer.run(5, shaping={"x_goal": lambda s: 0.0})
+
+
+@pytest.mark.parametrize(
+    "make", [lambda: ESNCritic(3, 10, density=0.5, seed=0), lambda: FNNCritic(3, frames=2)]
+)
+def test_critic_reset_zeroes_only_masked_trials_and_checks_the_mask(make):
+    critic = make()
+    obs = torch.full((3, 1 if isinstance(critic, ESNCritic) else 2), 0.3, dtype=torch.float64)
+    critic.q_values(obs)
+    critic.commit(torch.tensor([0, 1, 2]))
+    state = critic.h if isinstance(critic, ESNCritic) else critic.previous
+    before = state.clone()
+    assert bool((before.abs().sum(-1) > 0).all())  # every trial has a state to lose
+    critic.reset(torch.tensor([True, False, True]))
+    assert bool((state[[0, 2]] == 0).all()) and torch.equal(state[1], before[1])
+    with pytest.raises(ValueError, match=r"mask must be a bool tensor of shape \(3,\)"):
+        critic.reset(torch.tensor([1, 0, 1]))
+    with pytest.raises(ValueError, match=r"shape \(3,\), got torch.bool of shape \(2,\)"):
+        critic.reset(torch.tensor([True, False]))
