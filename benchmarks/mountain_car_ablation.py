@@ -100,6 +100,10 @@ VARIANTS = {  # name: (what changes, configuration)
     "ours-input-0.6": ("input scale 0.6", changed(OURS, critic=dict(input_scale=0.6))),
     "ours-radius-0.6": ("spectral radius 0.6", changed(OURS, critic=dict(spectral_radius=0.6))),
     "ours-radius-0.99": ("spectral radius 0.99", changed(OURS, critic=dict(spectral_radius=0.99))),
+    "ours-fit-every-250": ("refit every 250 steps", changed(OURS, trainer=dict(fit_every=250))),
+    "ours-window-20k": ("window 20k", changed(OURS, trainer=dict(window=20_000))),
+    "ours-no-squares": ("features [u, x] (no squares)", changed(OURS, critic=dict(squares=False))),
+    "ours-hold-3": ("hold U{1..3}", changed(OURS, hold=3)),
     "ours-gamma-0.98-horizon-100": (
         "γ = 0.98, horizon 100",
         changed(OURS, trainer=dict(gamma=0.98, horizon=100)),
