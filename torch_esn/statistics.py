@@ -264,7 +264,8 @@ class WindowedStatistics:
 def _one_thread_on_cpu(device: torch.device | str):
     """Run LAPACK single-threaded on the CPU: its blocked Cholesky splits the work by
     thread count, so its rounding — and every trajectory a refit steers, e.g. ESN_lr's —
-    would otherwise depend on how many threads torch uses."""
+    would otherwise depend on how many threads torch uses. The setting is process-wide:
+    torch work in other Python threads runs on one thread meanwhile."""
     threads = torch.get_num_threads()
     if torch.device(device).type != "cpu" or threads == 1:
         yield
