@@ -10,7 +10,8 @@ Two recipes and the variants that change one thing in them:
   out of the fit, plain least squares), plus random actions held U{1..10} steps, without
   which the goal is essentially never found (SPEC §3);
 - ``ours``: the default of ``examples/mountain_car.py`` — random-action rows kept in the
-  fit, horizon 60, random actions held U{1..5} steps, ridge 1e-6 on standardised features.
+  fit, horizon 60, random actions held U{1..5} steps, ridge 1e-6 on standardised features,
+  episodes started from the reservoir's rest state under x₀ (``episode_start="rest"``).
 
 Every variant runs the same trials (seeds ``seed + trial``) and prints final-five EPT as
 mean ± std and best, as fractions of the value-iteration optimum, and the wall time.
@@ -34,7 +35,7 @@ THESIS = dict(
     hold=10,
 )
 OURS = dict(
-    critic=dict(hidden_size=100),
+    critic=dict(hidden_size=100, episode_start="rest"),
     trainer=dict(
         horizon=60, window=50_000, fit_every=1000, ridge=1e-6, standardize=True, fit_random=True
     ),
@@ -74,7 +75,15 @@ VARIANTS = {  # name: (what changes, configuration)
     "thesis-input-0.5": ("input scale 0.5", changed(THESIS, critic=dict(input_scale=0.5))),
     "thesis-window-20k": ("window 20k", changed(THESIS, trainer=dict(window=20_000))),
     "thesis-N-200": ("200 reservoir units", changed(THESIS, critic=dict(hidden_size=200))),
-    "ours": ("fit-random, horizon 60, hold U{1..5}, standardised ridge 1e-6", OURS),
+    "thesis-rest-start": (
+        "episodes start at the rest state under x₀",
+        changed(THESIS, critic=dict(episode_start="rest")),
+    ),
+    "ours": ("fit-random, horizon 60, hold U{1..5}, standardised ridge 1e-6, rest start", OURS),
+    "ours-zero-start": (
+        "episodes start at the zero echo state (the thesis)",
+        changed(OURS, critic=dict(episode_start="zero")),
+    ),
     "ours-hold-1": ("per-step random actions", changed(OURS, hold=1)),
     "ours-hold-10": ("hold U{1..10}", changed(OURS, hold=10)),
     "ours-no-fit-random": (

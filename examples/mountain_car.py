@@ -97,6 +97,7 @@ def run_critic(name, trials, repeats, args, writer):
             25 if name in ("nn25", "nn-2frame") else 50,
             observation_size=1 if two_frame else 2,
             frames=2 if two_frame else 1,
+            episode_start=args.episode_start,
             seed=args.seed,
         ).to(args.device)
         exploration = Exploration(schedule.as_piecewise(), hold=args.hold)
@@ -113,7 +114,9 @@ def run_critic(name, trials, repeats, args, writer):
     else:  # the two ESN critics: one reservoir per trial, position only
         schedule = StagedSchedule(ESN_EPSILON, repeats=repeats)
         env = MountainCar(trials, seed=args.seed, device=args.device)
-        critic = ESNCritic(trials, 100, seed=args.seed, device=args.device)
+        critic = ESNCritic(
+            trials, 100, episode_start=args.episode_start, seed=args.seed, device=args.device
+        )
         exploration = Exploration(schedule.as_piecewise(), hold=args.hold)
         if name == "esn-td":
             trainer = SarsaTrainer(
@@ -253,6 +256,12 @@ def main() -> None:
         action=argparse.BooleanOptionalAction,
         default=True,
         help="the TD learners start with an easier goal (x ≥ 0, then 0.25)",
+    )
+    parser.add_argument(
+        "--episode-start",
+        choices=["rest", "zero"],
+        default="rest",
+        help="position-only critics' memory at an episode start: at rest under x₀, or zero",
     )
     parser.add_argument("--hold", type=int, default=5, help="hold random actions U{1..hold}")
     parser.add_argument("--horizon", type=int, default=60, help="ESN_lr horizon h")

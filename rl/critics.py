@@ -9,7 +9,8 @@ Every critic has the same four-call interface, used by the trainers once per ste
   recurrent critics also advance their state here;
 - ``update(memory, target, rate, mask)`` → TD errors (B,): a step of Q(s, a) towards
   ``target`` on the masked trials (closed-form critics are fitted by their trainer);
-- ``reset(mask)``: a new episode for the masked trials.
+- ``reset(mask, obs)``: a new episode for the masked trials, whose first observations
+  are ``obs`` (B, M) (recurrent critics may start their memory from it).
 """
 
 from __future__ import annotations
@@ -36,6 +37,26 @@ def _trial_mask(mask, num_trials: int) -> torch.Tensor:
         )
         raise ValueError(f"mask must be a bool tensor of shape ({num_trials},), got {got}")
     return mask
+
+
+EPISODE_STARTS = ("zero", "rest")
+
+
+def _check_episode_start(value) -> str:
+    if value not in EPISODE_STARTS:
+        raise ValueError(f"episode_start must be one of {list(EPISODE_STARTS)}, got {value!r}")
+    return value
+
+
+def _first_observation(obs, num_trials: int, size: int, like: torch.Tensor) -> torch.Tensor:
+    """``obs`` as a (num_trials, size) tensor like ``like``; a clear error otherwise."""
+    if not isinstance(obs, torch.Tensor) or obs.shape != (num_trials, size):
+        got = tuple(obs.shape) if isinstance(obs, torch.Tensor) else type(obs).__name__
+        raise ValueError(
+            f'episode_start="rest" needs the first observations: obs of shape '
+            f"({num_trials}, {size}), got {got}"
+        )
+    return obs.to(like)
 
 
 class TableCritic(nn.Module):
@@ -81,7 +102,7 @@ class TableCritic(nn.Module):
         """The flat table index of (s, a) per trial, (B,) int64."""
         return self._cells * 3 + action
 
-    def reset(self, mask: torch.Tensor | None = None) -> None:
+    def reset(self, mask: torch.Tensor | None = None, obs: torch.Tensor | None = None) -> None:
         """Stateless between episodes."""
 
     @torch.no_grad()
@@ -108,6 +129,12 @@ class ESNCritic(nn.Module):
     ±1 weights, spectral radius α = 0.9, W_in density 0.5 on U[−0.14, 0.14]; the update
     is plain tanh (``leak_rate`` 1) unless ``leak_rate`` or the thesis's leaky-integrator
     constants (``time_constant=0.44, leak=0.9, dt=0.1`` in ch. 5.1.3) are given.
+
+    ``episode_start`` is where the echo state starts an episode: ``"zero"`` (the thesis,
+    ch. 5.1.5) or ``"rest"``, the reservoir's rest state under the first observation with
+    action 0 held forever (:meth:`torch_esn.Reservoir.rest_state`, ``rest_iterations``
+    refinement steps). Mountain Car starts at rest (ẋ₀ = 0); from the zero state the first
+    steps see the input jump from 0 to x₀, which a reservoir reads as a velocity ∝ x₀.
     """
 
     def __init__(
@@ -127,11 +154,15 @@ class ESNCritic(nn.Module):
         dt: float | None = None,
         leak: float = 1.0,
         squares: bool = True,
+        episode_start: str = "zero",
+        rest_iterations: int = 10,
         seed: int | None = None,
         dtype: torch.dtype = torch.float64,
         device: torch.device | str | None = None,
     ) -> None:
         super().__init__()
+        self.episode_start = _check_episode_start(episode_start)
+        self.rest_iterations = rest_iterations
         self.reservoir = Reservoir(
             observation_size + 1,
             hidden_size,
@@ -205,12 +236,27 @@ class ESNCritic(nn.Module):
         self._features = None
         return chosen
 
-    def reset(self, mask: torch.Tensor | None = None) -> None:
-        """Zero the echo state of the masked trials (a new episode, ch. 5.1.5)."""
-        if mask is None:
-            self.h.zero_()
-        else:
-            self.h.masked_fill_(_trial_mask(mask, len(self.h)).unsqueeze(-1), 0.0)
+    def reset(self, mask: torch.Tensor | None = None, obs: torch.Tensor | None = None) -> None:
+        """A new episode for the masked trials (all when ``mask`` is None): their echo
+        state is zeroed (ch. 5.1.5) or, with ``episode_start="rest"``, set to the rest
+        state under their first observation ``obs`` (B, M) and action 0."""
+        B = len(self.h)
+        mask = None if mask is None else _trial_mask(mask, B)
+        if self.episode_start == "zero":
+            if mask is None:
+                self.h.zero_()
+            else:
+                self.h.masked_fill_(mask.unsqueeze(-1), 0.0)
+            return
+        obs = _first_observation(obs, B, self.reservoir.input_size - 1, self.h)
+        trials = torch.arange(B, device=self.h.device) if mask is None else mask.nonzero()[:, 0]
+        if len(trials) == 0:
+            return
+        first = obs[trials]
+        u = torch.cat([first, torch.zeros_like(first[:, :1])], -1)  # (x, a = 0)
+        self.h[trials] = self.reservoir.rest_state(
+            u, instances=trials, iterations=self.rest_iterations
+        )
 
     @torch.no_grad()
     def update(self, memory, target, rate: float, mask=None) -> torch.Tensor:
@@ -232,7 +278,9 @@ class FNNCritic(nn.Module):
 
     ``frames=2`` with a position-only environment feeds (x_t, x_{t−1}, a): the two-frame
     baseline for the second-order-Markov Mountain Car (SPEC §3, Issue: a fair
-    non-Markovian baseline). The previous frame is zero at an episode's start.
+    non-Markovian baseline). At an episode's start the previous frame is zero
+    (``episode_start="zero"``) or the first observation itself (``"rest"``: the system
+    was at rest, as Mountain Car's ẋ₀ = 0, so x_t − x_{t−1} reads 0 and not x₀).
 
     :meth:`update` is a TD step on the masked trials, by hand-written backpropagation with
     per-layer learning rates (0.05 hidden, 0.001 output in the thesis); the memory of a
@@ -249,10 +297,12 @@ class FNNCritic(nn.Module):
         hidden_rate: float = 0.05,
         output_rate: float = 0.001,
         init_scale: float = 0.1,
+        episode_start: str = "zero",
         seed: int = 0,
         dtype: torch.dtype = torch.float64,
     ) -> None:
         super().__init__()
+        self.episode_start = _check_episode_start(episode_start)
         if frames not in (1, 2):
             raise ValueError(f"frames must be 1 or 2, got {frames!r}")
         self.frames, self.observation_size = frames, observation_size
@@ -299,11 +349,20 @@ class FNNCritic(nn.Module):
             self.previous.copy_(self._obs)
         return chosen
 
-    def reset(self, mask: torch.Tensor | None = None) -> None:
-        if mask is None:
-            self.previous.zero_()
+    def reset(self, mask: torch.Tensor | None = None, obs: torch.Tensor | None = None) -> None:
+        """A new episode for the masked trials (all when ``mask`` is None): the previous
+        frame becomes zero, or the first observation ``obs`` with ``episode_start="rest"``."""
+        B = len(self.previous)
+        mask = (
+            torch.ones(B, dtype=torch.bool, device=self.previous.device)
+            if mask is None
+            else _trial_mask(mask, B)
+        )
+        if self.episode_start == "zero":
+            self.previous.masked_fill_(mask.unsqueeze(-1), 0.0)
         else:
-            self.previous.masked_fill_(_trial_mask(mask, len(self.previous)).unsqueeze(-1), 0.0)
+            obs = _first_observation(obs, B, self.observation_size, self.previous)
+            self.previous.copy_(torch.where(mask.unsqueeze(-1), obs, self.previous))
 
     @torch.no_grad()
     def update(self, memory, target, rate: float = 1.0, mask=None) -> torch.Tensor:

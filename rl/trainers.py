@@ -84,7 +84,7 @@ class _Loop:
         self.finish(step, terminated, done)
         if bool(done.any()):
             next_obs = self.env.reset(done)
-            self.critic.reset(done)
+            self.critic.reset(done, next_obs)
         return next_obs, reward, terminated, done
 
     def finish(self, step: int, terminated: torch.Tensor, done: torch.Tensor) -> None:
@@ -118,8 +118,9 @@ class _Loop:
         """Re-initialise every trial's episode (a stage repetition, SPEC §3 Schedules)."""
         self.held.zero_()
         self.episode_steps.zero_()
-        self.critic.reset()
-        return self.env.reset()
+        obs = self.env.reset()
+        self.critic.reset(None, obs)
+        return obs
 
     def run(self, steps: int, restarts=(), shaping=None) -> torch.Tensor:
         """Train for ``steps`` steps; returns the EPT records (steps // 1000, B).

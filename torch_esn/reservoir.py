@@ -269,6 +269,96 @@ class Reservoir(nn.Module):
         new = retain * h.reshape(E, k, 1, N) + rate * torch.tanh(activation)
         return new.reshape(B, C, N)
 
+    def rest_state(
+        self,
+        u: torch.Tensor,
+        *,
+        instances: torch.Tensor | None = None,
+        iterations: int = 10,
+    ) -> torch.Tensor:
+        r"""The state the reservoir comes to rest at under an input held constant: the
+        fixed point of the update,
+
+        .. math:: x^* = (1 - a\lambda)\,x^* + \lambda \tanh\big(W_{in}[u, b] + W x^*\big),
+
+        i.e. the echo state of a history in which u never changed. Starting an episode
+        there, rather than at zero, keeps the first steps from looking like a jump of the
+        input from 0 to u (for a system that starts at rest, as Mountain Car's ẋ₀ = 0).
+
+        It starts from the fixed point of the linearised update (tanh z ≈ z),
+        (aI − W)⁻¹ W_in[u, b], cached per instance, and refines it with ``iterations``
+        steps of the update itself; each step shrinks the error by about
+        1 − λ(a − ρ(W)·tanh′). (With N = 100, α = 0.9 and the RL critic's inputs, 10 steps
+        leave errors of a few 1e-2, 30 steps below 1e-3.) The linearised start is a
+        constant for autograd. Reservoirs with output feedback have no input-only rest
+        state and are refused.
+
+        Args:
+            u: (B, M) inputs; element b uses instance b // k as in :meth:`step`, unless
+                ``instances`` is given.
+            instances: optional (B,) int64 instance indices, one per row of ``u`` (to
+                compute the rest states of a few elements only).
+            iterations: refinement steps after the linearised start.
+
+        Returns:
+            (B, N) rest states.
+        """
+        if self.feedback_size:
+            raise ValueError("rest_state needs a reservoir without output feedback")
+        iterations = _checks.non_negative_int("iterations", iterations)
+        u = _checks.tensor("u", u, ndim=2, last=self.input_size, like=self.weight_hh)
+        if instances is None:
+            _checks.batch_for_instances("u", u.shape[0], self.instances)
+            per_instance = u.shape[0] // self.instances
+            instances = torch.arange(self.instances, device=u.device)
+            instances = instances.repeat_interleave(per_instance)
+        elif (
+            not isinstance(instances, torch.Tensor)
+            or instances.shape != u.shape[:1]
+            or instances.dtype != torch.int64
+        ):
+            got = (
+                f"{instances.dtype} of shape {tuple(instances.shape)}"
+                if isinstance(instances, torch.Tensor)
+                else type(instances).__name__
+            )
+            raise ValueError(
+                f"instances must be an int64 tensor of shape ({u.shape[0]},), got {got}"
+            )
+        elif len(instances) and not (
+            0 <= int(instances.min()) <= int(instances.max()) < self.instances
+        ):
+            raise ValueError(
+                f"instances must lie in [0, {self.instances}), got values "
+                f"{int(instances.min())}…{int(instances.max())}"
+            )
+        w_in = self.input_weight[instances]  # (B, N, M')
+        drive = torch.bmm(w_in[..., : self.input_size], u.unsqueeze(-1))[..., 0]
+        if self.input_bias is not None:
+            drive = drive + self.input_bias * w_in[..., self.input_size]
+        weight = self.recurrent_weight[instances]  # (B, N, N)
+        x = torch.bmm(self._linear_rest_operator()[instances], drive.detach().unsqueeze(-1))
+        x = x[..., 0]
+        retain, rate = self.retain[instances, None], self.leak_rate[instances, None]
+        for _ in range(iterations):
+            activation = torch.baddbmm(drive.unsqueeze(-1), weight, x.unsqueeze(-1))[..., 0]
+            x = retain * x + rate * torch.tanh(activation)
+        return x
+
+    def _linear_rest_operator(self) -> torch.Tensor:
+        """(aI − W)⁻¹ per instance, (E, N, N): the rest state of the linearised update for
+        a drive d is (aI − W)⁻¹ d. Rebuilt only when W or a change."""
+        key = _version_key(self.weight_hh, self.spectral_radius, self.leak)
+        if getattr(self, "_rest_key", None) != key:
+            with torch.no_grad():
+                eye = torch.eye(
+                    self.hidden_size, dtype=self.weight_hh.dtype, device=self.weight_hh.device
+                )
+                shifted = self.leak[:, None, None] * eye - self.recurrent_weight
+                self._rest_cache = torch.linalg.inv(shifted)
+            self._rest_key = key
+        return self._rest_cache
+
     def _step_operator(self):
         """Weights for steps outside autograd, rebuilt only when a parameter changes:
         the block-diagonal CSR form of W over all instances (None when W is dense enough

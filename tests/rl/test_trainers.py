@@ -356,3 +356,60 @@ def test_critic_reset_zeroes_only_masked_trials_and_checks_the_mask(make):
         critic.reset(torch.tensor([1, 0, 1]))
     with pytest.raises(ValueError, match=r"shape \(3,\), got torch.bool of shape \(2,\)"):
         critic.reset(torch.tensor([True, False]))
+
+
+def test_rest_start_puts_the_echo_state_at_rest_under_the_first_observation():
+    critic = ESNCritic(3, 20, density=0.2, episode_start="rest", seed=0)
+    obs = torch.tensor([[-0.9], [0.1], [0.4]], dtype=torch.float64)
+    critic.q_values(obs)
+    critic.commit(torch.tensor([0, 1, 2]))
+    before = critic.h.clone()
+    critic.reset(torch.tensor([True, False, True]), obs)
+    u = torch.cat([obs, torch.zeros_like(obs)], -1)  # the first position, action 0
+    h = torch.zeros(3, 20, dtype=torch.float64)
+    for _ in range(2000):
+        h = critic.reservoir.step(u, h)
+    assert (critic.h[[0, 2]] - h[[0, 2]]).abs().max() < 0.05  # rest_iterations = 10
+    assert torch.equal(critic.h[1], before[1])
+    critic.rest_iterations = 200
+    critic.reset(None, obs)
+    torch.testing.assert_close(critic.h, h, rtol=0, atol=1e-10)
+    with pytest.raises(ValueError, match=r"needs the first observations: obs of shape \(3, 1\)"):
+        critic.reset(torch.tensor([True, False, True]))
+    with pytest.raises(ValueError, match="episode_start must be one of"):
+        ESNCritic(3, 20, episode_start="warm")
+
+
+def test_two_frame_rest_start_repeats_the_first_position():
+    critic = FNNCritic(2, frames=2, observation_size=1, episode_start="rest")
+    critic.q_values(torch.tensor([[0.2], [0.3]], dtype=torch.float64))
+    critic.commit(torch.tensor([0, 2]))
+    first = torch.tensor([[-0.5], [-0.7]], dtype=torch.float64)
+    critic.reset(torch.tensor([True, False]), first)
+    assert critic.previous.tolist() == [[-0.5], [0.3]]  # x_{t−1} = x_t: at rest
+
+
+@pytest.mark.parametrize("make", ["esn-lr-rest", "nn-2frame-rest"])
+def test_batched_trials_equal_single_trial_runs_with_rest_starts(make):
+    def run(trials, seed):
+        env = MountainCar(trials, seed=seed)
+        exploration = Exploration(lambda s: 0.3, hold=5)
+        if make == "esn-lr-rest":
+            critic = ESNCritic(
+                trials, 20, density=0.2, input_scale=1.0, episode_start="rest", seed=seed
+            )
+            trainer = FiniteHorizonTrainer(
+                env, critic, exploration, horizon=10, window=2000, fit_every=500, ridge=1.0,
+                seed=seed,
+            )  # fmt: skip
+        else:
+            critic = FNNCritic(
+                trials, 8, observation_size=1, frames=2, episode_start="rest", seed=seed
+            )
+            trainer = SarsaTrainer(env, critic, exploration, rate=1.0, gamma=0.95, seed=seed)
+        return trainer.run(3000)
+
+    records = run(3, 5)
+    assert records.sum() > 0
+    for b in range(3):
+        assert torch.equal(records[:, b], run(1, 5 + b)[:, 0])
