@@ -35,7 +35,7 @@ THESIS = dict(
     hold=10,
 )
 OURS = dict(
-    critic=dict(hidden_size=100, episode_start="rest"),
+    critic=dict(hidden_size=100, episode_start="rest", rest_grid=(-1.2, 0.5, 171)),
     trainer=dict(
         horizon=60, window=50_000, fit_every=1000, ridge=1e-6, standardize=True, fit_random=True
     ),

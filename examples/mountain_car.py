@@ -115,7 +115,12 @@ def run_critic(name, trials, repeats, args, writer):
         schedule = StagedSchedule(ESN_EPSILON, repeats=repeats)
         env = MountainCar(trials, seed=args.seed, device=args.device)
         critic = ESNCritic(
-            trials, 100, episode_start=args.episode_start, seed=args.seed, device=args.device
+            trials,
+            100,
+            episode_start=args.episode_start,
+            rest_grid=(env.start_low, env.start_high, 171),  # where episodes start
+            seed=args.seed,
+            device=args.device,
         )
         exploration = Exploration(schedule.as_piecewise(), hold=args.hold)
         if name == "esn-td":

@@ -59,6 +59,21 @@ def _first_observation(obs, num_trials: int, size: int, like: torch.Tensor) -> t
     return obs.to(like)
 
 
+def _check_rest_grid(grid, observation_size: int) -> tuple[float, float, int]:
+    if observation_size != 1:
+        raise ValueError(f"rest_grid needs a one-dimensional observation, got {observation_size}")
+    try:
+        low, high, points = float(grid[0]), float(grid[1]), int(grid[2])
+        valid = len(grid) == 3 and low < high and points >= 2
+    except (TypeError, ValueError, IndexError):
+        valid = False
+    if not valid:
+        raise ValueError(
+            f"rest_grid must be (low, high, points) with low < high and points ≥ 2, got {grid!r}"
+        )
+    return low, high, points
+
+
 class TableCritic(nn.Module):
     """Lookup table over (x, ẋ, a) with one table per trial, Q₀ = 0 (optimistic: every
     step costs −1).
@@ -135,6 +150,10 @@ class ESNCritic(nn.Module):
     action 0 held forever (:meth:`torch_esn.Reservoir.rest_state`, ``rest_iterations``
     refinement steps). Mountain Car starts at rest (ẋ₀ = 0); from the zero state the first
     steps see the input jump from 0 to x₀, which a reservoir reads as a velocity ∝ x₀.
+    ``rest_grid=(low, high, points)`` (one-dimensional observations) tabulates every
+    trial's rest state once at ``points`` evenly spaced first observations and interpolates
+    linearly at each reset, instead of a fixed-point solve per reset (observations outside
+    [low, high] are solved exactly); the table is rebuilt if the reservoir changes.
     """
 
     def __init__(
@@ -155,7 +174,8 @@ class ESNCritic(nn.Module):
         leak: float = 1.0,
         squares: bool = True,
         episode_start: str = "zero",
-        rest_iterations: int = 10,
+        rest_iterations: int = 30,
+        rest_grid: tuple[float, float, int] | None = None,
         seed: int | None = None,
         dtype: torch.dtype = torch.float64,
         device: torch.device | str | None = None,
@@ -163,6 +183,10 @@ class ESNCritic(nn.Module):
         super().__init__()
         self.episode_start = _check_episode_start(episode_start)
         self.rest_iterations = rest_iterations
+        self.rest_grid = (
+            None if rest_grid is None else _check_rest_grid(rest_grid, observation_size)
+        )
+        self._rest_table: tuple[tuple, torch.Tensor] | None = None
         self.reservoir = Reservoir(
             observation_size + 1,
             hidden_size,
@@ -249,14 +273,55 @@ class ESNCritic(nn.Module):
                 self.h.masked_fill_(mask.unsqueeze(-1), 0.0)
             return
         obs = _first_observation(obs, B, self.reservoir.input_size - 1, self.h)
-        trials = torch.arange(B, device=self.h.device) if mask is None else mask.nonzero()[:, 0]
-        if len(trials) == 0:
-            return
+        mask = torch.ones(B, dtype=torch.bool, device=self.h.device) if mask is None else mask
+        if self.rest_grid is not None:
+            rest, outside = self._tabulated_rest_state(obs)
+            self.h.copy_(torch.where(mask.unsqueeze(-1), rest, self.h))
+            mask = mask & outside  # left for the exact solve
+            if not bool(mask.any()):
+                return
+        trials = mask.nonzero()[:, 0]
         first = obs[trials]
         u = torch.cat([first, torch.zeros_like(first[:, :1])], -1)  # (x, a = 0)
         self.h[trials] = self.reservoir.rest_state(
             u, instances=trials, iterations=self.rest_iterations
         )
+
+    def _tabulated_rest_state(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Every trial's rest state under ``obs`` (B, 1), interpolated linearly in the table
+        of ``rest_grid``, (B, N); and which observations lie outside the grid (B,)."""
+        low, high, points = self.rest_grid
+        base, segments = self._rest_state_segments()
+        position = obs[:, 0].sub(low).mul_((points - 1) / (high - low))
+        clamped = position.clamp(0, points - 1)
+        left = clamped.floor().clamp_(max=points - 2)
+        start_and_slope = segments.index_select(0, left.long().add_(base))  # (B, 2, N)
+        offset = (clamped - left).unsqueeze(-1)
+        rest = torch.addcmul(start_and_slope[:, 0], start_and_slope[:, 1], offset)
+        return rest, clamped != position
+
+    def _rest_state_segments(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The table of ``rest_grid`` as segments: row b·(points − 1) + g holds trial b's
+        rest state at grid point g and the slope to point g + 1, (B·(points − 1), 2, N);
+        and the first row of each trial (B,). Built on first use and again whenever the
+        reservoir's weights or the settings change."""
+        key = (
+            self.rest_grid,
+            self.rest_iterations,
+            *((t.data_ptr(), t._version) for t in self.reservoir.buffers()),
+        )
+        if self._rest_table is None or self._rest_table[0] != key:
+            low, high, points = self.rest_grid
+            B, N = self.h.shape
+            grid = torch.linspace(low, high, points, dtype=self.h.dtype, device=self.h.device)
+            u = torch.stack([grid, torch.zeros_like(grid)], -1).repeat(B, 1)
+            with torch.no_grad():  # rows instance-major: row b·points + g is trial b
+                table = self.reservoir.rest_state(u, iterations=self.rest_iterations)
+            table = table.view(B, points, N)
+            segments = torch.stack([table[:, :-1], table.diff(dim=1)], 2).view(-1, 2, N)
+            base = torch.arange(B, device=self.h.device) * (points - 1)
+            self._rest_table = key, (base, segments)
+        return self._rest_table[1]
 
     @torch.no_grad()
     def update(self, memory, target, rate: float, mask=None) -> torch.Tensor:

@@ -274,7 +274,7 @@ class Reservoir(nn.Module):
         u: torch.Tensor,
         *,
         instances: torch.Tensor | None = None,
-        iterations: int = 10,
+        iterations: int = 30,
     ) -> torch.Tensor:
         r"""The state the reservoir comes to rest at under an input held constant: the
         fixed point of the update,
@@ -307,14 +307,36 @@ class Reservoir(nn.Module):
             raise ValueError("rest_state needs a reservoir without output feedback")
         iterations = _checks.non_negative_int("iterations", iterations)
         u = _checks.tensor("u", u, ndim=2, last=self.input_size, like=self.weight_hh)
-        if instances is None:
+        if instances is not None:  # one "instance" per row: the rows' own weights, gathered
+            instances = self._check_instances(instances, u.shape[0])
+            E, k = len(instances), 1
+        else:
             _checks.batch_for_instances("u", u.shape[0], self.instances)
-            per_instance = u.shape[0] // self.instances
-            instances = torch.arange(self.instances, device=u.device)
-            instances = instances.repeat_interleave(per_instance)
-        elif (
+            E, k = self.instances, u.shape[0] // self.instances
+
+        def select(t: torch.Tensor) -> torch.Tensor:
+            return t if instances is None else t.index_select(0, instances)
+
+        w_in = select(self.input_weight)  # (E, N, M')
+        drive = torch.bmm(u.reshape(E, k, -1), w_in[..., : self.input_size].mT)  # (E, k, N)
+        if self.input_bias is not None:
+            drive = drive + self.input_bias * w_in[..., self.input_size].unsqueeze(1)
+        x = torch.bmm(drive.detach(), select(self._linear_rest_operator()).mT)
+        weight_t = select(self.recurrent_weight).mT
+        if not torch.is_grad_enabled() and self._step_operator()[3]:  # x ← tanh(·)
+            for _ in range(iterations):
+                x = torch.baddbmm(drive, x, weight_t).tanh_()
+        else:
+            retain = select(self.retain)[:, None, None]
+            rate = select(self.leak_rate)[:, None, None]
+            for _ in range(iterations):
+                x = retain * x + rate * torch.tanh(torch.baddbmm(drive, x, weight_t))
+        return x.reshape(u.shape[0], self.hidden_size)
+
+    def _check_instances(self, instances, rows: int) -> torch.Tensor:
+        if (
             not isinstance(instances, torch.Tensor)
-            or instances.shape != u.shape[:1]
+            or instances.shape != (rows,)
             or instances.dtype != torch.int64
         ):
             got = (
@@ -322,28 +344,13 @@ class Reservoir(nn.Module):
                 if isinstance(instances, torch.Tensor)
                 else type(instances).__name__
             )
-            raise ValueError(
-                f"instances must be an int64 tensor of shape ({u.shape[0]},), got {got}"
-            )
-        elif len(instances) and not (
-            0 <= int(instances.min()) <= int(instances.max()) < self.instances
-        ):
+            raise ValueError(f"instances must be an int64 tensor of shape ({rows},), got {got}")
+        if rows and not (0 <= int(instances.min()) and int(instances.max()) < self.instances):
             raise ValueError(
                 f"instances must lie in [0, {self.instances}), got values "
                 f"{int(instances.min())}…{int(instances.max())}"
             )
-        w_in = self.input_weight[instances]  # (B, N, M')
-        drive = torch.bmm(w_in[..., : self.input_size], u.unsqueeze(-1))[..., 0]
-        if self.input_bias is not None:
-            drive = drive + self.input_bias * w_in[..., self.input_size]
-        weight = self.recurrent_weight[instances]  # (B, N, N)
-        x = torch.bmm(self._linear_rest_operator()[instances], drive.detach().unsqueeze(-1))
-        x = x[..., 0]
-        retain, rate = self.retain[instances, None], self.leak_rate[instances, None]
-        for _ in range(iterations):
-            activation = torch.baddbmm(drive.unsqueeze(-1), weight, x.unsqueeze(-1))[..., 0]
-            x = retain * x + rate * torch.tanh(activation)
-        return x
+        return instances
 
     def _linear_rest_operator(self) -> torch.Tensor:
         """(aI − W)⁻¹ per instance, (E, N, N): the rest state of the linearised update for

@@ -369,7 +369,7 @@ def test_rest_start_puts_the_echo_state_at_rest_under_the_first_observation():
     h = torch.zeros(3, 20, dtype=torch.float64)
     for _ in range(2000):
         h = critic.reservoir.step(u, h)
-    assert (critic.h[[0, 2]] - h[[0, 2]]).abs().max() < 0.05  # rest_iterations = 10
+    assert (critic.h[[0, 2]] - h[[0, 2]]).abs().max() < 1e-3  # rest_iterations = 30
     assert torch.equal(critic.h[1], before[1])
     critic.rest_iterations = 200
     critic.reset(None, obs)
@@ -413,3 +413,24 @@ def test_batched_trials_equal_single_trial_runs_with_rest_starts(make):
     assert records.sum() > 0
     for b in range(3):
         assert torch.equal(records[:, b], run(1, 5 + b)[:, 0])
+
+
+def test_tabulated_rest_states_interpolate_the_exact_ones():
+    exact = ESNCritic(4, 30, density=0.2, episode_start="rest", seed=3)
+    table = ESNCritic(4, 30, density=0.2, episode_start="rest", rest_grid=(-1.2, 0.5, 171), seed=3)
+    g = torch.Generator().manual_seed(0)
+    inside = torch.rand(4, 1, generator=g, dtype=torch.float64) * 1.7 - 1.2
+    for obs, atol in ((inside, 1e-4), (inside + 2.0, 1e-12)):  # outside: solved exactly
+        exact.reset(None, obs)
+        table.reset(None, obs)
+        torch.testing.assert_close(table.h, exact.h, rtol=0, atol=atol)
+    with torch.no_grad():  # a changed reservoir rebuilds the table
+        for critic in (exact, table):
+            critic.reservoir.spectral_radius.mul_(0.5)
+    exact.reset(None, inside)
+    table.reset(None, inside)
+    torch.testing.assert_close(table.h, exact.h, rtol=0, atol=1e-4)
+    with pytest.raises(ValueError, match=r"rest_grid must be \(low, high, points\)"):
+        ESNCritic(2, 10, rest_grid=(0.5, -1.2, 10))
+    with pytest.raises(ValueError, match="rest_grid needs a one-dimensional observation"):
+        ESNCritic(2, 10, observation_size=2, rest_grid=(-1.0, 1.0, 10))
