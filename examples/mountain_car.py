@@ -22,15 +22,18 @@ position only, the fair non-Markovian baseline).
 Exploration and ESN_lr's regression go beyond the thesis by default (each change is
 measured in ``benchmarks/mountain_car_ablation.py``): random actions are held for
 U{1…``--hold``} steps (the thesis's per-step exploration, ``--hold 1``, essentially never
-finds the goal, SPEC §3); ESN_lr keeps random-action rows in its fit, uses horizon 60 and
-ridge 1e-6 on standardised features. The TD learners (networks, ESN_td) learn with goal
-shaping in the manner of ch. 6 (``--goal-shaping``: the goal at x ≥ 0 for the first two
-stages, x ≥ 0.25 for the next two, the thesis's 0.5 from then on) and from random-action
-steps too (``--train-random``; the thesis skips them, which skips the goals random actions
-reach). With both, NN₂₅ learns; with neither no network does, and either alone did not
-help in a 31k-step screen (``benchmarks/RESULTS.md``). The literal thesis recipe is
-``--hold 1 --horizon 20 --no-fit-random --ridge 0 --no-standardize --no-goal-shaping
---no-train-random``.
+finds the goal, SPEC §3); the position-only critics (ESN_lr, ESN_td, the two-frame
+network) start each episode at rest under x₀ (``--episode-start rest``: the reservoir's rest
+state, or x_{t−1} = x_t; the thesis zeroes the echo state); ESN_lr keeps random-action rows
+in its fit, uses horizon 60 and ridge 1e-6 on standardised features. The TD learners
+(networks, ESN_td) learn with goal shaping in the manner of ch. 6 (``--goal-shaping``: the
+goal at x ≥ 0 for the first two stages, x ≥ 0.25 for the next two, the thesis's 0.5 from
+then on) and from random-action steps too (``--train-random``; the thesis skips them,
+which skips the goals random actions reach). With both, NN₂₅ learns; with neither no
+network does, and either alone did not help in a 31k-step screen
+(``benchmarks/RESULTS.md``). The literal thesis recipe is
+``--hold 1 --episode-start zero --horizon 20 --no-fit-random --ridge 0 --no-standardize
+--no-goal-shaping --no-train-random``.
 """
 
 from __future__ import annotations

@@ -182,6 +182,12 @@ class ESNCritic(nn.Module):
     ) -> None:
         super().__init__()
         self.episode_start = _check_episode_start(episode_start)
+        if (
+            isinstance(rest_iterations, bool)
+            or not isinstance(rest_iterations, int)
+            or rest_iterations < 0
+        ):
+            raise ValueError(f"rest_iterations must be a non-negative int, got {rest_iterations!r}")
         self.rest_iterations = rest_iterations
         self.rest_grid = (
             None if rest_grid is None else _check_rest_grid(rest_grid, observation_size)

@@ -378,6 +378,8 @@ def test_rest_start_puts_the_echo_state_at_rest_under_the_first_observation():
         critic.reset(torch.tensor([True, False, True]))
     with pytest.raises(ValueError, match="episode_start must be one of"):
         ESNCritic(3, 20, episode_start="warm")
+    with pytest.raises(ValueError, match="rest_iterations must be a non-negative int, got -1"):
+        ESNCritic(3, 20, episode_start="rest", rest_iterations=-1)
 
 
 def test_two_frame_rest_start_repeats_the_first_position():
