@@ -367,3 +367,21 @@ def test_rest_state_of_selected_elements_equals_the_full_batch():
         res.rest_state(u, iterations=-1)
     with pytest.raises(ValueError, match="feedback"):
         Reservoir(1, 20, feedback_size=1, seed=0).rest_state(u[:1].float())
+
+
+def test_rest_state_gradients_match_finite_differences():
+    res = Reservoir(
+        1, 20, instances=2, learnable=("input_scale",), input_bias=0.2, seed=0,
+        dtype=torch.float64,
+    )  # fmt: skip
+    u = torch.tensor([[0.3], [-0.5]], dtype=torch.float64)
+    res.rest_state(u, iterations=200).sum().backward()
+
+    def total(scale: float) -> float:
+        with torch.no_grad():
+            res.input_scale.fill_(scale)
+            return float(res.rest_state(u, iterations=200).sum())
+
+    h = 1e-6
+    numeric = (total(1.0 + h) - total(1.0 - h)) / (2 * h)  # both instances scaled together
+    assert abs(float(res.input_scale.grad.sum()) - numeric) < 1e-5 * max(1.0, abs(numeric))
