@@ -192,7 +192,7 @@ class ESNCritic(nn.Module):
         self.rest_grid = (
             None if rest_grid is None else _check_rest_grid(rest_grid, observation_size)
         )
-        self._rest_table: tuple[tuple, torch.Tensor] | None = None
+        self._rest_table: tuple[tuple, tuple[torch.Tensor, torch.Tensor]] | None = None
         self.reservoir = Reservoir(
             observation_size + 1,
             hidden_size,
@@ -307,10 +307,10 @@ class ESNCritic(nn.Module):
         return rest, clamped != position
 
     def _rest_state_segments(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """The table of ``rest_grid`` as segments: row b·(points − 1) + g holds trial b's
-        rest state at grid point g and the slope to point g + 1, (B·(points − 1), 2, N);
-        and the first row of each trial (B,). Built on first use and again whenever the
-        reservoir's weights or the settings change."""
+        """``(base, segments)``: the table of ``rest_grid`` as segments, (B·(points − 1),
+        2, N), whose row base[b] + g holds trial b's rest state at grid point g and the step
+        to point g + 1; base (B,) = b·(points − 1). Built on first use and again whenever
+        the reservoir's weights or the settings change."""
         key = (
             self.rest_grid,
             self.rest_iterations,
