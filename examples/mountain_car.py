@@ -48,7 +48,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 import torch
 from torch.utils.tensorboard import SummaryWriter
 
-from rl.critics import ESNCritic, FNNCritic, TableCritic
+from rl.critics import EPISODE_STARTS, ESNCritic, FNNCritic, TableCritic
 from rl.envs import MountainCar
 from rl.metrics import compare, final_five
 from rl.optimal import mountain_car_optimum
@@ -267,7 +267,7 @@ def main() -> None:
     )
     parser.add_argument(
         "--episode-start",
-        choices=["rest", "zero"],
+        choices=EPISODE_STARTS,
         default="rest",
         help="position-only critics' memory at an episode start: at rest under x₀, or zero",
     )

@@ -323,7 +323,8 @@ class Reservoir(nn.Module):
             drive = drive + self.input_bias * w_in[..., self.input_size].unsqueeze(1)
         x = torch.bmm(drive.detach(), select(self._linear_rest_operator()).mT)
         weight_t = select(self.recurrent_weight).mT
-        if not torch.is_grad_enabled() and self._step_operator()[3]:  # x ← tanh(·)
+        plain_update = self._step_operator()[3]  # every instance: x ← tanh(·)
+        if not torch.is_grad_enabled() and plain_update:
             for _ in range(iterations):
                 x = torch.baddbmm(drive, x, weight_t).tanh_()
         else:
