@@ -77,6 +77,21 @@ def first_observation(obs, num_trials: int, size: int, like: torch.Tensor) -> to
     return obs.to(like)
 
 
+def check_states(states, num_trials: int, size: int) -> torch.Tensor:
+    """``states`` as a floating (num_trials, G, size) tensor; a clear error otherwise."""
+    if (
+        not isinstance(states, torch.Tensor)
+        or states.dim() != 3
+        or states.shape[0] != num_trials
+        or states.shape[2] != size
+    ):
+        got = tuple(states.shape) if isinstance(states, torch.Tensor) else type(states).__name__
+        raise ValueError(f"states must have shape ({num_trials}, G, {size}), got {got}")
+    if not states.is_floating_point():
+        raise TypeError(f"states must be floating point, got {states.dtype}")
+    return states
+
+
 def check_observation(obs, num_trials: int, size: int, like: torch.Tensor) -> torch.Tensor:
     """``obs`` as a (num_trials, size) tensor like ``like``; a clear error otherwise."""
     if not isinstance(obs, torch.Tensor) or obs.shape != (num_trials, size):

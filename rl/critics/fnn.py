@@ -12,6 +12,7 @@ from ._common import (
     action_encoding,
     check_episode_start,
     check_observation,
+    check_states,
     first_observation,
     trial_mask,
 )
@@ -95,6 +96,25 @@ class FNNCritic(nn.Module):
         self._candidates = self.inputs(obs, self.actions.expand(len(obs), -1, -1))
         self._obs = obs
         return self._forward(self._candidates)[1]
+
+    @torch.no_grad()
+    def q_at(self, states: torch.Tensor) -> torch.Tensor:
+        """Q of each action at G observations per trial, (B, G, M) → (B, G, C), without
+        touching the critic's pending choice or its previous frame (single-frame critics
+        only: a two-frame critic's Q depends on the frame before)."""
+        if self.frames != 1:
+            raise ValueError("q_at needs a single-frame critic (frames=1); this one has frames=2")
+        states = check_states(states, len(self.previous), self.observation_size).to(self.w1)
+        B, G, _ = states.shape
+        C = self.num_actions
+        x = torch.cat(
+            [
+                states.unsqueeze(2).expand(-1, -1, C, -1),
+                self.actions.expand(B, G, -1, -1),
+            ],
+            -1,
+        )
+        return self._forward(x.reshape(B, G * C, -1))[1].reshape(B, G, C)
 
     def commit(self, action: torch.Tensor) -> torch.Tensor:
         """The network input of the chosen actions (B, I); the observation acted on

@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from ._common import check_observation
+from ._common import check_observation, check_states
 
 
 class TableCritic(nn.Module):
@@ -56,6 +56,17 @@ class TableCritic(nn.Module):
         rows = torch.arange(len(obs), device=obs.device)
         self._cells = self.cells(obs)
         return self.table.view(len(obs), -1, self.num_actions)[rows, self._cells]
+
+    def q_at(self, states: torch.Tensor) -> torch.Tensor:
+        """Q of each action at G states per trial, (B, G, 2) → (B, G, C), without touching
+        the critic's pending choice (for analysis: fixed points, policy maps)."""
+        states = check_states(states, len(self.table), 2)
+        i = torch.round((states[..., 0] - self.x_low) / self.step).long().clamp(0, self.x_bins - 1)
+        j = torch.round((states[..., 1] - self.v_low) / self.step).long().clamp(0, self.v_bins - 1)
+        flat = self.table.view(len(self.table), -1, self.num_actions)
+        return torch.gather(
+            flat, 1, (i * self.v_bins + j).unsqueeze(-1).expand(-1, -1, self.num_actions)
+        )
 
     def commit(self, action: torch.Tensor) -> torch.Tensor:
         """The flat table index of (s, a) per trial, (B,) int64."""

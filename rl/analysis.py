@@ -1,0 +1,225 @@
+r"""Attractor analysis of a learned policy (thesis ch. 4.4–4.5): closed-loop fixed points
+of the Mountain Car at rest, their stability classes, and their mobility during training.
+
+A greedy policy π(x, ẋ) closes the loop ẍ = f(x, ẋ, π(x, ẋ)). Its fixed points are where
+the car can rest: ẋ = 0 and ẍ = 0. On a grid x₀ < x₁ < … < x_{G−1} the analysis evaluates
+
+.. math:: f_g = f(x_g, 0, \pi(x_g, 0)),
+
+puts a fixed point in cell [x_g, x_{g+1}) wherever f changes sign there (or f_g = 0), at the
+linear interpolate x* = x_g − f_g (x_{g+1} − x_g) / (f_{g+1} − f_g), and classifies it by
+the signs of the acceleration after perturbing the velocity by ∓ε (eq. 4.4):
+
+.. math:: \operatorname{sign}\bigl(f(x^*, -\varepsilon, \pi), f(x^*, +\varepsilon, \pi)\bigr) =
+    \begin{cases} (+, -) & \text{stable} \\ (-, +) & \text{unstable} \\
+    \text{equal signs} & \text{semi-stable.} \end{cases}
+
+A sign change the policy makes by switching action between neighbouring points is a fixed
+point too: the thesis's saddle at x ≈ 0.4 (two opposing semi-stable points) is one. The
+thesis uses a 0.1 grid of x on [−1.2, 0.5] and ε = Δẋ = 0.1 (ch. 4.4); so do the defaults.
+A mobility event is a change of a cell's class (appearance, disappearance or change of
+stability) between successive records (ch. 4.5); the records over training are the
+bifurcation diagram (Fig. 4.6, 4.8).
+
+Everything is batched over the B trials of a critic: results are dense (B, G − 1) tensors
+over the grid's cells, with class code 0 where a cell holds no fixed point. Critics with a
+full-state ``q_at(states)`` (``TableCritic``, single-frame ``FNNCritic``) have a greedy
+policy here; ties go to the lowest action index (the trainers break ties at random, so a
+tied state has no single greedy action).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import torch
+
+NONE, STABLE, UNSTABLE, SEMI_STABLE = 0, 1, 2, 3
+CLASS_NAMES = {NONE: "none", STABLE: "stable", UNSTABLE: "unstable", SEMI_STABLE: "semi-stable"}
+
+# the thesis's grid (ch. 4.4): x ∈ [−1.2, 0.5] in steps of 0.1
+THESIS_GRID = (-1.2, 0.5, 18)
+
+Policy = Callable[[torch.Tensor], torch.Tensor]
+
+
+@dataclass
+class FixedPoints:
+    """Fixed points of B closed loops on one grid.
+
+    Attributes:
+        grid: (G,) positions x_g.
+        location: (B, G − 1) x* of the fixed point in each cell, NaN where there is none.
+        kind: (B, G − 1) int8 class code (``NONE``, ``STABLE``, ``UNSTABLE``, ``SEMI_STABLE``).
+    """
+
+    grid: torch.Tensor
+    location: torch.Tensor
+    kind: torch.Tensor
+
+    def count(self) -> torch.Tensor:
+        """Fixed points per trial, (B,)."""
+        return (self.kind != NONE).sum(-1)
+
+    def points(self, trial: int) -> list[tuple[float, str]]:
+        """Trial ``trial``'s fixed points as (x*, class name), left to right."""
+        kind, location = self.kind[trial], self.location[trial]
+        cells = torch.nonzero(kind != NONE).flatten().tolist()
+        return [(float(location[c]), CLASS_NAMES[int(kind[c])]) for c in cells]
+
+
+@dataclass
+class FixedPointRecords:
+    """Fixed points recorded every ``every`` training steps: the bifurcation diagram.
+
+    Attributes:
+        steps: (R,) training steps at which each record was taken.
+        location, kind: (R, B, G − 1), as in :class:`FixedPoints`.
+        goals: (steps // log_every, B) the trainer's goal records over the same run.
+    """
+
+    grid: torch.Tensor
+    steps: torch.Tensor
+    location: torch.Tensor
+    kind: torch.Tensor
+    goals: torch.Tensor
+
+    def mobility(self) -> torch.Tensor:
+        """Mobility events between successive records per trial, (R − 1, B)."""
+        return mobility_events(self.kind)
+
+
+def check_grid(grid) -> torch.Tensor:
+    """A (G,) float64 grid, strictly increasing with G ≥ 2, from a tensor or (low, high, G)."""
+    if isinstance(grid, tuple) and len(grid) == 3 and not isinstance(grid[0], torch.Tensor):
+        low, high, points = grid
+        if isinstance(points, bool) or not isinstance(points, int) or points < 2:
+            raise ValueError(f"grid's number of points must be an integer ≥ 2, got {points!r}")
+        if not float(low) < float(high):
+            raise ValueError(f"grid's low must be below its high, got ({low}, {high})")
+        return torch.linspace(float(low), float(high), points, dtype=torch.float64)
+    grid = torch.as_tensor(grid, dtype=torch.float64)
+    if grid.dim() != 1 or len(grid) < 2:
+        raise ValueError(f"grid must be 1-D with at least 2 points, got shape {tuple(grid.shape)}")
+    if not bool(torch.isfinite(grid).all()) or not bool((grid.diff() > 0).all()):
+        raise ValueError("grid must be finite and strictly increasing")
+    return grid
+
+
+def greedy_policy(critic) -> Policy:
+    """The critic's greedy action index at full states (B, G, 2) → (B, G) int64; ties go to
+    the lowest index. Needs a critic with ``q_at`` (table, single-frame FNN)."""
+    if not hasattr(critic, "q_at"):
+        raise TypeError(
+            f"{type(critic).__name__} has no full-state q_at(states): the fixed-point "
+            "analysis needs a full-state critic (TableCritic, FNNCritic with frames=1)"
+        )
+    return lambda states: critic.q_at(states).argmax(-1)
+
+
+def classify(before: torch.Tensor, after: torch.Tensor) -> torch.Tensor:
+    """Eq. 4.4's class from the accelerations after −ε and +ε velocity perturbations."""
+    sb, sa = torch.sign(before), torch.sign(after)
+    kind = torch.full(before.shape, SEMI_STABLE, dtype=torch.int8, device=before.device)
+    kind[(sb > 0) & (sa < 0)] = STABLE
+    kind[(sb < 0) & (sa > 0)] = UNSTABLE
+    return kind
+
+
+def fixed_points(
+    env, policy: Policy, grid=THESIS_GRID, *, perturbation: float = 0.1
+) -> FixedPoints:
+    """Closed-loop fixed points of ``policy`` on ``env``'s car dynamics (module docstring).
+
+    Args:
+        env: a car environment (``MountainCar``, ``ModifiedMountainCar``) whose
+            ``acceleration(x, v, a)`` and ``action_values`` define f; its B is the batch.
+        policy: action indices at states, (B, G, 2) → (B, G) (e.g. :func:`greedy_policy`).
+        grid: (G,) positions or (low, high, G); default the thesis's 0.1 grid.
+        perturbation: ε, the velocity perturbation of eq. 4.4.
+    """
+    if not hasattr(env, "acceleration") or not hasattr(env, "action_values"):
+        raise TypeError(
+            f"env must have acceleration(x, v, a) and action_values (a car environment), "
+            f"got {type(env).__name__}"
+        )
+    if isinstance(perturbation, bool) or not float(perturbation) > 0:
+        raise ValueError(f"perturbation must be a positive number, got {perturbation!r}")
+    grid = check_grid(grid)
+    B = env.num_envs
+    forces = torch.as_tensor(env.action_values, dtype=torch.float64)
+
+    def acceleration(x: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        actions = policy(torch.stack([x, v], -1))
+        if actions.shape != x.shape:
+            raise ValueError(
+                f"policy must return action indices of shape {tuple(x.shape)}, got "
+                f"{tuple(actions.shape)}"
+            )
+        a = forces.to(actions.device)[actions.long()].to(x)
+        return env.acceleration(x, v, a)
+
+    x = grid.to(device=env.device).expand(B, -1).contiguous()
+    f = acceleration(x, torch.zeros_like(x))  # (B, G)
+    left, right = f[:, :-1], f[:, 1:]
+    crossing = (left == 0) | (left * right < 0)
+    h = x[:, 1:] - x[:, :-1]
+    slope = torch.where(crossing & (left != 0), right - left, torch.ones_like(left))
+    location = torch.where(left == 0, x[:, :-1], x[:, :-1] - left * h / slope)
+    location = torch.where(crossing, location, torch.full_like(location, float("nan")))
+    at = torch.where(crossing, location, x[:, :-1])  # anywhere finite where there is none
+    eps = torch.full_like(at, float(perturbation))
+    kind = classify(acceleration(at, -eps), acceleration(at, eps))
+    kind = torch.where(crossing, kind, torch.zeros_like(kind))
+    return FixedPoints(grid=grid, location=location, kind=kind)
+
+
+def mobility_events(kind: torch.Tensor) -> torch.Tensor:
+    """Cells whose class changed between successive records, per trial: (R, B, G − 1) class
+    codes → (R − 1, B) counts."""
+    if not isinstance(kind, torch.Tensor) or kind.dim() != 3 or len(kind) < 2:
+        got = tuple(kind.shape) if isinstance(kind, torch.Tensor) else type(kind).__name__
+        raise ValueError(f"kind must have shape (R ≥ 2, B, cells), got {got}")
+    return (kind[1:] != kind[:-1]).sum(-1)
+
+
+def record_fixed_points(
+    trainer,
+    steps: int,
+    *,
+    every: int = 1000,
+    grid=THESIS_GRID,
+    perturbation: float = 0.1,
+    restarts: Sequence[int] = (),
+    shaping=None,
+) -> FixedPointRecords:
+    """Train ``trainer`` to ``steps`` steps, recording the fixed points of its critic's
+    greedy policy before training and every ``every`` steps (ch. 4.5: every 1000 steps).
+
+    The run is the same as ``trainer.run(steps, restarts, shaping)``: training goes on in
+    chunks, and the analysis reads the critic without changing it or any random stream.
+    """
+    if isinstance(every, bool) or not isinstance(every, int) or every <= 0:
+        raise ValueError(f"every must be a positive integer, got {every!r}")
+    policy = greedy_policy(trainer.critic)
+    grid = check_grid(grid)
+    records, marks = [], []
+
+    def record():
+        points = fixed_points(trainer.env, policy, grid, perturbation=perturbation)
+        records.append(points)
+        marks.append(trainer.step_count)
+
+    record()
+    goals = None
+    while trainer.step_count < steps:
+        goals = trainer.run(min(trainer.step_count + every, steps), restarts, shaping)
+        record()
+    return FixedPointRecords(
+        grid=grid,
+        steps=torch.tensor(marks),
+        location=torch.stack([r.location for r in records]),
+        kind=torch.stack([r.kind for r in records]),
+        goals=goals if goals is not None else trainer.recorder.records,
+    )
