@@ -174,3 +174,64 @@ def test_the_bifurcation_diagram_draws_headless_with_its_axes():
     assert len(top.collections) >= 1  # the before-training points at least
     with pytest.raises(ValueError, match="trial must be"):
         bifurcation_diagram(records, 3)
+
+
+def test_the_natural_break_minimises_the_within_group_variance():
+    assert analysis.natural_break(torch.tensor([1.0, 2, 3, 100, 101])) == 51.5
+    scores = torch.cat(
+        [
+            torch.rand(40, generator=torch.Generator().manual_seed(0)) * 5,
+            20 + torch.rand(15, generator=torch.Generator().manual_seed(1)) * 9,
+        ]
+    )
+    x = scores.double().sort().values
+
+    def within(t):  # brute force over the split itself
+        a, b = x[x < t], x[x >= t]
+        return float(((a - a.mean()) ** 2).sum() + ((b - b.mean()) ** 2).sum())
+
+    best = min(((x[i] + x[i + 1]) / 2 for i in range(len(x) - 1)), key=within)
+    assert analysis.natural_break(scores) == pytest.approx(float(best))
+    with pytest.raises(ValueError, match="two distinct"):
+        analysis.natural_break(torch.ones(4))
+
+
+def test_embeddings_are_one_hot_classes_of_the_occupied_cells_in_time_order():
+    kind = torch.tensor(
+        [[[0, STABLE, 0], [0, 0, 0]], [[0, UNSTABLE, 0], [0, SEMI_STABLE, 0]]], dtype=torch.int8
+    )  # (R 2, B 2, cells 3): only cell 1 ever holds a point
+    got = analysis.embed(kind, 2)
+    expected = torch.tensor(
+        [[1.0, 0, 0, 0, 1, 0], [0, 0, 0, 0, 0, 1]]  # record 0 then record 1, (s, u, ss)
+    )
+    assert torch.equal(got, expected.double())
+    assert analysis.embed(kind, 1).shape == (2, 3)
+    with pytest.raises(ValueError, match="records must be"):
+        analysis.embed(kind, 3)
+
+
+def test_outcomes_are_predicted_once_the_attractors_part():
+    # 60 trials; all share random early structure; from record 6 on the successful ones
+    # hold a stable point in cell 2 and the others an unstable one in cell 5
+    g = torch.Generator().manual_seed(0)
+    R, B, cells = 12, 60, 8
+    kind = torch.randint(0, 4, (R, 1, cells), generator=g, dtype=torch.int8).expand(R, B, cells)
+    kind = kind.clone()
+    success = torch.arange(B) % 3 != 0
+    kind[6:, success, 2] = STABLE
+    kind[6:, ~success, 5] = UNSTABLE
+    records = analysis.FixedPointRecords(
+        grid=torch.linspace(0, 1, cells + 1),
+        steps=torch.arange(R) * 1000,
+        location=torch.zeros(R, B, cells),
+        kind=kind,
+        goals=torch.zeros(1, B),
+    )
+    result = analysis.predict_outcomes(records, success, [3, 6, 7, 12])
+    assert result.steps == [2000, 5000, 6000, 11000]
+    assert result.logistic_balanced[0] == pytest.approx(0.5)  # identical embeddings
+    assert result.kmeans_success[2:] == [1.0, 1.0] and result.kmeans_failure[2:] == [1.0, 1.0]
+    assert result.logistic_balanced[2:] == [1.0, 1.0]
+    assert result.earliest(0.9) == 6000
+    with pytest.raises(ValueError, match="both"):
+        analysis.predict_outcomes(records, torch.ones(B, dtype=torch.bool), [3])

@@ -1,0 +1,121 @@
+"""Trial-outcome prediction from the early attractor (thesis ch. 4.6, Fig. 4.11–4.12).
+
+    python -m experiments.outcome_prediction                  # 1000 trials, 155k steps
+    python -m experiments.outcome_prediction --trials 200 --json out.json --plots figures
+
+B full-state NN₅₀ learners (our chapter-5 recipe: SARSA rate 1, γ 0.95, held exploration,
+goal shaping) train on Mountain Car while the closed-loop fixed points of each greedy
+policy are recorded every 1000 steps. A trial's score is its goals in steps 101k–155k (the
+thesis's window); the success threshold is the scores' natural break (two-group Jenks),
+which the thesis put at 1500 escapes for its dynamics. For embedding lengths 10k…100k the
+fixed-point records are embedded in time and split by K-means (k = 2) — the thesis's
+measure — and by a cross-validated logistic regression, which says how early success can
+be told at all.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import torch
+
+from rl.analysis import embed, natural_break, predict_outcomes, record_fixed_points
+
+from .recipes import RECIPES, build
+
+THESIS = "K-means: ≈ 93 % of successful and ≈ 83 % of unsuccessful trials by 45k steps"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--trials", type=int, default=1000)
+    parser.add_argument("--repeats", type=int, default=5, help="31k-step schedule repeats")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", type=Path)
+    parser.add_argument("--plots", type=Path)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+
+    run = build(RECIPES["nn50"], args.trials, args.repeats, seed=args.seed)
+    total = run.schedule.total_steps
+    start = time.perf_counter()
+    records = record_fixed_points(
+        run.trainer, total, every=1000, restarts=run.schedule.restarts(), shaping=run.shaping
+    )
+    seconds = time.perf_counter() - start
+    window = slice(round(101 / 155 * total / 1000), total // 1000)  # steps 101k–155k
+    scores = records.goals[window].sum(0).double()
+    threshold = natural_break(scores)
+    success = scores >= threshold
+    last = min(100, len(records.steps) - 1)
+    lengths = list(range(10, last + 1, 5))
+    result = predict_outcomes(records, success, lengths, seed=args.seed)
+
+    print(
+        f"{args.trials} trials × {total} steps with fixed points every 1000 steps: {seconds:.0f} s"
+    )
+    print(
+        f"goals in steps {window.start}k–{window.stop}k: median {scores.median():.0f}; natural "
+        f"break {threshold:.0f}; unsuccessful {100 * (~success).double().mean():.1f} % "
+        "(thesis: break 1500, 13.6 % unsuccessful)"
+    )
+    print("embedding (steps)  K-means success  K-means failure  logistic balanced (5-fold)")
+    for step, s, f, b in zip(
+        result.steps,
+        result.kmeans_success,
+        result.kmeans_failure,
+        result.logistic_balanced,
+        strict=True,
+    ):
+        print(f"{step:>17}  {s:>15.3f}  {f:>15.3f}  {b:>26.3f}")
+    print(f"earliest ≥ 90 % balanced accuracy: {result.earliest(0.9)} steps; thesis: {THESIS}")
+
+    from sklearn.decomposition import PCA
+
+    at = min(45, len(records.steps))
+    pca = PCA(4).fit(embed(records.kind, at).numpy())
+    explained = ", ".join(f"{v:.2f}" for v in pca.explained_variance_ratio_)
+    print(
+        f"PCA of the embeddings up to step {int(records.steps[at - 1])}: variance explained "
+        f"by components 1–4: {explained}"
+    )
+
+    if args.json:
+        args.json.write_text(
+            json.dumps(
+                dict(
+                    trials=args.trials,
+                    steps=total,
+                    seconds=seconds,
+                    threshold=threshold,
+                    unsuccessful=float((~success).double().mean()),
+                    prediction=result.__dict__,
+                ),
+                indent=1,
+            )
+        )
+    if args.plots:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        args.plots.mkdir(parents=True, exist_ok=True)
+        fig, ax = plt.subplots(figsize=(6, 3.5))
+        ax.plot(result.steps, result.kmeans_success, label="K-means: successful")
+        ax.plot(result.steps, result.kmeans_failure, label="K-means: unsuccessful")
+        ax.plot(result.steps, result.logistic_balanced, label="logistic (balanced, 5-fold)")
+        ax.axhline(0.5, color="k", lw=0.6, ls=":")
+        ax.set_xlabel("embedding length (steps)")
+        ax.set_ylabel("accuracy")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(args.plots / "outcome-prediction.png", dpi=120)
+        print(f"figure: {args.plots / 'outcome-prediction.png'}")
+
+
+if __name__ == "__main__":
+    main()
