@@ -11,8 +11,9 @@ from .online import LMSReadout, RLSReadout
 from .operator import StepOperator
 from .readout import Readout, ReadoutProtocol
 from .reservoir import Reservoir
-from .statistics import PackedGram, RidgeStatistics, WindowedStatistics
+from .statistics import RidgeStatistics
 from .weights import sparse_random, spectral_radius_of
+from .windowed import PackedGram, WindowedStatistics
 
 __all__ = [
     "ESN",
