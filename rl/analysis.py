@@ -327,3 +327,89 @@ def predict_outcomes(
         )
         steps.append(int(records.steps[length - 1]))
     return OutcomePrediction(steps, tp_success, tp_failure, balanced)
+
+
+# ------------------------------------------------------------ echo-state maps (ch. 5.4, Fig. 5.6)
+@dataclass
+class GreedyRollout:
+    """What a critic saw and did on greedy steps: echo states (T, B, N), the environment's
+    full states (T, B, S) at the same steps, and the actions (T, B)."""
+
+    echo_states: torch.Tensor
+    states: torch.Tensor
+    actions: torch.Tensor
+
+
+@torch.no_grad()
+def greedy_rollout(critic, env, steps: int) -> GreedyRollout:
+    """Run ``critic``'s greedy policy (ε = 0, ties to the lowest index) on ``env`` for
+    ``steps`` steps from the current state, resetting finished episodes, and record the
+    echo state after each choice (the critic's ``h``) beside the true state it was formed in.
+    The rollout moves the critic and the environment on: run it after training."""
+    if not hasattr(critic, "h"):
+        raise TypeError(f"{type(critic).__name__} has no echo state h (an ESNCritic has)")
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps <= 0:
+        raise ValueError(f"steps must be a positive integer, got {steps!r}")
+    obs = env.observation
+    echo, states, actions = [], [], []
+    for _ in range(steps):
+        action = critic.q_values(obs).argmax(-1)
+        critic.commit(action)
+        states.append(env.full_state.clone())
+        echo.append(critic.h.clone())
+        actions.append(action)
+        obs, _, terminated, truncated, _ = env.step(action)
+        done = terminated | truncated
+        if bool(done.any()):
+            obs = env.reset(done)
+            critic.reset(done, obs)
+    return GreedyRollout(torch.stack(echo), torch.stack(states), torch.stack(actions))
+
+
+def explained_by_clusters(values: torch.Tensor, labels: torch.Tensor, clusters: int):
+    """Per trial, the fraction of the variance of ``values`` (T, B) that the cluster means
+    explain (1 − within-cluster / total sum of squares), for labels (T, B) in [0, K)."""
+    values = values.double()
+    onehot = torch.nn.functional.one_hot(labels.long(), clusters).double()  # (T, B, K)
+    counts = onehot.sum(0)  # (B, K)
+    means = (onehot * values.unsqueeze(-1)).sum(0) / counts.clamp(min=1)
+    fitted = (onehot * means).sum(-1)  # (T, B)
+    within = ((values - fitted) ** 2).sum(0)
+    total = ((values - values.mean(0)) ** 2).sum(0)
+    return 1 - within / total.clamp(min=torch.finfo(torch.float64).tiny)
+
+
+@dataclass
+class EchoStateMap:
+    """K-means clusters of each trial's echo states (Fig. 5.6) and what they encode.
+
+    Attributes:
+        labels: (T, B) cluster of each visited echo state.
+        explained: (B, S) fraction of each true state variable's variance (x, ẋ for the
+            car) that the clusters explain: the echo states encode a variable the
+            observation lacks when its fraction is high.
+    """
+
+    labels: torch.Tensor
+    explained: torch.Tensor
+
+
+def echo_state_map(rollout: GreedyRollout, clusters: int = 20, *, seed: int = 0) -> EchoStateMap:
+    """Cluster every trial's echo states with K-means (``torch_esn.KMeansGate``, K = 20 as
+    in ch. 5.4, all trials as one batched fit) and measure what the clusters encode."""
+    from torch_esn import KMeansGate
+
+    _, B, N = rollout.echo_states.shape
+    gate = KMeansGate(
+        clusters, N, instances=B, n_init=3, seed=seed, dtype=rollout.echo_states.dtype
+    )
+    gate.fit(rollout.echo_states.transpose(0, 1))
+    labels = gate.predict(rollout.echo_states.transpose(0, 1)).mT  # (T, B)
+    explained = torch.stack(
+        [
+            explained_by_clusters(rollout.states[..., s], labels, clusters)
+            for s in range(rollout.states.shape[-1])
+        ],
+        -1,
+    )
+    return EchoStateMap(labels, explained)

@@ -63,3 +63,26 @@ def bifurcation_diagram(
     axes[-1, 0].set_xlabel("training step")
     fig.tight_layout()
     return fig
+
+
+def echo_state_clusters(rollout, echo_map, trial: int = 0, names=("x", "ẋ")):
+    """The true states a trial visited, coloured by the K-means cluster of the echo state
+    formed there (Fig. 5.6): clusters that separate along ẋ show the reservoir holding the
+    velocity its input lacks."""
+    B = rollout.states.shape[1]
+    if not 0 <= trial < B:
+        raise ValueError(f"trial must be in [0, {B}), got {trial}")
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    states = rollout.states[:, trial]
+    ax.scatter(
+        states[:, 0], states[:, 1], c=echo_map.labels[:, trial], cmap="tab20", s=4, alpha=0.8
+    )
+    share = ", ".join(
+        f"{n} {float(f):.2f}" for n, f in zip(names, echo_map.explained[trial], strict=False)
+    )
+    ax.set_title(f"trial {trial}: echo-state clusters (variance explained: {share})", fontsize=9)
+    ax.set_xlabel(names[0])
+    ax.set_ylabel(names[1])
+    fig.tight_layout()
+    return fig

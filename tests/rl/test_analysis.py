@@ -235,3 +235,61 @@ def test_outcomes_are_predicted_once_the_attractors_part():
     assert result.earliest(0.9) == 6000
     with pytest.raises(ValueError, match="both"):
         analysis.predict_outcomes(records, torch.ones(B, dtype=torch.bool), [3])
+
+
+def test_cluster_means_explain_what_the_labels_encode():
+    values = torch.tensor([[0.0, 1.0], [0.0, 2.0], [10.0, 3.0], [10.0, 4.0]])  # (T 4, B 2)
+    labels = torch.tensor([[0, 0], [0, 0], [1, 1], [1, 1]])
+    explained = analysis.explained_by_clusters(values, labels, 2)
+    # trial 0: the labels split the two values exactly; trial 1: means 1.5 and 3.5 leave
+    # 4 × 0.25 = 1 of the total 5
+    assert explained.tolist() == pytest.approx([1.0, 0.8])
+
+
+def test_an_echo_state_map_finds_the_variable_the_echo_states_encode():
+    g = torch.Generator().manual_seed(0)
+    T, B = 600, 2
+    states = torch.rand(T, B, 2, generator=g, dtype=torch.float64) * 2 - 1  # (x, ẋ)
+    v = states[..., 1:]
+    echo = torch.cat([v, v**2], -1) + 1e-3 * torch.randn(T, B, 2, generator=g)
+    rollout = analysis.GreedyRollout(echo, states, torch.zeros(T, B, dtype=torch.long))
+    found = analysis.echo_state_map(rollout, clusters=10)
+    assert found.labels.shape == (T, B)
+    assert bool((found.explained[:, 1] > 0.95).all())  # velocity: encoded
+    assert bool((found.explained[:, 0] < 0.1).all())  # position: not
+
+
+def test_a_greedy_rollout_records_the_states_its_actions_produce():
+    critic = ESNCritic(2, hidden_size=50, seed=0, episode_start="zero")
+    with torch.no_grad():
+        critic.readout.weight.normal_(generator=torch.Generator().manual_seed(1))
+    env = MountainCar(2, seed=3)
+    critic.reset(None, env.observation)
+    rollout = analysis.greedy_rollout(critic, env, 40)
+    assert rollout.echo_states.shape == (40, 2, 50) and rollout.states.shape == (40, 2, 2)
+    replay = MountainCar(2, seed=3)
+    for t in range(40):  # the same actions on a fresh copy pass through the same states
+        assert torch.equal(replay.full_state, rollout.states[t])
+        _, _, terminated, truncated, _ = replay.step(rollout.actions[t])
+        if bool((terminated | truncated).any()):
+            replay.reset(terminated | truncated)
+    with pytest.raises(TypeError, match="echo state"):
+        analysis.greedy_rollout(TableCritic(1), MountainCar(1), 5)
+
+
+def test_the_echo_state_figure_draws_headless():
+    pytest.importorskip("matplotlib")
+    from rl.plots import echo_state_clusters
+
+    T, B = 50, 2
+    g = torch.Generator().manual_seed(0)
+    rollout = analysis.GreedyRollout(
+        torch.randn(T, B, 3, generator=g, dtype=torch.float64),
+        torch.randn(T, B, 2, generator=g, dtype=torch.float64),
+        torch.zeros(T, B, dtype=torch.long),
+    )
+    fig = echo_state_clusters(rollout, analysis.echo_state_map(rollout, 4), 1)
+    (ax,) = fig.axes
+    assert (ax.get_xlabel(), ax.get_ylabel()) == ("x", "ẋ")
+    with pytest.raises(ValueError, match="trial must be"):
+        echo_state_clusters(rollout, analysis.echo_state_map(rollout, 4), 2)
