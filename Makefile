@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 INSTALLED := $(VENV)/.installed
 
-.PHONY: demo test lint bench search-demo clean
+.PHONY: demo test lint bench figures search-demo clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -23,6 +23,14 @@ test: $(INSTALLED) lint
 lint: $(INSTALLED)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+
+# The thesis's figures in their quick form (a few minutes), into figures/.
+figures: $(INSTALLED)
+	$(BIN)/python examples/attractor.py --plots figures
+	$(BIN)/python examples/echo_states.py --plots figures
+	$(BIN)/python examples/lorenz_mor.py --plots figures
+	$(BIN)/python -m experiments.outcome_prediction --trials 200 --repeats 1 --plots figures
+	$(BIN)/python -m experiments.chapter6 modified-mountain-car --recipe esn-lr --trials 20 --scale 0.2 --plots figures
 
 bench: $(INSTALLED)
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -c constraints.txt -e ".[bench]"

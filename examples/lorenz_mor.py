@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from pathlib import Path
 
 import torch
 from torch.utils.tensorboard import SummaryWriter
@@ -61,6 +62,7 @@ def main() -> None:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--logdir", default="runs/lorenz_mor")
     parser.add_argument("--json", default=None, help="write every figure with its config")
+    parser.add_argument("--plots", default=None, help="write the figures to this folder")
     parser.add_argument(
         "--tuned",
         action="store_true",
@@ -142,6 +144,24 @@ def main() -> None:
         f"({time.perf_counter() - start:.1f} s)"
     )
     writer.add_scalar("lorenz/valid_lyapunov_times_N1000", lyapunov_times, 0)
+    if args.plots:
+        from timeseries.plots import closed_loop_attractor, t_closed_against_components
+
+        figures = {
+            "lorenz-t-closed": t_closed_against_components(cells),
+            "lorenz-closed-loop": closed_loop_attractor(
+                prediction[0],
+                test[0, 1:],
+                dt=0.01,
+                lyapunov_exponent=LORENZ_LYAPUNOV,
+                valid=lyapunov_times,
+            ),
+        }
+        Path(args.plots).mkdir(parents=True, exist_ok=True)
+        for name, figure in figures.items():
+            figure.savefig(Path(args.plots) / f"{name}.png", dpi=120)
+            writer.add_figure(f"lorenz/{name}", figure)  # closes the figure
+        print(f"figures: {', '.join(f'{args.plots}/{n}.png' for n in figures)}")
     writer.close()
 
     if args.json:

@@ -1,0 +1,31 @@
+import pytest
+import torch
+
+from timeseries.evaluation import ClosedLoopResult, SweepCell
+
+pytest.importorskip("matplotlib")
+from timeseries.plots import closed_loop_attractor, t_closed_against_components
+
+
+def test_the_closed_loop_figure_draws_both_attractors_and_the_valid_time():
+    t = torch.linspace(0, 20, 500, dtype=torch.float64)
+    truth = torch.stack([t.sin(), t.cos(), (2 * t).sin()], -1)
+    fig = closed_loop_attractor(truth + 0.01, truth, dt=0.01, lyapunov_exponent=0.9, valid=2.0)
+    left, right = fig.axes
+    assert (left.get_xlabel(), left.get_ylabel()) == ("x", "z")
+    assert right.get_xlabel() == "Lyapunov times"
+    assert len(left.lines) == 2 and len(right.lines) == 3  # truth, prediction, valid time
+    with pytest.raises(ValueError, match="prediction and truth"):
+        closed_loop_attractor(truth[:, :2], truth[:, :2], dt=0.01, lyapunov_exponent=0.9)
+
+
+def test_the_sweep_figure_has_one_line_per_reservoir_size():
+    cells = [
+        SweepCell(n, k, ClosedLoopResult(torch.full((3, 4), 10 * n + k), horizon=100))
+        for n in (50, 100)
+        for k in (1, 2, 3)
+    ]
+    fig = t_closed_against_components(cells)
+    (ax,) = fig.axes
+    assert ax.get_xlabel() == "mixture components K"
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["N = 50", "N = 100"]

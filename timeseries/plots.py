@@ -1,0 +1,82 @@
+"""Figures of time-series results (matplotlib, the ``plot`` extra: imported only when a
+figure is drawn). Each function takes results, not models, and returns a ``Figure``."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+
+
+def _pyplot():
+    try:
+        import matplotlib
+    except ImportError as error:  # pragma: no cover - depends on the environment
+        raise ImportError("figures need matplotlib: pip install 'torch-esn[plot]'") from error
+    if matplotlib.get_backend().lower() not in ("agg", "module://matplotlib_inline.backend_inline"):
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def closed_loop_attractor(
+    prediction: torch.Tensor,
+    truth: torch.Tensor,
+    *,
+    dt: float,
+    lyapunov_exponent: float,
+    valid: float | None = None,
+    names: Sequence[str] = ("x", "y", "z"),
+):
+    """An autonomous run against the truth: the (x, z) projection of both attractors, and
+    x against time in Lyapunov times with the valid time marked. prediction, truth: (T, 3)."""
+    if prediction.dim() != 2 or prediction.shape != truth.shape or prediction.shape[-1] < 3:
+        raise ValueError(
+            f"prediction and truth must both be (T, ≥ 3), got {tuple(prediction.shape)} and "
+            f"{tuple(truth.shape)}"
+        )
+    plt = _pyplot()
+    p, t = prediction.detach().double().cpu(), truth.detach().double().cpu()
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.8), width_ratios=(1, 2))
+    left.plot(t[:, 0], t[:, 2], lw=0.4, color="k", label="truth")
+    left.plot(p[:, 0], p[:, 2], lw=0.4, color="tab:red", alpha=0.8, label="closed loop")
+    left.set_xlabel(names[0])
+    left.set_ylabel(names[2])
+    left.legend(fontsize=7, loc="upper right")
+    times = torch.arange(len(t)) * dt * lyapunov_exponent
+    right.plot(times, t[:, 0], lw=0.8, color="k", label="truth")
+    right.plot(times, p[:, 0], lw=0.8, color="tab:red", label="closed loop")
+    if valid is not None:
+        right.axvline(valid, color="tab:blue", ls="--", lw=0.8, label=f"valid time {valid:.1f}")
+    right.set_xlabel("Lyapunov times")
+    right.set_ylabel(names[0])
+    right.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    return fig
+
+
+def t_closed_against_components(cells, thesis: dict | None = None):
+    """Mean T_closed against the number of mixture components K, one line per reservoir
+    size N, error bars the spread over reservoirs (Fig. 7.2–7.3). ``cells``: the
+    :func:`~timeseries.sweep` results."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    for n in sorted({c.size for c in cells}):
+        row = sorted((c for c in cells if c.size == n), key=lambda c: c.components)
+        ax.errorbar(
+            [c.components for c in row],
+            [c.mean for c in row],
+            yerr=[c.std for c in row],
+            marker="o",
+            capsize=3,
+            label=f"N = {n}",
+        )
+    for label, value in (thesis or {}).items():
+        ax.axhline(value, ls=":", lw=0.8, color="k")
+        ax.annotate(label, (ax.get_xlim()[0], value), fontsize=7, va="bottom")
+    ax.set_xlabel("mixture components K")
+    ax.set_ylabel("T_closed (steps)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
