@@ -1,9 +1,12 @@
-"""Chapter 4.4–4.5: the attractor a learner builds. Closed-loop fixed points of the greedy
-policy at rest (ẋ = 0), their stability classes (eq. 4.4) and their mobility while a
-lookup table and a 50-unit network learn the full-state Mountain Car.
+"""Chapter 4.4–4.5 and 5.2: the attractor a learner builds. Closed-loop fixed points of the
+greedy policy at rest (ẋ = 0), their stability classes (eq. 4.4) and their mobility while
+a lookup table and a 50-unit network learn the full-state Mountain Car, and ESN_lr the
+position-only one (``--recipe esn-lr``: the probe of ch. 5.2.1 stands in for a velocity
+perturbation).
 
     python examples/attractor.py                       # quick: 30 trials, 31k steps
     python examples/attractor.py --trials 150 --repeats 5 --plots figures
+    python examples/attractor.py --recipe esn-lr
 
 Every 1000 steps the analysis reads each trial's critic (without changing it): where the
 car could rest under the greedy policy, and whether it is pulled back (stable), pushed away
@@ -21,11 +24,17 @@ from pathlib import Path
 import torch
 
 from rl.analysis import FixedPoints, fixed_points, record_fixed_points
-from rl.critics import FNNCritic, TableCritic
+from rl.critics import ESNCritic, FNNCritic, TableCritic
 from rl.envs import MountainCar
 from rl.optimal import value_iteration
-from rl.schedules import MOUNTAIN_CAR_GOALS, NN_EPSILON, PiecewiseConstant, StagedSchedule
-from rl.trainers import Exploration, SarsaTrainer
+from rl.schedules import (
+    ESN_EPSILON,
+    MOUNTAIN_CAR_GOALS,
+    NN_EPSILON,
+    PiecewiseConstant,
+    StagedSchedule,
+)
+from rl.trainers import Exploration, FiniteHorizonTrainer, SarsaTrainer
 
 
 def learner(name: str, trials: int, repeats: int, seed: int):
@@ -35,6 +44,23 @@ def learner(name: str, trials: int, repeats: int, seed: int):
     if name == "table":  # SARSA, α 0.5, γ 1, greedy on its optimistic Q₀ = 0
         greedy = Exploration(PiecewiseConstant((0.0,), ()))
         trainer = SarsaTrainer(env, TableCritic(trials), greedy, rate=0.5, gamma=1.0, seed=seed)
+        return trainer, schedule, {}
+    if name == "esn-lr":  # position only: analysed by the probe of ch. 5.2.1
+        schedule = StagedSchedule(ESN_EPSILON, repeats=repeats)
+        env = MountainCar(trials, seed=seed, observe="position")
+        rest = (env.start_low, env.start_high, 171)
+        critic = ESNCritic(trials, 100, episode_start="rest", rest_grid=rest, seed=seed)
+        trainer = FiniteHorizonTrainer(
+            env,
+            critic,
+            Exploration(schedule.as_piecewise(), hold=5),
+            horizon=60,
+            window=50_000,
+            ridge=1e-6,
+            standardize=True,
+            fit_random=True,
+            seed=seed,
+        )
         return trainer, schedule, {}
     # NN₅₀: SARSA rate 1, γ 0.95, ε of the thesis's NN schedule, held random actions, and
     # the goal shaped 0 → 0.25 → 0.5
@@ -63,7 +89,9 @@ def describe(points: list[tuple[float, str]]) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--recipe", nargs="+", default=["table", "nn50"], choices=["table", "nn50"])
+    parser.add_argument(
+        "--recipe", nargs="+", default=["table", "nn50"], choices=["table", "nn50", "esn-lr"]
+    )
     parser.add_argument("--trials", type=int, default=30)
     parser.add_argument("--repeats", type=int, default=1, help="31k-step schedule repeats")
     parser.add_argument("--seed", type=int, default=0)

@@ -24,8 +24,13 @@ bifurcation diagram (Fig. 4.6, 4.8).
 Everything is batched over the B trials of a critic: results are dense (B, G − 1) tensors
 over the grid's cells, with class code 0 where a cell holds no fixed point. Critics with a
 full-state ``q_at(states)`` (``TableCritic``, single-frame ``FNNCritic``) have a greedy
-policy here; ties go to the lowest action index (the trainers break ties at random, so a
-tied state has no single greedy action).
+policy here; a position-only ``ESNCritic`` is analysed by the probe of ch. 5.2.1
+(:func:`probe_fixed_points`). Ties go to the lowest action index (the trainers break ties
+at random, so a tied state has no single greedy action).
+
+Beyond fixed points: trial-outcome prediction from the records (ch. 4.6:
+:func:`natural_break`, :func:`embed`, :func:`predict_outcomes`) and echo-state maps
+(ch. 5.4: :func:`greedy_rollout`, :func:`echo_state_map`).
 """
 
 from __future__ import annotations
@@ -176,6 +181,67 @@ def fixed_points(
     return FixedPoints(grid=grid, location=location, kind=kind)
 
 
+@torch.no_grad()
+def probe_fixed_points(env, critic, grid=THESIS_GRID) -> FixedPoints:
+    """Fixed points of a position-only ESN critic's closed loop by the probe of ch. 5.2.1,
+    for all B trials at once.
+
+    A critic that sees x only has no Q at (x, ẋ ± ε): its action depends on its echo state.
+    So, at each grid point x_g: the echo state starts an episode there (the critic's own
+    ``reset``), the greedy action is taken from (x_g, 0), and the velocity v₁ of that first
+    iterate stands for the acceleration; fixed points are its sign changes, interpolated
+    as in :func:`fixed_points`. Stability: from a fixed point x*, the strongest negative
+    and positive actions are pushed for one step (the stand-ins for ∓Δẋ), the critic then
+    acts greedily for a second step, and the signs of the velocity change between the two
+    iterates are classified by eq. 4.4. The critic's echo state is restored afterwards; the
+    environment is not stepped (its dynamics are evaluated apart from its state).
+    """
+    for name in ("h", "reset", "q_values", "commit"):
+        if not hasattr(critic, name):
+            raise TypeError(f"{type(critic).__name__} lacks {name}: the probe needs an ESN critic")
+    if not hasattr(env, "_advance") or not hasattr(env, "action_values"):
+        raise TypeError(f"env must be a car environment, got {type(env).__name__}")
+    grid = check_grid(grid).to(device=critic.h.device, dtype=critic.h.dtype)
+    saved, saved_features = critic.h.clone(), critic._features
+    forces = torch.as_tensor(env.action_values, dtype=critic.h.dtype, device=critic.h.device)
+    B = critic.h.shape[0]
+
+    def start(x):  # (B,) positions: an episode starts there, at rest
+        critic.reset(None, x.unsqueeze(-1))
+        return torch.stack([x, torch.zeros_like(x)], -1)
+
+    def act(state, action=None):  # one iterate from ``state``; greedy unless ``action``
+        q = critic.q_values(state[:, :1])
+        action = q.argmax(-1) if action is None else action
+        critic.commit(action)
+        return env._advance(state, forces[action])
+
+    try:
+        f = torch.stack([act(start(grid[g].expand(B)))[:, 1] for g in range(len(grid))], -1)
+        x = grid.expand(B, -1)
+        left, right = f[:, :-1], f[:, 1:]
+        crossing = (left == 0) | (left * right < 0)
+        slope = torch.where(crossing & (left != 0), right - left, torch.ones_like(left))
+        location = torch.where(left == 0, x[:, :-1], x[:, :-1] - left * x.diff(dim=-1) / slope)
+        location = torch.where(crossing, location, torch.full_like(location, float("nan")))
+        at = torch.where(crossing, location, x[:, :-1])
+        pushes = (int(forces.argmin()), int(forces.argmax()))  # −Δẋ, +Δẋ
+        change = []
+        for push in pushes:
+            per_cell = []
+            for c in range(at.shape[1]):
+                first = act(start(at[:, c]), torch.full((B,), push, device=at.device))
+                second = act(first)
+                per_cell.append(second[:, 1] - first[:, 1])
+            change.append(torch.stack(per_cell, -1))
+        kind = classify(*change)
+        kind = torch.where(crossing, kind, torch.zeros_like(kind))
+    finally:
+        critic.h.copy_(saved)
+        critic._features = saved_features
+    return FixedPoints(grid=grid.to(torch.float64), location=location.double(), kind=kind)
+
+
 def mobility_events(kind: torch.Tensor) -> torch.Tensor:
     """Cells whose class changed between successive records, per trial: (R, B, G − 1) class
     codes → (R − 1, B) counts."""
@@ -196,19 +262,30 @@ def record_fixed_points(
     shaping=None,
 ) -> FixedPointRecords:
     """Train ``trainer`` to ``steps`` steps, recording the fixed points of its critic's
-    greedy policy before training and every ``every`` steps (ch. 4.5: every 1000 steps).
+    greedy policy before training and every ``every`` steps (ch. 4.5: every 1000 steps):
+    by :func:`fixed_points` for a full-state critic (one with ``q_at``), by
+    :func:`probe_fixed_points` for an ESN critic.
 
     The run is the same as ``trainer.run(steps, restarts, shaping)``: training goes on in
     chunks, and the analysis reads the critic without changing it or any random stream.
     """
     if isinstance(every, bool) or not isinstance(every, int) or every <= 0:
         raise ValueError(f"every must be a positive integer, got {every!r}")
-    policy = greedy_policy(trainer.critic)
     grid = check_grid(grid)
     records, marks = [], []
+    if hasattr(trainer.critic, "q_at"):  # a full-state critic: eq. 4.4 directly
+        policy = greedy_policy(trainer.critic)
+
+        def analyse():
+            return fixed_points(trainer.env, policy, grid, perturbation=perturbation)
+    else:  # a position-only ESN: the probe of ch. 5.2.1
+        probe_env = trainer.env
+
+        def analyse():
+            return probe_fixed_points(probe_env, trainer.critic, grid)
 
     def record():
-        points = fixed_points(trainer.env, policy, grid, perturbation=perturbation)
+        points = analyse()
         records.append(points)
         marks.append(trainer.step_count)
 

@@ -293,3 +293,71 @@ def test_the_echo_state_figure_draws_headless():
     assert (ax.get_xlabel(), ax.get_ylabel()) == ("x", "ẋ")
     with pytest.raises(ValueError, match="trial must be"):
         echo_state_clusters(rollout, analysis.echo_state_map(rollout, 4), 2)
+
+
+def action_only_critic(trials, weight_on_square_action=-1.0):
+    """An ESN critic whose Q reads only the candidate action: Q = w·a² (features
+    [u, x, u², x²] with u = (x, a, b): a² is column 3 + N + 1)."""
+    critic = ESNCritic(trials, hidden_size=50, seed=0)
+    z = critic.candidate_features(torch.full((trials, 1), 0.3, dtype=torch.float64))
+    column = 3 + 50 + 1
+    assert torch.equal(z[0, :, column], torch.tensor([1.0, 0.0, 1.0], dtype=torch.float64))
+    with torch.no_grad():
+        critic.readout.weight.zero_()
+        critic.readout.weight[:, 0, column] = weight_on_square_action
+    return critic
+
+
+def test_the_esn_probe_of_a_no_force_policy_agrees_with_the_full_state_analysis():
+    critic = action_only_critic(2)  # Q = −a²: the greedy action is a = 0 everywhere
+    env = MountainCar(2)
+    probed = analysis.probe_fixed_points(env, critic, FINE)
+    direct = analysis.fixed_points(env, policy_of(lambda x, v: 0 * x), FINE)
+    assert torch.equal(probed.kind, direct.kind)
+    torch.testing.assert_close(probed.location, direct.location, equal_nan=True)
+    ((x, kind),) = probed.points(1)
+    assert kind == "stable" and x == pytest.approx(-math.pi / 6, abs=1e-4)
+
+
+def test_the_esn_probe_of_a_full_push_finds_its_two_balance_points():
+    critic = action_only_critic(1, weight_on_square_action=1.0)  # Q = a²: ties → a = −1
+    env = MountainCar(1)
+    probed = analysis.probe_fixed_points(env, critic, FINE)
+    root = math.acos((env.force / env.mass) / (env.gravity * env.mass)) / 3
+    # a = −1 at rest: −1 = g m cos 3x at x = −(π − arccos(1/1.96))/3, inside the grid
+    expected = -(math.pi - 3 * root) / 3
+    ((x, kind),) = probed.points(0)
+    assert x == pytest.approx(expected, abs=1e-4) and kind == "stable"
+
+
+def test_the_probe_leaves_the_critic_as_it_found_it():
+    critic = action_only_critic(2)
+    critic.h.normal_(generator=torch.Generator().manual_seed(2))
+    before = critic.h.clone()
+    critic.q_values(torch.zeros(2, 1, dtype=torch.float64))
+    pending = critic._features
+    analysis.probe_fixed_points(MountainCar(2), critic)
+    assert torch.equal(critic.h, before) and critic._features is pending
+    with pytest.raises(TypeError, match="ESN critic"):
+        analysis.probe_fixed_points(MountainCar(1), TableCritic(1))
+
+
+def test_recording_an_esn_lr_run_leaves_it_unchanged():
+    from rl.trainers import FiniteHorizonTrainer
+
+    def trainer():
+        env = MountainCar(2, seed=1)
+        critic = ESNCritic(2, hidden_size=50, seed=3, episode_start="rest")
+        exploration = Exploration(PiecewiseConstant.switched_at([0.5, 0.1], [1500]), hold=5)
+        return FiniteHorizonTrainer(
+            env, critic, exploration, horizon=20, window=2000, fit_every=500, ridge=1e-6, seed=4
+        )
+
+    plain = trainer()
+    goals = plain.run(2000)
+    recorded = trainer()
+    records = analysis.record_fixed_points(recorded, 2000, every=500)
+    assert torch.equal(records.goals, goals)
+    assert torch.equal(recorded.critic.readout.weight, plain.critic.readout.weight)
+    assert torch.equal(recorded.critic.h, plain.critic.h)
+    assert records.kind.shape == (5, 2, 17)
