@@ -22,9 +22,11 @@ import resource
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import torch
 
+from rl.analysis import greedy_episodes
 from rl.critics import ESNCritic, FNNCritic, TileCoder, TileCodingCritic, VotingCritic
 from rl.envs import Acrobot, ModifiedMountainCar
 from rl.metrics import compare
@@ -310,9 +312,18 @@ def yardstick(problem_name: str, env_kwargs: dict) -> dict:
     return dict(steps=report.steps, method="beam search (cells 0.1 rad, beam 10⁴)")
 
 
-def run_row(problem_name, recipe_name, trials, seed, env_kwargs, scale=1.0, threads=None):
+# greedy episodes from the start after training, for the policy trees (Fig. 6.4, 6.7)
+EPISODE_CAP = {"modified-mountain-car": 1000, "acrobot": 2000}
+STATE_NAMES = {"modified-mountain-car": ("x", "ẋ"), "acrobot": ("θ₁", "θ₂")}
+
+
+def run_row(
+    problem_name, recipe_name, trials, seed, env_kwargs, scale=1.0, episodes=False, threads=None
+):
     """One recipe's whole schedule; the shortest goal episode is measured over the scored
-    segment only. Peak resident memory is this process's (one row per process)."""
+    segment only. Peak resident memory is this process's (one row per process). With
+    ``episodes``, each trained trial then runs one greedy episode from the start state
+    (its actions, and the states of the three best trials, go into the result)."""
     if threads is not None:
         torch.set_num_threads(threads)
     recipe = RECIPES[problem_name][recipe_name]
@@ -325,9 +336,21 @@ def run_row(problem_name, recipe_name, trials, seed, env_kwargs, scale=1.0, thre
     seconds = time.perf_counter() - start
     result = score(records, problem)
     shortest = run.trainer.shortest_goal_episode
+    greedy = None
+    if episodes:
+        found = greedy_episodes(run.trainer.critic, run.trainer.env, EPISODE_CAP[problem_name])
+        longest = int(found.lengths.max())
+        best = result.ept.argsort(descending=True)[:3].tolist()
+        greedy = dict(
+            actions=found.actions[:longest].tolist(),
+            lengths=found.lengths.tolist(),
+            best_trials=best,
+            best_states=found.states[:longest, best].tolist(),
+        )
     return dict(
         recipe=recipe_name,
         trials=trials,
+        episodes=greedy,
         ept=result.ept.tolist(),
         records=records.tolist(),
         mean=result.mean,
@@ -337,6 +360,32 @@ def run_row(problem_name, recipe_name, trials, seed, env_kwargs, scale=1.0, thre
         seconds=seconds,
         peak_rss_gb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
     )
+
+
+def policy_figures(problem_name: str, results, directory) -> list[Path]:
+    """Each recipe's policy tree from the start state and its best trials' paths."""
+    from rl.plots import policy_tree_figure, state_trajectories
+
+    paths = []
+    for r in results:
+        found = r["episodes"]
+        actions, lengths = torch.tensor(found["actions"]), torch.tensor(found["lengths"])
+        states = torch.tensor(found["best_states"])
+        stem = Path(directory) / f"{problem_name}-{r['recipe']}"
+        figures = {
+            "policy-tree": policy_tree_figure(actions, lengths, ["−1", "0", "+1"]),
+            "trajectories": state_trajectories(
+                states,
+                lengths[found["best_trials"]],
+                range(states.shape[1]),
+                STATE_NAMES[problem_name],
+                labels=[f"trial {b}" for b in found["best_trials"]],
+            ),
+        }
+        for name, figure in figures.items():
+            paths.append(stem.with_name(f"{stem.name}-{name}.png"))
+            figure.savefig(paths[-1], dpi=120)
+    return paths
 
 
 def run_rows(rows, workers: int):
@@ -408,7 +457,8 @@ def main() -> None:
         f" best {thesis['best']} steps per goal\n\n" + HEADER
     )
     rows = [
-        (args.problem, name, args.trials, args.seed, env_kwargs, args.scale) for name in args.recipe
+        (args.problem, name, args.trials, args.seed, env_kwargs, args.scale, bool(args.plots))
+        for name in args.recipe
     ]
     results = []
     for r in run_rows(rows, args.workers):
@@ -433,6 +483,8 @@ def main() -> None:
             suffix="" if args.integrator is None else f"-{args.integrator}",
         )
         print(f"figure: {path}")
+        for path in policy_figures(args.problem, results, args.plots):
+            print(f"figure: {path}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(

@@ -490,3 +490,94 @@ def echo_state_map(rollout: GreedyRollout, clusters: int = 20, *, seed: int = 0)
         -1,
     )
     return EchoStateMap(labels, explained)
+
+
+# ----------------------------------------------------------- policy trees (ch. 6, Fig. 6.4, 6.7)
+@dataclass
+class PolicyTree:
+    """The prefix tree of B action sequences from one start state.
+
+    Attributes:
+        depth, parent, action, count: per node (the root, depth 0, is node 0 with parent −1
+            and action −1): its step, its parent node, the action that leads to it, and how
+            many sequences pass through it.
+        leaves: (B,) the node at which each sequence ends.
+    """
+
+    depth: torch.Tensor
+    parent: torch.Tensor
+    action: torch.Tensor
+    count: torch.Tensor
+    leaves: torch.Tensor
+
+    def branching(self) -> torch.Tensor:
+        """Distinct prefixes at each depth, (max depth + 1,): where the policies part."""
+        return torch.bincount(self.depth)
+
+
+def policy_tree(actions: torch.Tensor, lengths: torch.Tensor | None = None) -> PolicyTree:
+    """Build the tree of B action sequences (T, B) (sequence b uses its first
+    ``lengths[b]`` actions; all T by default), one depth at a time over all sequences."""
+    if not isinstance(actions, torch.Tensor) or actions.dim() != 2:
+        raise ValueError("actions must be a (T, B) tensor of action indices")
+    T, B = actions.shape
+    lengths = torch.full((B,), T) if lengths is None else torch.as_tensor(lengths).long()
+    if lengths.shape != (B,) or bool((lengths < 0).any()) or bool((lengths > T).any()):
+        raise ValueError(f"lengths must be (B,) = ({B},) values in [0, {T}]")
+    actions = actions.long()
+    C = int(actions.max()) + 1 if actions.numel() else 1
+    depth, parent, action, count = [0], [-1], [-1], [B]
+    node = torch.zeros(B, dtype=torch.long)  # each sequence's current node
+    for t in range(T):
+        alive = lengths > t
+        if not bool(alive.any()):
+            break
+        key = node[alive] * C + actions[t, alive]
+        keys, inverse, counts = torch.unique(key, return_inverse=True, return_counts=True)
+        first = len(depth)
+        depth += [t + 1] * len(keys)
+        parent += (keys // C).tolist()
+        action += (keys % C).tolist()
+        count += counts.tolist()
+        node = node.clone()
+        node[alive] = first + inverse
+    return PolicyTree(
+        torch.tensor(depth), torch.tensor(parent), torch.tensor(action), torch.tensor(count), node
+    )
+
+
+@dataclass
+class Episodes:
+    """One greedy episode per trial: actions (T, B), the full states they were taken in
+    (T, B, S), and each episode's length (B,) (T where it did not end)."""
+
+    actions: torch.Tensor
+    states: torch.Tensor
+    lengths: torch.Tensor
+
+
+@torch.no_grad()
+def greedy_episodes(critic, env, max_steps: int) -> Episodes:
+    """Each trial's greedy episode from a fresh start (``env.reset()``), all trials at
+    once, until its goal (or time-out) or ``max_steps``. The critic and the environment are
+    moved on: run it after training."""
+    if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps <= 0:
+        raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
+    obs = env.reset()
+    critic.reset(None, obs)
+    B = obs.shape[0]
+    lengths = torch.full((B,), max_steps)
+    running = torch.ones(B, dtype=torch.bool)
+    actions, states = [], []
+    for t in range(max_steps):
+        action = critic.q_values(obs).argmax(-1)
+        critic.commit(action)
+        actions.append(action.cpu())
+        states.append(env.full_state.cpu().clone())
+        obs, _, terminated, truncated, _ = env.step(action)
+        ended = (terminated | truncated).cpu() & running
+        lengths[ended] = t + 1
+        running &= ~ended
+        if not bool(running.any()):
+            break
+    return Episodes(torch.stack(actions), torch.stack(states), lengths)

@@ -86,3 +86,92 @@ def echo_state_clusters(rollout, echo_map, trial: int = 0, names=("x", "ẋ")):
     ax.set_ylabel(names[1])
     fig.tight_layout()
     return fig
+
+
+ACTION_COLOURS = ("tab:red", "tab:gray", "tab:blue", "tab:green", "tab:purple")
+
+
+def policy_tree_figure(actions: torch.Tensor, lengths: torch.Tensor, action_names=None):
+    """Greedy action sequences from one start state as a tree (Fig. 6.4, 6.7): a node per
+    distinct prefix at each step, edges coloured by the action and as thick as the number
+    of trials that take them; trials are stacked in the lexicographic order of their
+    sequences, so trials that act alike share branches."""
+    from .analysis import policy_tree
+
+    tree = policy_tree(actions, lengths)
+    B = actions.shape[1]
+    sequences = [tuple(actions[: int(lengths[b]), b].tolist()) for b in range(B)]
+    rank = torch.empty(B, dtype=torch.float64)
+    rank[torch.tensor(sorted(range(B), key=lambda b: sequences[b]))] = torch.arange(
+        B, dtype=torch.float64
+    )
+    total = torch.zeros(len(tree.depth), dtype=torch.float64).index_add_(0, tree.leaves, rank)
+    members = torch.zeros(len(tree.depth), dtype=torch.float64).index_add_(
+        0, tree.leaves, torch.ones(B, dtype=torch.float64)
+    )
+    for node in range(len(tree.depth) - 1, 0, -1):  # children come after their parents
+        total[tree.parent[node]] += total[node]
+        members[tree.parent[node]] += members[node]
+    y = total / members.clamp(min=1)
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    names = action_names or [str(a) for a in range(int(tree.action.max()) + 1)]
+    drawn = set()
+    for node in range(1, len(tree.depth)):
+        p, a = int(tree.parent[node]), int(tree.action[node])
+        label = None if a in drawn else f"action {names[a]}"
+        drawn.add(a)
+        ax.plot(
+            [int(tree.depth[p]), int(tree.depth[node])],
+            [float(y[p]), float(y[node])],
+            color=ACTION_COLOURS[a % len(ACTION_COLOURS)],
+            lw=0.5 + 3 * float(tree.count[node]) / B,
+            label=label,
+        )
+    ax.set_xlabel("step from the start state")
+    ax.set_ylabel("trials (ordered by their action sequences)")
+    ax.set_title(f"greedy policies of {B} trials from the start state", fontsize=9)
+    ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    return fig
+
+
+def state_trajectories(
+    states: torch.Tensor, lengths: torch.Tensor, trials, names=("x", "ẋ"), labels=None
+):
+    """Paths through state space (Fig. 6.3(b), 6.8): ``states`` (T, B, S), the first two
+    state variables of each listed trial up to its length (``labels`` name the trials)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    for i, b in enumerate(trials):
+        n = int(lengths[b])
+        label = f"trial {b}" if labels is None else labels[i]
+        x, y = states[:n, b, 0].double().clone(), states[:n, b, 1].double().clone()
+        # a periodic coordinate (the Modified Mountain Car's track, an angle) wraps: break
+        # the line where it jumps by more than half its range
+        span = float(x.max() - x.min()) if n else 0.0
+        jumps = torch.nonzero(x.diff().abs() > 0.5 * span).flatten() + 1
+        x[jumps], y[jumps] = float("nan"), float("nan")
+        ax.plot(x, y, lw=0.8, label=label)
+        ax.plot(states[0, b, 0], states[0, b, 1], "ko", ms=3)
+    ax.set_xlabel(names[0])
+    ax.set_ylabel(names[1])
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def policy_map(rollout, trial: int = 0, action_names=None, names=("x", "ẋ")):
+    """The greedy action taken at every visited state of one trial (ch. 5.4)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    states, actions = rollout.states[:, trial], rollout.actions[:, trial]
+    labels = action_names or [str(a) for a in range(int(actions.max()) + 1)]
+    for a in torch.unique(actions).tolist():
+        at = actions == a
+        ax.scatter(states[at, 0], states[at, 1], s=4, color=ACTION_COLOURS[a % 5], label=labels[a])
+    ax.set_xlabel(names[0])
+    ax.set_ylabel(names[1])
+    ax.legend(fontsize=7, title="greedy action", title_fontsize=7)
+    fig.tight_layout()
+    return fig

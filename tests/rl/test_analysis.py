@@ -361,3 +361,48 @@ def test_recording_an_esn_lr_run_leaves_it_unchanged():
     assert torch.equal(recorded.critic.readout.weight, plain.critic.readout.weight)
     assert torch.equal(recorded.critic.h, plain.critic.h)
     assert records.kind.shape == (5, 2, 17)
+
+
+def test_a_policy_tree_shares_the_prefixes_its_sequences_share():
+    # three sequences: 0 1 1, 0 1 2, 2 (length 1)
+    actions = torch.tensor([[0, 0, 2], [1, 1, 0], [1, 2, 0]])
+    tree = analysis.policy_tree(actions, torch.tensor([3, 3, 1]))
+    # nodes: root; depth 1: "0" (2 trials), "2" (1); depth 2: "01" (2); depth 3: "011", "012"
+    assert tree.depth.tolist() == [0, 1, 1, 2, 3, 3]
+    assert tree.count.tolist() == [3, 2, 1, 2, 1, 1]
+    assert tree.action.tolist() == [-1, 0, 2, 1, 1, 2]
+    assert tree.parent.tolist() == [-1, 0, 0, 1, 3, 3]
+    assert tree.leaves.tolist() == [4, 5, 2]
+    assert tree.branching().tolist() == [1, 2, 1, 2]
+    with pytest.raises(ValueError, match="lengths"):
+        analysis.policy_tree(actions, torch.tensor([4, 1, 1]))
+
+
+def test_greedy_episodes_stop_each_trial_at_its_goal():
+    critic = action_only_critic(2, weight_on_square_action=1.0)  # a² ties: always push left
+    with torch.no_grad():  # trial 1 prefers pushing right: Q = a
+        critic.readout.weight[1].zero_()
+        critic.readout.weight[1, 0, 1] = 1.0
+    env = MountainCar(2, seed=0, start_low=0.45, start_high=0.45)
+    episodes = analysis.greedy_episodes(critic, env, 50)
+    # pushing right from 0.45 reaches 0.5 within a few steps; pushing left does not
+    assert int(episodes.lengths[1]) < 10 and int(episodes.lengths[0]) == 50
+    assert bool((episodes.actions[: int(episodes.lengths[1]), 1] == 2).all())
+    assert episodes.states.shape == (50, 2, 2)
+    assert float(episodes.states[0, 1, 0]) == pytest.approx(0.45)
+
+
+def test_the_policy_figures_draw_headless():
+    pytest.importorskip("matplotlib")
+    from rl.plots import policy_map, policy_tree_figure, state_trajectories
+
+    actions = torch.tensor([[0, 0, 2], [1, 1, 0], [1, 2, 0]])
+    fig = policy_tree_figure(actions, torch.tensor([3, 3, 1]), ["−1", "0", "+1"])
+    assert fig.axes[0].get_xlabel() == "step from the start state"
+    assert len(fig.axes[0].lines) == 5  # one edge per non-root node
+    states = torch.randn(3, 3, 2, generator=torch.Generator().manual_seed(0))
+    fig = state_trajectories(states, torch.tensor([3, 3, 1]), [0, 2])
+    assert len(fig.axes[0].lines) == 4  # a path and a start marker per trial
+    rollout = analysis.GreedyRollout(torch.zeros(3, 3, 1), states, actions)
+    fig = policy_map(rollout, 0, ["−1", "0", "+1"])
+    assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == ["−1", "0"]
