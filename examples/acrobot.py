@@ -31,6 +31,7 @@ from rl.optimal import acrobot_minimum_time
 from rl.schedules import ACROBOT_EPSILON, ACROBOT_HEIGHT
 from rl.trainers import Exploration, FiniteHorizonTrainer
 
+PROBLEM = "acrobot"
 THESIS = dict(mean=188.7, best_tenth=152.2, best=109.0)  # steps per goal, its simulator
 STEPS, SCORED = 170_000, 20_000  # the run, and its final ε = 0, height-1 segment
 
@@ -83,6 +84,7 @@ def main() -> None:
     parser.add_argument("--integrator", default="semi-implicit", choices=["semi-implicit", "rk4"])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--plots", default=None, help="write the learning curve here")
     parser.add_argument("--logdir", default="runs/acrobot")
     args = parser.parse_args()
 
@@ -115,6 +117,21 @@ def main() -> None:
         f"{ours['best_tenth'] / minimum:.2f}, best {ours['best'] / minimum:.2f}; shortest "
         f"episode {best_episode} steps (thesis: 87)"
     )
+    if args.plots:
+        save_learning_curve(records, ept, minimum, args.plots)
+
+
+def save_learning_curve(records, ept, minimum, directory) -> None:
+    from pathlib import Path
+
+    from rl.plots import learning_curve
+
+    title = f"{PROBLEM}: ESN_lr, {records.shape[1]} trials"
+    figure = learning_curve(records, ept, minimum, THESIS, title)
+    path = Path(directory) / f"{PROBLEM}-quick.png"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=120)
+    print(f"figure: {path}")
 
 
 if __name__ == "__main__":

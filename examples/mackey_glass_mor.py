@@ -79,6 +79,7 @@ def main() -> None:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--logdir", default="runs/mackey_glass_mor")
     parser.add_argument("--json", default=None)
+    parser.add_argument("--plots", default=None, help="write the T_closed figure here")
     args = parser.parse_args()
     full = args.full
     sizes = [50, 100, 200, 400] if full else [50, 100]
@@ -150,6 +151,15 @@ def main() -> None:
         "drops for every N"
     )
     out["fig_7_3a"] = dict(table=table, seconds=time.perf_counter() - start)
+    if args.plots:
+        from pathlib import Path
+
+        from timeseries.plots import t_closed_against_components
+
+        figure = t_closed_against_components(cells)
+        writer.add_figure("mackey_glass/t_closed", figure, close=False)
+        Path(args.plots).mkdir(parents=True, exist_ok=True)
+        figure.savefig(Path(args.plots) / "mackey-glass-t-closed.png", dpi=120)
 
     # 2. Fig. 7.4
     start = time.perf_counter()

@@ -30,6 +30,7 @@ from rl.optimal import modified_mountain_car_optimum
 from rl.schedules import MODIFIED_MOUNTAIN_CAR_EPSILON, MODIFIED_MOUNTAIN_CAR_GOAL_STEPS
 from rl.trainers import Exploration, FiniteHorizonTrainer
 
+PROBLEM = "modified-mountain-car"
 THESIS = dict(mean=500.0, best_tenth=62.5, best=28.6)  # steps per goal, its own simulator
 STEPS, SCORED = 155_000, 15_000  # the run, and its final ε = 0, T_goal = 10 segment
 
@@ -74,6 +75,7 @@ def main() -> None:
     parser.add_argument("--scale", type=float, default=0.2, help="fraction of the 155k run")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--plots", default=None, help="write the learning curve here")
     parser.add_argument("--logdir", default="runs/modified_mountain_car")
     args = parser.parse_args()
 
@@ -100,6 +102,21 @@ def main() -> None:
         f"\n{float((ept > 0).double().mean()):.0%} of trials reach the goal while scored; "
         f"the best trial takes {ours['best'] / minimum:.2f}× the minimum time"
     )
+    if args.plots:
+        save_learning_curve(records, ept, minimum, args.plots)
+
+
+def save_learning_curve(records, ept, minimum, directory) -> None:
+    from pathlib import Path
+
+    from rl.plots import learning_curve
+
+    title = f"{PROBLEM}: ESN_lr, {records.shape[1]} trials"
+    figure = learning_curve(records, ept, minimum, THESIS, title)
+    path = Path(directory) / f"{PROBLEM}-quick.png"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=120)
+    print(f"figure: {path}")
 
 
 if __name__ == "__main__":

@@ -83,6 +83,7 @@ def main() -> None:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--logdir", default="runs/mountain_car")
     parser.add_argument("--json", default=None)
+    parser.add_argument("--plots", default=None, help="write the learning curves here")
     parser.add_argument("--checkpoint", default=None, help="folder: save there, resume from it")
     parser.add_argument("--checkpoint-every", type=int, default=10_000)
     args = parser.parse_args()
@@ -116,6 +117,13 @@ def main() -> None:
             f"{thesis[0]} ± {thesis[1]} ({thesis[2]})"
         )
         results.append(dict(critic=name, final_five_ept=ept.tolist(), mean=mean, std=std))
+        if args.plots:
+            from rl.plots import learning_curve
+
+            title = f"Mountain Car: {name}, {args.trials} trials"
+            figure = learning_curve(records, ept, optimum.mean_steps, None, title)
+            Path(args.plots).mkdir(parents=True, exist_ok=True)
+            figure.savefig(Path(args.plots) / f"mountain-car-{name}.png", dpi=120)
     print(
         f"\nThe thesis's table reaches {THESIS['table'][0]} EPT, above this simulator's optimum "
         "of its own dynamics: compare fractions of the optimum."

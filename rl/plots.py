@@ -175,3 +175,45 @@ def policy_map(rollout, trial: int = 0, action_names=None, names=("x", "ẋ")):
     ax.legend(fontsize=7, title="greedy action", title_fontsize=7)
     fig.tight_layout()
     return fig
+
+
+def draw_learning_curve(ax, records, scores, minimum_steps=None, thesis=None) -> None:
+    """One learning-curve panel on ``ax``: goals per 1000 steps against training steps —
+    the mean over trials, the band the best 10 % of trials (ranked by ``scores``) span,
+    the best trial, the minimum time's rate as a ceiling, and the thesis's final figures
+    (steps per goal: ``mean``, ``best_tenth``, ``best``) as markers. records: (R, B)."""
+    records = torch.as_tensor(records, dtype=torch.float64)
+    steps = torch.arange(1, len(records) + 1)  # thousands of steps
+    ranked = torch.as_tensor(scores).argsort(descending=True)
+    top = ranked[: max(1, round(0.1 * len(ranked)))]
+    ax.fill_between(
+        steps,
+        records[:, top].amin(1),
+        records[:, top].amax(1),
+        alpha=0.2,
+        label="best 10 % of trials (range)",
+    )
+    ax.plot(steps, records[:, top].mean(1), lw=1.0, label="best 10 % (mean)")
+    ax.plot(steps, records.mean(1), label="mean over trials")
+    ax.plot(steps, records[:, ranked[0]], lw=0.8, label="best trial")
+    if minimum_steps is not None:
+        ax.axhline(1000 / minimum_steps, color="k", ls="--", lw=0.8, label="minimum time")
+    for key, marker in (("mean", "o"), ("best_tenth", "s"), ("best", "^")):
+        if thesis and key in thesis:
+            ax.plot(steps[-1], 1000 / thesis[key], marker, color="gray", ms=5)
+    if thesis:
+        ax.plot([], [], "o", color="gray", label="thesis (mean, best 10 %, best)")
+    ax.set_xlabel("training steps (thousands)")
+    ax.set_ylabel("goals per 1000 steps")
+    ax.grid(alpha=0.3)
+
+
+def learning_curve(records, scores, minimum_steps=None, thesis=None, title: str = ""):
+    """:func:`draw_learning_curve` as a figure of its own."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 3.8))
+    draw_learning_curve(ax, records, scores, minimum_steps, thesis)
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    return fig
