@@ -13,7 +13,9 @@ U[−0.002, 0.002] to the first closed-loop input and run until the squared erro
 over K = 1 beside the thesis's reported gain.
 
 The script also measures the valid prediction time (normalised error f = 0.4, in Lyapunov
-times) of one tuned N = 1000 reservoir, the figure the literature reports for Lorenz.
+times) of one searched N = 1000 reservoir from the end of training, the figure the
+literature reports for Lorenz (one draw: ``experiments.search_timeseries`` gives the
+distribution over test starts and reservoir seeds).
 The data are the Lorenz system (σ = 10, ρ = 28, β = 8/3, RK4, Δt = 0.01), each coordinate
 standardised.
 """
@@ -37,6 +39,11 @@ THESIS_GAIN = {75: "≈ 525 %", 500: "≈ 63 %"}  # ch. 7.2.1; other sizes only 
 # K = 1 and leaves MoR nothing to add (`--tuned`); it also gives the valid-time figure.
 PLAIN = dict(spectral_radius=0.9, leak_rate=1.0, input_scale=0.5, input_bias=0.2)
 TUNED = dict(spectral_radius=0.4, leak_rate=0.5, input_scale=0.2, input_bias=1.0)
+# The valid-time reservoir (N = 1000, [u, x, u², x²]), found by
+#   python -m experiments.search_timeseries lorenz --trials 100 --batch 10 --squares --evaluate
+# (mean valid time 12.9 Lyapunov times over 30 test starts × 10 reservoir seeds it never saw)
+SEARCHED = dict(spectral_radius=0.781, leak_rate=0.478, input_scale=0.0849, input_bias=0.788)
+SEARCHED_RIDGE = 3.84e-11
 
 
 def make_reservoir(seed: int, device: str, config: dict):
@@ -130,10 +137,10 @@ def main() -> None:
     # Valid prediction time of one large reservoir, the figure the literature reports.
     start = time.perf_counter()
     big = Reservoir(
-        3, 1000, density=0.01, seed=args.seed, dtype=torch.float64, device=args.device, **TUNED
+        3, 1000, density=0.01, seed=args.seed, dtype=torch.float64, device=args.device, **SEARCHED
     )
     predictor = ClosedLoopPredictor(
-        ESN(big, 3, ridge=1e-8, features=EmbellishedState(squares=True)), washout=200
+        ESN(big, 3, ridge=SEARCHED_RIDGE, features=EmbellishedState(squares=True)), washout=200
     ).fit(train)
     prediction, _ = predictor.rollout(test_steps - 1)
     lyapunov_times = float(
@@ -175,7 +182,7 @@ def main() -> None:
                         seeds=seeds,
                         disturbances=disturbances,
                         reservoir=config,
-                        valid_time_reservoir=TUNED,
+                        valid_time_reservoir=dict(SEARCHED, ridge=SEARCHED_RIDGE),
                         ridge=1e-8,
                         threshold=0.01,
                         epsilon=0.002,
