@@ -38,8 +38,8 @@ def test_forgetting_weights_old_rows_less():
     y = torch.where(torch.arange(400).view(1, -1, 1) < 200, 2.0 * z, -1.0 * z)
     remembering = RLSReadout(1, 1, bias=False, dtype=torch.float64).fit(z, y)
     forgetting = RLSReadout(1, 1, bias=False, forgetting=0.95, dtype=torch.float64).fit(z, y)
-    assert abs(float(forgetting.weight) + 1.0) < 1e-3  # the new slope (old rows: 0.95^200)
-    assert abs(float(remembering.weight) - 0.5) < 0.2  # the average of both
+    assert abs(float(forgetting.weight.detach()) + 1.0) < 1e-3  # the new slope (old rows: 0.95^200)
+    assert abs(float(remembering.weight.detach()) - 0.5) < 0.2  # the average of both
 
 
 def test_lms_converges_on_a_linear_target():
