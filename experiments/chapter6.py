@@ -148,6 +148,9 @@ RECIPES = {
         "esn-lr-vote5": dataclasses.replace(
             our_esn_lr("modified-mountain-car", 200, 150), critic="esn-vote"
         ).but(critic_kwargs=dict(population=5)),
+        "esn-lr-vote10": dataclasses.replace(
+            our_esn_lr("modified-mountain-car", 200, 150), critic="esn-vote"
+        ).but(critic_kwargs=dict(population=10)),
         "nn-2frame": Recipe(
             critic="fnn",
             trainer="sarsa",
