@@ -85,7 +85,7 @@ def main() -> None:
     sizes = [50, 100, 200, 400] if full else [50, 100]
     components = [1, 2, 3, 4, 5] if full else [1, 2, 3]
     seeds, disturbances = (30, 30) if full else (5, 10)
-    nrmse_size, blocks = (1000, 50) if full else (400, 20)
+    nrmse_size, blocks = (1000, 50) if full else (1000, 20)
     writer = SummaryWriter(args.logdir)
     out = dict(
         config=dict(
