@@ -40,7 +40,7 @@ from rl.schedules import (
 )
 from rl.trainers import Exploration
 
-from .recipes import TRAINERS, Recipe
+from .recipes import PRECONDITIONED, TRAINERS, Recipe
 
 
 @dataclass(frozen=True)
@@ -151,6 +151,13 @@ RECIPES = {
         "esn-lr-vote10": dataclasses.replace(
             our_esn_lr("modified-mountain-car", 200, 150), critic="esn-vote"
         ).but(critic_kwargs=dict(population=10)),
+        # the same critic under the TD trainers of chapter 5 (experiments.recipes)
+        "esn-lstd": our_esn_lr("modified-mountain-car", 200, 150).with_trainer(
+            "lstd", gamma=1.0, trace_decay=0.9, window=20_000, ridge=1e-6, standardize=True
+        ),
+        "esn-sarsa-lambda": our_esn_lr("modified-mountain-car", 200, 150).with_trainer(
+            "sarsa", trace_decay=0.9, **PRECONDITIONED
+        ),
         "nn-2frame": Recipe(
             critic="fnn",
             trainer="sarsa",
