@@ -6,10 +6,9 @@ from __future__ import annotations
 import torch
 
 from torch_esn import PackedGram, RidgeStatistics, WindowedStatistics
-from torch_esn.threads import threads
 
 from .exploration import Exploration
-from .loop import TrainingLoop
+from .loop import WindowedFitTrainer
 from .rows import RowBuffer
 
 
@@ -52,7 +51,7 @@ def finite_horizon_targets(
     return targets, complete
 
 
-class FiniteHorizonTrainer(TrainingLoop):
+class FiniteHorizonTrainer(WindowedFitTrainer):
     """ESN_lr, Algorithm 3: windowed least squares on finite-horizon returns.
 
     Each step records the committed features z(t), the reward, the done flag and the random
@@ -118,34 +117,6 @@ class FiniteHorizonTrainer(TrainingLoop):
             },
             device,
         )
-
-    def _trainer_state(self) -> dict:
-        return {"buffer": self.buffer.state_dict(), "window": self.window.state_dict()}
-
-    def _load_trainer_state(self, state: dict) -> None:
-        self.buffer.load_state_dict(state["buffer"])
-        self.window.load_state_dict(state["window"])
-
-    def restart(self) -> torch.Tensor:
-        # A stage repetition ends every open horizon: mark the last recorded row done.
-        if self.buffer.len:
-            self.buffer["done"][-1] = True
-        return super().restart()
-
-    def step(self, step: int, obs: torch.Tensor) -> torch.Tensor:
-        q = self.critic.q_values(obs)
-        action, random = self.choose(q, step)
-        z = self.critic.commit(action)
-        next_obs, reward, _, done = self.env_step(step, action)
-        self.buffer.append(z=z, reward=reward, done=done, random=random)
-        if (step + 1) % self.fit_every == 0:
-            self.fit(step + 1)
-        return next_obs
-
-    def fit(self, step: int | None = None) -> None:
-        """Turn the rows with complete horizons into a block and refit the readout."""
-        with threads(self.large_threads):
-            self._fit(step)
 
     def _fit(self, step: int | None) -> None:
         rows = self.buffer.rows()  # (T, B, ·)

@@ -249,3 +249,44 @@ class TrainingLoop:
     def step(self, step: int, obs: torch.Tensor) -> torch.Tensor:
         """One training step from observations ``obs``; returns the next observations."""
         raise NotImplementedError
+
+
+class WindowedFitTrainer(TrainingLoop):
+    """A trainer that records a row per step in ``self.buffer`` (a :class:`RowBuffer` with
+    fields among z, reward, goal, done, random), turns rows into a block of statistics for
+    the sliding ``self.window`` every ``fit_every`` steps and refits the readout from it:
+    ESN_lr (:class:`FiniteHorizonTrainer`) and LSTD-Q(λ) (:class:`LSTDTrainer`).
+    Subclasses set ``buffer``, ``window`` and ``fit_every`` and write :meth:`_fit`."""
+
+    def restart(self) -> torch.Tensor:
+        # A stage repetition ends every open episode: mark the last recorded row done.
+        if self.buffer.len:
+            self.buffer["done"][-1] = True
+        return super().restart()
+
+    def step(self, step: int, obs: torch.Tensor) -> torch.Tensor:
+        q = self.critic.q_values(obs)
+        action, random = self.choose(q, step)
+        z = self.critic.commit(action)
+        next_obs, reward, terminated, done = self.env_step(step, action)
+        # the buffer keeps the fields it has (the finite-horizon one has no goal column)
+        self.buffer.append(z=z, reward=reward, goal=terminated, done=done, random=random)
+        if (step + 1) % self.fit_every == 0:
+            self.fit(step + 1)
+        return next_obs
+
+    def fit(self, step: int | None = None) -> None:
+        """Turn the rows that are ready into a block and refit the readout (on torch's
+        thread count: the fits are the large operations)."""
+        with threads(self.large_threads):
+            self._fit(step)
+
+    def _fit(self, step: int | None) -> None:
+        raise NotImplementedError
+
+    def _trainer_state(self) -> dict:
+        return {"buffer": self.buffer.state_dict(), "window": self.window.state_dict()}
+
+    def _load_trainer_state(self, state: dict) -> None:
+        self.buffer.load_state_dict(state["buffer"])
+        self.window.load_state_dict(state["window"])

@@ -27,7 +27,7 @@ from torch_esn import WindowedStatistics
 from torch_esn.threads import threads
 
 from .exploration import Exploration
-from .loop import TrainingLoop
+from .loop import WindowedFitTrainer
 from .rows import RowBuffer
 
 
@@ -116,7 +116,7 @@ def eligibility(z: torch.Tensor, starts: torch.Tensor, carry: torch.Tensor, deca
     return out
 
 
-class LSTDTrainer(TrainingLoop):
+class LSTDTrainer(WindowedFitTrainer):
     """LSTD-Q(λ) for a linear critic (:class:`~rl.critics.ESNCritic`): the TD fixed point of
     the behaviour policy's Q over a sliding window, refitted every ``fit_every`` steps.
 
@@ -178,26 +178,6 @@ class LSTDTrainer(TrainingLoop):
         self.carry = torch.zeros(env.num_envs, F, dtype=torch.float64, device=device)
         self.carry_ended = torch.ones(env.num_envs, dtype=torch.bool, device=device)
 
-    def restart(self) -> torch.Tensor:
-        if self.buffer.len:  # a stage repetition cuts every episode: a time-out
-            self.buffer["done"][-1] = True
-        return super().restart()
-
-    def step(self, step: int, obs: torch.Tensor) -> torch.Tensor:
-        q = self.critic.q_values(obs)
-        action, random = self.choose(q, step)
-        z = self.critic.commit(action)
-        next_obs, reward, terminated, done = self.env_step(step, action)
-        self.buffer.append(z=z, reward=reward, goal=terminated, done=done, random=random)
-        if (step + 1) % self.fit_every == 0:
-            self.fit(step + 1)
-        return next_obs
-
-    def fit(self, step: int | None = None) -> None:
-        """Turn the rows whose successors are known into a block and refit the readout."""
-        with threads(self.large_threads):
-            self._fit(step)
-
     def _fit(self, step: int | None) -> None:
         ready = self.buffer.len - 1  # the last row waits for its successor
         if ready <= 0:
@@ -233,14 +213,12 @@ class LSTDTrainer(TrainingLoop):
 
     def _trainer_state(self) -> dict:
         return {
-            "buffer": self.buffer.state_dict(),
-            "window": self.window.state_dict(),
+            **super()._trainer_state(),
             "carry": self.carry.clone(),
             "carry_ended": self.carry_ended.clone(),
         }
 
     def _load_trainer_state(self, state: dict) -> None:
-        self.buffer.load_state_dict(state["buffer"])
-        self.window.load_state_dict(state["window"])
+        super()._load_trainer_state(state)
         self.carry = state["carry"].clone()
         self.carry_ended = state["carry_ended"].clone()
