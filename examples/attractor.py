@@ -26,6 +26,7 @@ import torch
 from rl.analysis import FixedPoints, fixed_points, record_fixed_points
 from rl.critics import ESNCritic, FNNCritic, TableCritic
 from rl.envs import MountainCar
+from rl.metrics import final_five
 from rl.optimal import value_iteration
 from rl.schedules import (
     ESN_EPSILON,
@@ -110,7 +111,7 @@ def main() -> None:
             restarts=schedule.restarts(),
             shaping=shaping,
         )
-        ept = records.goals[-5:].double().mean(0)
+        ept = final_five(records.goals)
         events = records.mobility().double()  # (R − 1, B)
         fifth = max(1, len(events) // 5)
         best = int(ept.argmax())

@@ -374,7 +374,9 @@ def run_row(
 
 def policy_figures(problem_name: str, results, directory) -> list[Path]:
     """Each recipe's policy tree from the start state and its best trials' paths."""
-    from rl.plots import policy_tree_figure, state_trajectories
+    from rl.plots import _pyplot, policy_tree_figure, state_trajectories
+
+    plt = _pyplot()
 
     paths = []
     for r in results:
@@ -392,9 +394,11 @@ def policy_figures(problem_name: str, results, directory) -> list[Path]:
                 labels=[f"trial {b}" for b in found["best_trials"]],
             ),
         }
+        stem.parent.mkdir(parents=True, exist_ok=True)
         for name, figure in figures.items():
             paths.append(stem.with_name(f"{stem.name}-{name}.png"))
             figure.savefig(paths[-1], dpi=120)
+            plt.close(figure)
     return paths
 
 

@@ -50,8 +50,8 @@ def main() -> None:
     scores = records.goals[window].sum(0).double()
     threshold = natural_break(scores)
     success = scores >= threshold
-    last = min(100, len(records.steps) - 1)
-    lengths = list(range(10, last + 1, 5))
+    # an embedding of L records covers steps 0 … (L − 1)·1000: 10k … 100k
+    lengths = list(range(11, min(101, len(records.steps)) + 1, 5))
     result = predict_outcomes(records, success, lengths, seed=args.seed)
 
     print(
@@ -75,7 +75,7 @@ def main() -> None:
 
     from sklearn.decomposition import PCA
 
-    at = min(45, len(records.steps))
+    at = min(46, len(records.steps))  # up to step 45k
     pca = PCA(4).fit(embed(records.kind, at).numpy())
     explained = ", ".join(f"{v:.2f}" for v in pca.explained_variance_ratio_)
     print(

@@ -35,6 +35,7 @@ Beyond fixed points: trial-outcome prediction from the records (ch. 4.6:
 
 from __future__ import annotations
 
+import functools
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -133,6 +134,19 @@ def classify(before: torch.Tensor, after: torch.Tensor) -> torch.Tensor:
     return kind
 
 
+def sign_changes(x: torch.Tensor, f: torch.Tensor):
+    """Where f (B, G) on the grid x (B, G) changes sign in cell [x_g, x_{g+1}) (or is 0 at
+    x_g): ``(crossing, location, at)``, (B, G − 1) each — the mask, the linear interpolate
+    x* = x_g − f_g (x_{g+1} − x_g) / (f_{g+1} − f_g) (NaN where none), and x* with the
+    cell's left edge where there is none (a finite point to evaluate anything at)."""
+    left, right = f[:, :-1], f[:, 1:]
+    crossing = (left == 0) | (left * right < 0)
+    slope = torch.where(left * right < 0, right - left, torch.ones_like(left))
+    at = torch.where(crossing, x[:, :-1] - left * x.diff(dim=-1) / slope, x[:, :-1])
+    location = torch.where(crossing, at, torch.full_like(at, float("nan")))
+    return crossing, location, at
+
+
 def fixed_points(
     env, policy: Policy, grid=THESIS_GRID, *, perturbation: float = 0.1
 ) -> FixedPoints:
@@ -168,13 +182,7 @@ def fixed_points(
 
     x = grid.to(device=env.device).expand(B, -1).contiguous()
     f = acceleration(x, torch.zeros_like(x))  # (B, G)
-    left, right = f[:, :-1], f[:, 1:]
-    crossing = (left == 0) | (left * right < 0)
-    h = x[:, 1:] - x[:, :-1]
-    slope = torch.where(crossing & (left != 0), right - left, torch.ones_like(left))
-    location = torch.where(left == 0, x[:, :-1], x[:, :-1] - left * h / slope)
-    location = torch.where(crossing, location, torch.full_like(location, float("nan")))
-    at = torch.where(crossing, location, x[:, :-1])  # anywhere finite where there is none
+    crossing, location, at = sign_changes(x, f)
     eps = torch.full_like(at, float(perturbation))
     kind = classify(acceleration(at, -eps), acceleration(at, eps))
     kind = torch.where(crossing, kind, torch.zeros_like(kind))
@@ -219,12 +227,7 @@ def probe_fixed_points(env, critic, grid=THESIS_GRID) -> FixedPoints:
     try:
         f = torch.stack([act(start(grid[g].expand(B)))[:, 1] for g in range(len(grid))], -1)
         x = grid.expand(B, -1)
-        left, right = f[:, :-1], f[:, 1:]
-        crossing = (left == 0) | (left * right < 0)
-        slope = torch.where(crossing & (left != 0), right - left, torch.ones_like(left))
-        location = torch.where(left == 0, x[:, :-1], x[:, :-1] - left * x.diff(dim=-1) / slope)
-        location = torch.where(crossing, location, torch.full_like(location, float("nan")))
-        at = torch.where(crossing, location, x[:, :-1])
+        crossing, location, at = sign_changes(x, f)
         pushes = (int(forces.argmin()), int(forces.argmax()))  # −Δẋ, +Δẋ
         change = []
         for push in pushes:
@@ -272,34 +275,24 @@ def record_fixed_points(
     if isinstance(every, bool) or not isinstance(every, int) or every <= 0:
         raise ValueError(f"every must be a positive integer, got {every!r}")
     grid = check_grid(grid)
-    records, marks = [], []
     if hasattr(trainer.critic, "q_at"):  # a full-state critic: eq. 4.4 directly
         policy = greedy_policy(trainer.critic)
-
-        def analyse():
-            return fixed_points(trainer.env, policy, grid, perturbation=perturbation)
+        analyse = functools.partial(
+            fixed_points, trainer.env, policy, grid, perturbation=perturbation
+        )
     else:  # a position-only ESN: the probe of ch. 5.2.1
-        probe_env = trainer.env
-
-        def analyse():
-            return probe_fixed_points(probe_env, trainer.critic, grid)
-
-    def record():
-        points = analyse()
-        records.append(points)
-        marks.append(trainer.step_count)
-
-    record()
-    goals = None
+        analyse = functools.partial(probe_fixed_points, trainer.env, trainer.critic, grid)
+    records, marks = [analyse()], [trainer.step_count]
     while trainer.step_count < steps:
-        goals = trainer.run(min(trainer.step_count + every, steps), restarts, shaping)
-        record()
+        trainer.run(min(trainer.step_count + every, steps), restarts, shaping)
+        records.append(analyse())
+        marks.append(trainer.step_count)
     return FixedPointRecords(
         grid=grid,
         steps=torch.tensor(marks),
-        location=torch.stack([r.location for r in records]),
-        kind=torch.stack([r.kind for r in records]),
-        goals=goals if goals is not None else trainer.recorder.records,
+        location=torch.stack([r.location for r in records]).cpu(),
+        kind=torch.stack([r.kind for r in records]).cpu(),
+        goals=trainer.recorder.records,
     )
 
 
@@ -387,8 +380,9 @@ def predict_outcomes(
     if y.all() or not y.any():
         raise ValueError("success must hold both successful and unsuccessful trials")
     steps, tp_success, tp_failure, balanced = [], [], [], []
+    cells = torch.nonzero((records.kind != NONE).any(0).any(0)).flatten()
     for length in lengths:
-        x = embed(records.kind, length).numpy()
+        x = embed(records.kind, length, cells).numpy()
         with warnings.catch_warnings():  # early embeddings may all be equal: one cluster
             warnings.simplefilter("ignore", ConvergenceWarning)
             labels = KMeans(2, n_init=10, random_state=seed).fit_predict(x).astype(bool)
@@ -478,7 +472,13 @@ def echo_state_map(rollout: GreedyRollout, clusters: int = 20, *, seed: int = 0)
 
     _, B, N = rollout.echo_states.shape
     gate = KMeansGate(
-        clusters, N, instances=B, n_init=3, seed=seed, dtype=rollout.echo_states.dtype
+        clusters,
+        N,
+        instances=B,
+        n_init=3,
+        seed=seed,
+        dtype=rollout.echo_states.dtype,
+        device=rollout.echo_states.device,
     )
     gate.fit(rollout.echo_states.transpose(0, 1))
     labels = gate.predict(rollout.echo_states.transpose(0, 1)).mT  # (T, B)
@@ -524,7 +524,7 @@ def policy_tree(actions: torch.Tensor, lengths: torch.Tensor | None = None) -> P
     lengths = torch.full((B,), T) if lengths is None else torch.as_tensor(lengths).long()
     if lengths.shape != (B,) or bool((lengths < 0).any()) or bool((lengths > T).any()):
         raise ValueError(f"lengths must be (B,) = ({B},) values in [0, {T}]")
-    actions = actions.long()
+    actions = actions.long().cpu()
     C = int(actions.max()) + 1 if actions.numel() else 1
     depth, parent, action, count = [0], [-1], [-1], [B]
     node = torch.zeros(B, dtype=torch.long)  # each sequence's current node
@@ -539,7 +539,6 @@ def policy_tree(actions: torch.Tensor, lengths: torch.Tensor | None = None) -> P
         parent += (keys // C).tolist()
         action += (keys % C).tolist()
         count += counts.tolist()
-        node = node.clone()
         node[alive] = first + inverse
     return PolicyTree(
         torch.tensor(depth), torch.tensor(parent), torch.tensor(action), torch.tensor(count), node

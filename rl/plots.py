@@ -38,12 +38,8 @@ def bifurcation_diagram(
     rows = 2 if goals else 1
     fig, axes = plt.subplots(rows, 1, figsize=(7, 2.6 * rows + 1), sharex=True, squeeze=False)
     ax = axes[0, 0]
-    steps = (
-        records.steps.double()
-        .repeat_interleave(records.kind.shape[-1])
-        .view(len(records.steps), -1)
-    )
     kind, location = records.kind[:, trial], records.location[:, trial]
+    steps = records.steps.double()[:, None].expand_as(location)
     for code, style in STYLE.items():
         mask = kind == code
         if bool(mask.any()):
@@ -106,13 +102,10 @@ def policy_tree_figure(actions: torch.Tensor, lengths: torch.Tensor, action_name
         B, dtype=torch.float64
     )
     total = torch.zeros(len(tree.depth), dtype=torch.float64).index_add_(0, tree.leaves, rank)
-    members = torch.zeros(len(tree.depth), dtype=torch.float64).index_add_(
-        0, tree.leaves, torch.ones(B, dtype=torch.float64)
-    )
-    for node in range(len(tree.depth) - 1, 0, -1):  # children come after their parents
-        total[tree.parent[node]] += total[node]
-        members[tree.parent[node]] += members[node]
-    y = total / members.clamp(min=1)
+    for depth in range(int(tree.depth.max()), 0, -1):  # children's rank sums to parents
+        nodes = torch.nonzero(tree.depth == depth).flatten()
+        total.index_add_(0, tree.parent[nodes], total[nodes])
+    y = total / tree.count.double()  # the mean rank of the trials through each node
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(8, 4.5))
     names = action_names or [str(a) for a in range(int(tree.action.max()) + 1)]
@@ -148,9 +141,11 @@ def state_trajectories(
         label = f"trial {b}" if labels is None else labels[i]
         x, y = states[:n, b, 0].double().clone(), states[:n, b, 1].double().clone()
         # a periodic coordinate (the Modified Mountain Car's track, an angle) wraps: break
-        # the line where it jumps by more than half its range
-        span = float(x.max() - x.min()) if n else 0.0
-        jumps = torch.nonzero(x.diff().abs() > 0.5 * span).flatten() + 1
+        # the line where either coordinate jumps by more than half its range
+        jumps = torch.zeros(n, dtype=torch.bool)
+        for c in (x, y):
+            span = float(c.max() - c.min()) if n else 0.0
+            jumps[1:] |= c.diff().abs() > 0.5 * span
         x[jumps], y[jumps] = float("nan"), float("nan")
         ax.plot(x, y, lw=0.8, label=label)
         ax.plot(states[0, b, 0], states[0, b, 1], "ko", ms=3)
