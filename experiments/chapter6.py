@@ -140,65 +140,44 @@ def our_esn_lr(problem: str, hidden_size: int, horizon: int) -> Recipe:
 
 PACKED = dict(statistics="packed")
 
+
+def nn_sarsa(observe: str, observation_size: int) -> Recipe:
+    """NN₅₀ with SARSA (rate 1, γ 0.99, held exploration): two frames of the positions
+    (``observe="position"``, starting at rest) or the full state."""
+    frames = dict(frames=2, episode_start="rest") if observe == "position" else {}
+    return Recipe(
+        critic="fnn",
+        trainer="sarsa",
+        observe=observe,
+        epsilon=None,
+        hold=5,
+        critic_kwargs=dict(hidden_size=50, observation_size=observation_size, **frames),
+        trainer_kwargs=dict(rate=1.0, gamma=0.99, skip_random=False),
+    )
+
+
+MMCP_ESN_LR = our_esn_lr("modified-mountain-car", 200, 150)
 RECIPES = {
     "modified-mountain-car": {
-        "esn-lr": our_esn_lr("modified-mountain-car", 200, 150),
+        "esn-lr": MMCP_ESN_LR,
         "esn-lr-thesis": thesis_esn_lr("modified-mountain-car", 200, 150),
-        # an agent of five ESN_lr critics voting on each action (ch. 4.7's proposal)
-        "esn-lr-vote5": dataclasses.replace(
-            our_esn_lr("modified-mountain-car", 200, 150), critic="esn-vote"
-        ).but(critic_kwargs=dict(population=5)),
-        "esn-lr-vote10": dataclasses.replace(
-            our_esn_lr("modified-mountain-car", 200, 150), critic="esn-vote"
-        ).but(critic_kwargs=dict(population=10)),
+        # agents of P ESN_lr critics voting on each action (ch. 4.7's proposal)
+        "esn-lr-vote5": MMCP_ESN_LR.but(critic="esn-vote", critic_kwargs=dict(population=5)),
+        "esn-lr-vote10": MMCP_ESN_LR.but(critic="esn-vote", critic_kwargs=dict(population=10)),
         # the same critic under the TD trainers of chapter 5 (experiments.recipes)
-        "esn-lstd": our_esn_lr("modified-mountain-car", 200, 150).with_trainer(
+        "esn-lstd": MMCP_ESN_LR.with_trainer(
             "lstd", gamma=1.0, trace_decay=0.9, window=20_000, ridge=1e-6, standardize=True
         ),
-        "esn-sarsa-lambda": our_esn_lr("modified-mountain-car", 200, 150).with_trainer(
-            "sarsa", trace_decay=0.9, **PRECONDITIONED
-        ),
-        "nn-2frame": Recipe(
-            critic="fnn",
-            trainer="sarsa",
-            observe="position",
-            epsilon=None,
-            hold=5,
-            critic_kwargs=dict(hidden_size=50, observation_size=1, frames=2, episode_start="rest"),
-            trainer_kwargs=dict(rate=1.0, gamma=0.99, skip_random=False),
-        ),
-        "nn-full": Recipe(
-            critic="fnn",
-            trainer="sarsa",
-            observe="full",
-            epsilon=None,
-            hold=5,
-            critic_kwargs=dict(hidden_size=50, observation_size=2),
-            trainer_kwargs=dict(rate=1.0, gamma=0.99, skip_random=False),
-        ),
+        "esn-sarsa-lambda": MMCP_ESN_LR.with_trainer("sarsa", trace_decay=0.9, **PRECONDITIONED),
+        "nn-2frame": nn_sarsa("position", 1),
+        "nn-full": nn_sarsa("full", 2),
     },
     "acrobot": {
         # 808 features and a 20k window: float32-packed blocks keep 150 trials in memory
         "esn-lr": our_esn_lr("acrobot", 400, 200).but(trainer_kwargs=PACKED),
         "esn-lr-thesis": thesis_esn_lr("acrobot", 400, 200).but(trainer_kwargs=PACKED),
-        "nn-2frame": Recipe(
-            critic="fnn",
-            trainer="sarsa",
-            observe="position",
-            epsilon=None,
-            hold=5,
-            critic_kwargs=dict(hidden_size=50, observation_size=2, frames=2, episode_start="rest"),
-            trainer_kwargs=dict(rate=1.0, gamma=0.99, skip_random=False),
-        ),
-        "nn-full": Recipe(
-            critic="fnn",
-            trainer="sarsa",
-            observe="full",
-            epsilon=None,
-            hold=5,
-            critic_kwargs=dict(hidden_size=50, observation_size=4),
-            trainer_kwargs=dict(rate=1.0, gamma=0.99, skip_random=False),
-        ),
+        "nn-2frame": nn_sarsa("position", 2),
+        "nn-full": nn_sarsa("full", 4),
         # Sutton (1996): full state, 48 tilings, SARSA(λ 0.9) with replacing traces,
         # α 0.2, γ 1, greedy on the optimistic Q₀ = 0 (ε = 0 throughout)
         "cmac": Recipe(
