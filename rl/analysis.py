@@ -411,6 +411,23 @@ class GreedyRollout:
     actions: torch.Tensor
 
 
+def _greedy_steps(critic, env, obs: torch.Tensor, steps: int, echo: bool = False):
+    """Greedy steps (ties to the lowest index) from ``obs``, restarting finished episodes;
+    yields per step the action (B,), the full state it was taken in (B, S), the echo state
+    after the choice (B, N) if ``echo`` (else None) and whether the episode ended (B,)."""
+    for _ in range(steps):
+        action = critic.q_values(obs).argmax(-1)
+        critic.commit(action)
+        state = env.full_state.clone()
+        h = critic.h.clone() if echo else None
+        obs, _, terminated, truncated, _ = env.step(action)
+        done = terminated | truncated
+        if bool(done.any()):
+            obs = env.reset(done)
+            critic.reset(done, obs)
+        yield action, state, h, done
+
+
 @torch.no_grad()
 def greedy_rollout(critic, env, steps: int) -> GreedyRollout:
     """Run ``critic``'s greedy policy (ε = 0, ties to the lowest index) on ``env`` for
@@ -421,19 +438,11 @@ def greedy_rollout(critic, env, steps: int) -> GreedyRollout:
         raise TypeError(f"{type(critic).__name__} has no echo state h (an ESNCritic has)")
     if isinstance(steps, bool) or not isinstance(steps, int) or steps <= 0:
         raise ValueError(f"steps must be a positive integer, got {steps!r}")
-    obs = env.observation
     echo, states, actions = [], [], []
-    for _ in range(steps):
-        action = critic.q_values(obs).argmax(-1)
-        critic.commit(action)
-        states.append(env.full_state.clone())
-        echo.append(critic.h.clone())
+    for action, state, h, _ in _greedy_steps(critic, env, env.observation, steps, echo=True):
+        states.append(state)
+        echo.append(h)
         actions.append(action)
-        obs, _, terminated, truncated, _ = env.step(action)
-        done = terminated | truncated
-        if bool(done.any()):
-            obs = env.reset(done)
-            critic.reset(done, obs)
     return GreedyRollout(torch.stack(echo), torch.stack(states), torch.stack(actions))
 
 
@@ -564,19 +573,14 @@ def greedy_episodes(critic, env, max_steps: int) -> Episodes:
         raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
     obs = env.reset()
     critic.reset(None, obs)
-    B = obs.shape[0]
-    lengths = torch.full((B,), max_steps)
-    running = torch.ones(B, dtype=torch.bool)
+    lengths = torch.full((obs.shape[0],), max_steps, device=obs.device)
+    running = torch.ones(obs.shape[0], dtype=torch.bool, device=obs.device)
     actions, states = [], []
-    for t in range(max_steps):
-        action = critic.q_values(obs).argmax(-1)
-        critic.commit(action)
-        actions.append(action.cpu())
-        states.append(env.full_state.cpu().clone())
-        obs, _, terminated, truncated, _ = env.step(action)
-        ended = (terminated | truncated).cpu() & running
-        lengths[ended] = t + 1
-        running &= ~ended
+    for t, (action, state, _, done) in enumerate(_greedy_steps(critic, env, obs, max_steps)):
+        actions.append(action)
+        states.append(state)
+        lengths[done & running] = t + 1
+        running &= ~done
         if not bool(running.any()):
             break
-    return Episodes(torch.stack(actions), torch.stack(states), lengths)
+    return Episodes(torch.stack(actions).cpu(), torch.stack(states).cpu(), lengths.cpu())
