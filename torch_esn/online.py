@@ -28,9 +28,10 @@ import torch
 from torch import nn
 
 from . import _checks
+from .readout import LinearCoefficients
 
 
-class _OnlineReadout(nn.Module):
+class _OnlineReadout(LinearCoefficients, nn.Module):
     gated = False
 
     def __init__(self, in_features, out_features, *, bias, instances, device, dtype) -> None:
@@ -65,19 +66,6 @@ class _OnlineReadout(nn.Module):
         if self.bias is not None:
             z = torch.cat([z, torch.ones_like(z[..., :1])], -1)
         return z, y.reshape(E, -1, self.out_features)
-
-    def coefficients(self) -> torch.Tensor:
-        """The (E, F', O) coefficients, bias row last (as :meth:`Readout.coefficients`)."""
-        parts = [self.weight.mT]
-        if self.bias is not None:
-            parts.append(self.bias.unsqueeze(1))
-        return torch.cat(parts, dim=1)
-
-    @torch.no_grad()
-    def _set(self, coefficients: torch.Tensor) -> None:
-        self.weight.copy_(coefficients[:, : self.in_features].mT)
-        if self.bias is not None:
-            self.bias.copy_(coefficients[:, self.in_features])
 
     @torch.no_grad()
     def fit(
@@ -157,7 +145,7 @@ class RLSReadout(_OnlineReadout):
         F = self.P.shape[-1]
         self.P.copy_(torch.eye(F, dtype=self.P.dtype, device=self.P.device) / self.alpha)
         self.theta.zero_()
-        self._set(self.theta)
+        self._copy_coefficients(self.theta)
 
     @torch.no_grad()
     def update(self, z: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
@@ -174,7 +162,7 @@ class RLSReadout(_OnlineReadout):
         self.theta += K @ error
         P -= K @ PZt.mT
         P.copy_((P + P.mT) / (2 * beta))  # keep it symmetric against rounding
-        self._set(self.theta)
+        self._copy_coefficients(self.theta)
         return error.reshape(-1, self.out_features).to(self.weight)
 
 
@@ -221,5 +209,5 @@ class LMSReadout(_OnlineReadout):
         scale = self.rate
         if self.normalize:
             scale = self.rate / (1.0 + Z.square().sum(-1, keepdim=True))
-        self._set(theta + Z.mT @ (scale * error))
+        self._copy_coefficients(theta + Z.mT @ (scale * error))
         return error.reshape(-1, self.out_features)

@@ -43,7 +43,25 @@ class ReadoutProtocol(Protocol):
     ) -> ReadoutProtocol: ...
 
 
-class Readout(nn.Module):
+class LinearCoefficients:
+    """The (E, F', O) coefficient view of a module with ``weight`` (E, O, F) and ``bias``
+    (E, O) or None: the layout :meth:`RidgeStatistics.solve` returns, bias row last."""
+
+    def coefficients(self) -> torch.Tensor:
+        """The current (E, F', O) coefficients, bias row last."""
+        parts = [self.weight.mT]
+        if self.bias is not None:
+            parts.append(self.bias.unsqueeze(1))
+        return torch.cat(parts, dim=1)
+
+    @torch.no_grad()
+    def _copy_coefficients(self, coefficients: torch.Tensor) -> None:
+        self.weight.copy_(coefficients[:, : self.in_features].mT)
+        if self.bias is not None:
+            self.bias.copy_(coefficients[:, self.in_features])
+
+
+class Readout(LinearCoefficients, nn.Module):
     r"""Linear readout :math:`\hat y = W z + c`, fitted in closed form or trained by gradient.
 
     .. math::
@@ -190,17 +208,7 @@ class Readout(nn.Module):
     @torch.no_grad()
     def set_coefficients(self, coefficients: torch.Tensor) -> None:
         """Load (E, F', O) coefficients as returned by :meth:`RidgeStatistics.solve`."""
-        coefficients = coefficients.to(self.weight)
-        self.weight.copy_(coefficients[:, : self.in_features].mT)
-        if self.bias is not None:
-            self.bias.copy_(coefficients[:, self.in_features])
-
-    def coefficients(self) -> torch.Tensor:
-        """The current (E, F', O) coefficients, bias row last."""
-        parts = [self.weight.mT]
-        if self.bias is not None:
-            parts.append(self.bias.unsqueeze(1))
-        return torch.cat(parts, dim=1)
+        self._copy_coefficients(coefficients.to(self.weight))
 
     def extra_repr(self) -> str:
         return (
