@@ -11,12 +11,7 @@ the wall time.
 
 from __future__ import annotations
 
-import argparse
-
-from rl.optimal import mountain_car_optimum
-from rl.schedules import ESN_EPSILON, StagedSchedule
-
-from .recipes import RECIPES, build
+from .recipes import RECIPES, screen
 
 ESN_TD = RECIPES["esn-td"]
 NLMS = ESN_TD.but(trainer_kwargs=dict(normalize=True, rate=0.1, gamma=0.99))
@@ -122,26 +117,11 @@ VARIANTS = {  # name: (what changes, recipe)
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--only", nargs="+", choices=list(VARIANTS), default=list(VARIANTS))
-    parser.add_argument("--trials", type=int, default=30)
-    parser.add_argument("--repeats", type=int, default=1)
-    parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args()
-    optimum = mountain_car_optimum(300).escapes_per_1000_steps
-    steps = StagedSchedule(ESN_EPSILON, repeats=args.repeats).total_steps
-    print(f"{args.trials} trials, {steps} steps, seed {args.seed}; optimum {optimum:.1f} EPT\n")
-    print("| variant | change | mean EPT | best | mean/opt | best/opt | time (s) |")
-    print("| --- | --- | --- | --- | --- | --- | --- |")
-    for name in args.only:
-        what, recipe = VARIANTS[name]
-        ept, seconds = build(recipe, args.trials, args.repeats, seed=args.seed).train()
-        mean, std, best = float(ept.mean()), float(ept.std()), float(ept.max())
-        print(
-            f"| {name} | {what} | {mean:.1f} ± {std:.1f} | {best:.1f} | {mean / optimum:.2f} "
-            f"| {best / optimum:.2f} | {seconds:.0f} |",
-            flush=True,
-        )
+    screen(
+        VARIANTS,
+        __doc__.splitlines()[0],
+        "{trials} trials, {steps} steps, seed {seed}; optimum {optimum:.1f} EPT",
+    )
 
 
 if __name__ == "__main__":
