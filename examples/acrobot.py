@@ -98,7 +98,6 @@ def main() -> None:
     trainer.run(steps - scored, (), shaping)
     trainer.shortest_goal_episode.zero_()  # the best episode of the scored segment
     records = trainer.run(steps, (), shaping)  # (steps // 1000, trials) goals per 1000 steps
-    writer.close()
 
     ept = records[-scored // 1000 :].double().mean(0)  # per trial, over the scored segment
     ours = dict(
@@ -118,20 +117,16 @@ def main() -> None:
         f"episode {best_episode} steps (thesis: 87)"
     )
     if args.plots:
-        save_learning_curve(records, ept, minimum, args.plots)
+        save_learning_curve(records, ept, minimum, args.plots, writer)
+    writer.close()
 
 
-def save_learning_curve(records, ept, minimum, directory) -> None:
-    from pathlib import Path
-
-    from rl.plots import learning_curve
+def save_learning_curve(records, ept, minimum, directory, writer) -> None:
+    from rl.plots import learning_curve, save_figure
 
     title = f"{PROBLEM}: ESN_lr, {records.shape[1]} trials"
     figure = learning_curve(records, ept, minimum, THESIS, title)
-    path = Path(directory) / f"{PROBLEM}-quick.png"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=120)
-    print(f"figure: {path}")
+    print(f"figure: {save_figure(figure, directory, f'{PROBLEM}-quick', writer)}")
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from pathlib import Path
 
 import torch
 from torch.utils.tensorboard import SummaryWriter
@@ -79,7 +80,11 @@ def main() -> None:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--logdir", default="runs/mackey_glass_mor")
     parser.add_argument("--json", default=None)
-    parser.add_argument("--plots", default=None, help="write the T_closed figure here")
+    parser.add_argument(
+        "--plots",
+        default=None,
+        help="write the T_closed (Fig. 7.3(a)) and open-loop (Fig. 7.4) figures here",
+    )
     args = parser.parse_args()
     full = args.full
     sizes = [50, 100, 200, 400] if full else [50, 100]
@@ -152,14 +157,12 @@ def main() -> None:
     )
     out["fig_7_3a"] = dict(table=table, seconds=time.perf_counter() - start)
     if args.plots:
-        from pathlib import Path
-
         from timeseries.plots import t_closed_against_components
 
         figure = t_closed_against_components(cells)
-        writer.add_figure("mackey_glass/t_closed", figure, close=False)
         Path(args.plots).mkdir(parents=True, exist_ok=True)
         figure.savefig(Path(args.plots) / "mackey-glass-t-closed.png", dpi=120)
+        writer.add_figure("mackey_glass/t_closed", figure)  # closes the figure
 
     # 2. Fig. 7.4
     start = time.perf_counter()
@@ -172,6 +175,12 @@ def main() -> None:
         writer.add_scalar("mackey_glass/open_loop_train_mse", row["train_mse"], row["K"])
         writer.add_scalar("mackey_glass/open_loop_test_mse", row["test_mse"], row["K"])
     out["fig_7_4"] = dict(rows=rows, seconds=time.perf_counter() - start)
+    if args.plots:
+        from timeseries.plots import open_loop_error_against_components
+
+        figure = open_loop_error_against_components(rows)
+        figure.savefig(Path(args.plots) / "mackey-glass-open-loop.png", dpi=120)
+        writer.add_figure("mackey_glass/open_loop_against_k", figure)
 
     # 3. NRMSE84
     start = time.perf_counter()

@@ -86,7 +86,6 @@ def main() -> None:
         args.trials, args.scale, args.seed, args.device, writer
     )
     records = trainer.run(steps, (), shaping)  # (steps // 1000, trials) goals per 1000 steps
-    writer.close()
 
     ept = records[-scored // 1000 :].double().mean(0)  # per trial, over the scored segment
     ours = dict(
@@ -103,20 +102,16 @@ def main() -> None:
         f"the best trial takes {ours['best'] / minimum:.2f}× the minimum time"
     )
     if args.plots:
-        save_learning_curve(records, ept, minimum, args.plots)
+        save_learning_curve(records, ept, minimum, args.plots, writer)
+    writer.close()
 
 
-def save_learning_curve(records, ept, minimum, directory) -> None:
-    from pathlib import Path
-
-    from rl.plots import learning_curve
+def save_learning_curve(records, ept, minimum, directory, writer) -> None:
+    from rl.plots import learning_curve, save_figure
 
     title = f"{PROBLEM}: ESN_lr, {records.shape[1]} trials"
     figure = learning_curve(records, ept, minimum, THESIS, title)
-    path = Path(directory) / f"{PROBLEM}-quick.png"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=120)
-    print(f"figure: {path}")
+    print(f"figure: {save_figure(figure, directory, f'{PROBLEM}-quick', writer)}")
 
 
 if __name__ == "__main__":

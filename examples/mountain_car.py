@@ -107,7 +107,6 @@ def main() -> None:
                 print(f"{name}: resuming {path} at step {trainer.step_count}")
             save = dict(checkpoint=path, checkpoint_every=args.checkpoint_every)
         records = trainer.run(schedule.total_steps, schedule.restarts(), **save)  # (R, trials)
-        writer.close()
         ept = final_five(records)
         mean, std, best = float(ept.mean()), float(ept.std()), float(ept.max())
         thesis = THESIS[name]
@@ -118,12 +117,12 @@ def main() -> None:
         )
         results.append(dict(critic=name, final_five_ept=ept.tolist(), mean=mean, std=std))
         if args.plots:
-            from rl.plots import learning_curve
+            from rl.plots import learning_curve, save_figure
 
             title = f"Mountain Car: {name}, {args.trials} trials"
             figure = learning_curve(records, ept, optimum.mean_steps, None, title)
-            Path(args.plots).mkdir(parents=True, exist_ok=True)
-            figure.savefig(Path(args.plots) / f"mountain-car-{name}.png", dpi=120)
+            save_figure(figure, args.plots, f"mountain-car-{name}", writer)
+        writer.close()
     print(
         f"\nThe thesis's table reaches {THESIS['table'][0]} EPT, above this simulator's optimum "
         "of its own dynamics: compare fractions of the optimum."

@@ -3,6 +3,8 @@ is drawn). Each function takes results, not models, and returns a ``Figure``."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import torch
 
 from .analysis import CLASS_NAMES, NONE, SEMI_STABLE, STABLE, UNSTABLE, FixedPointRecords
@@ -212,3 +214,17 @@ def learning_curve(records, scores, minimum_steps=None, thesis=None, title: str 
     ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     return fig
+
+
+def save_figure(figure, directory, name: str, writer=None) -> Path:
+    """Write ``figure`` to ``directory/name.png`` and, given a TensorBoard ``SummaryWriter``,
+    into its run as the figure ``name`` (``add_figure``); the figure is closed either way.
+    Returns the file's path."""
+    path = Path(directory) / f"{name}.png"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=120)
+    if writer is not None:
+        writer.add_figure(name, figure)  # closes it
+    else:
+        _pyplot().close(figure)
+    return path

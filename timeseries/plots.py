@@ -80,3 +80,30 @@ def t_closed_against_components(cells, thesis: dict | None = None):
     ax.legend(fontsize=7)
     fig.tight_layout()
     return fig
+
+
+def open_loop_error_against_components(rows: Sequence[dict]):
+    """Fig. 7.4: open-loop (one-step) training and test MSE of a mixture of readouts against
+    its number of components K, in two panels on log axes. ``rows``: dicts with keys ``K``,
+    ``train_mse`` and ``test_mse`` (as ``examples/mackey_glass_mor.py`` writes them)."""
+    missing = [key for key in ("K", "train_mse", "test_mse") if rows and key not in rows[0]]
+    if not rows or missing:
+        raise ValueError(
+            f"rows must be a non-empty list of dicts with K, train_mse and test_mse; got "
+            f"{len(rows)} rows" + (f" missing {missing}" if missing else "")
+        )
+    plt = _pyplot()
+    rows = sorted(rows, key=lambda row: row["K"])
+    ks = [row["K"] for row in rows]
+    fig, panels = plt.subplots(1, 2, figsize=(9, 3.6))
+    for ax, key, title in zip(
+        panels, ("train_mse", "test_mse"), ("(a) training error", "(b) test error"), strict=True
+    ):
+        ax.plot(ks, [row[key] for row in rows], marker="o")
+        ax.set_xscale("log", base=2)
+        ax.set_yscale("log")
+        ax.set_xlabel("mixture components K")
+        ax.set_ylabel("one-step MSE")
+        ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    return fig

@@ -183,6 +183,17 @@ class StepOperator:
             steps.append(h)
         return torch.stack(steps, dim=2).reshape(B, T, N)
 
+    def last_state(
+        self, u: torch.Tensor, h0: torch.Tensor, feedback: torch.Tensor | None = None
+    ) -> torch.Tensor | None:
+        """x(T) (B, N) for a sequence u (B, T, M) from h0 (B, N), computed without storing
+        x(1..T−1) where the fused kernel's block path can (several elements per instance,
+        :func:`torch_esn._native.runs_blocks`); None where it cannot."""
+        B, T, _ = u.shape
+        if not (self._native_ready(u, T) and _native.runs_blocks(B, self.instances)):
+            return None
+        return self._native_sequence(u, h0, feedback, last_only=True)
+
     def _native_ready(self, u: torch.Tensor, steps: int) -> bool:
         return (
             not self.live
@@ -192,7 +203,7 @@ class StepOperator:
             and _native.available()
         )
 
-    def _native_sequence(self, u, h0, feedback) -> torch.Tensor:
+    def _native_sequence(self, u, h0, feedback, last_only: bool = False) -> torch.Tensor:
         columns, weights = [u], [self.input_t.mT]
         if feedback is not None:
             columns.append(feedback)
@@ -206,6 +217,7 @@ class StepOperator:
             self.retention,
             self.leak_rate,
             h0,
+            last_only=last_only,
         )
 
     def linear_rest(self) -> torch.Tensor:

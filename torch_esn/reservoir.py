@@ -308,18 +308,9 @@ class Reservoir(nn.Module):
         Returns:
             ``(states, h_T)``: (B, T, N) states x(1..T) and the last state (B, N).
         """
-        u = _checks.tensor("u", u, ndim=3, last=self.input_size, like=self.recurrent_basis)
-        B, T, _ = u.shape
-        _checks.batch_for_instances("u", B, self.instances)
-        feedback = self._check_feedback(feedback, u.shape[:-1])
-        if h0 is None:
-            h0 = u.new_zeros(B, self.hidden_size)
-        else:
-            h0 = _checks.tensor("h0", h0, ndim=2, last=self.hidden_size, like=self.recurrent_basis)
-            if h0.shape[0] != B:
-                raise ValueError(f"h0 has batch size {h0.shape[0]} but u has {B}")
-        if T == 0:
-            return u.new_zeros(B, 0, self.hidden_size), h0
+        u, h0, feedback = self._sequence_inputs(u, h0, feedback)
+        if u.shape[1] == 0:
+            return u.new_zeros(u.shape[0], 0, self.hidden_size), h0
         states = self.operator(live=self._needs_grad(u, h0, feedback)).sequence(u, h0, feedback)
         return states, states[:, -1]
 
@@ -332,18 +323,39 @@ class Reservoir(nn.Module):
         budget: int = 1 << 26,
     ) -> torch.Tensor:
         """The state after the sequence u (B, T, M), (B, N), without keeping the (B, T, N)
-        states: the sequence runs in chunks of at most ``budget`` state values (and at
-        least 16 steps), each from the last state of the one before."""
-        u = _checks.tensor("u", u, ndim=3, last=self.input_size, like=self.recurrent_basis)
+        states: in one call of the fused kernel where it runs several sequences per instance
+        together, otherwise in chunks of at most ``budget`` state values (and at least 16
+        steps), each from the last state of the one before."""
+        u, h0, feedback = self._sequence_inputs(u, h0, feedback)
         B, T, _ = u.shape
+        if T == 0:
+            return h0
+        operator = self.operator(live=self._needs_grad(u, h0, feedback))
+        h = operator.last_state(u, h0, feedback)
+        if h is not None:
+            return h
         chunk = max(16, budget // max(1, B * self.hidden_size))
         h = h0
         for start in range(0, T, chunk):
             part = slice(start, start + chunk)
             _, h = self(u[:, part], h, None if feedback is None else feedback[:, part])
-        return self.initial_state(B) if h is None else h
+        return h
 
     # ------------------------------------------------------------------ helpers
+    def _sequence_inputs(self, u, h0, feedback):
+        """u, h0 (zeros when None) and feedback checked against each other and the reservoir."""
+        u = _checks.tensor("u", u, ndim=3, last=self.input_size, like=self.recurrent_basis)
+        B = u.shape[0]
+        _checks.batch_for_instances("u", B, self.instances)
+        feedback = self._check_feedback(feedback, u.shape[:-1])
+        if h0 is None:
+            h0 = u.new_zeros(B, self.hidden_size)
+        else:
+            h0 = _checks.tensor("h0", h0, ndim=2, last=self.hidden_size, like=self.recurrent_basis)
+            if h0.shape[0] != B:
+                raise ValueError(f"h0 has batch size {h0.shape[0]} but u has {B}")
+        return u, h0, feedback
+
     def _check_feedback(self, feedback, leading) -> torch.Tensor | None:
         if self.feedback_size == 0:
             if feedback is not None:

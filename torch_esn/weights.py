@@ -113,9 +113,12 @@ def draw_bases(
 ) -> ReservoirBases:
     """Draw E independent reservoirs: instance e from its own generator (``seed + e``, or
     ``seed[e]``), so it equals a single reservoir drawn with that seed; or all instances in
-    turn from one ``generator``. Per instance the order is W₀, V, then the feedback weights."""
-    recurrent, inputs, feedback = [], [], []
-    for g in instance_generators(seed, generator, instances):
+    turn from one ``generator``. Per instance the order is W₀, V, then the feedback weights.
+
+    Instances given the same seed share one draw (and one eigendecomposition): a search that
+    evaluates many settings on the same reservoir seeds draws each seed once."""
+
+    def draw(g: torch.Generator) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         unit = sparse_random(hidden_size, hidden_size, density, distribution, generator=g)
         radius = spectral_radius_of(unit)
         if radius < 1e-9:  # numerically nilpotent
@@ -123,11 +126,24 @@ def draw_bases(
                 f"the random recurrent matrix (hidden_size={hidden_size}, density={density}) "
                 "is nilpotent (spectral radius 0); increase density or hidden_size"
             )
-        recurrent.append(unit / radius)
-        inputs.append(sparse_random(hidden_size, input_columns, input_density, generator=g))
+        inputs = sparse_random(hidden_size, input_columns, input_density, generator=g)
+        feedback = None
         if feedback_size:
             w = sparse_random(hidden_size, feedback_size, feedback_density, generator=g)
-            feedback.append(w * feedback_scale)
+            feedback = w * feedback_scale
+        return unit / radius, inputs, feedback
+
+    generators = instance_generators(seed, generator, instances)
+    if generator is None:  # each instance has its own seed: draw each distinct seed once
+        by_seed: dict[int, tuple] = {}
+        for g in generators:
+            if g.initial_seed() not in by_seed:
+                by_seed[g.initial_seed()] = draw(g)
+        draws = [by_seed[g.initial_seed()] for g in generators]
+    else:
+        draws = [draw(g) for g in generators]
+    recurrent, inputs, feedback = (list(column) for column in zip(*draws, strict=True))
+    feedback = [w for w in feedback if w is not None]
     return ReservoirBases(
         torch.stack(recurrent), torch.stack(inputs), torch.stack(feedback) if feedback else None
     )

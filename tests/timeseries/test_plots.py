@@ -4,7 +4,11 @@ import torch
 from timeseries.evaluation import ClosedLoopResult, SweepCell
 
 pytest.importorskip("matplotlib")
-from timeseries.plots import closed_loop_attractor, t_closed_against_components
+from timeseries.plots import (
+    closed_loop_attractor,
+    open_loop_error_against_components,
+    t_closed_against_components,
+)
 
 
 def test_the_closed_loop_figure_draws_both_attractors_and_the_valid_time():
@@ -29,3 +33,17 @@ def test_the_sweep_figure_has_one_line_per_reservoir_size():
     (ax,) = fig.axes
     assert ax.get_xlabel() == "mixture components K"
     assert [t.get_text() for t in ax.get_legend().get_texts()] == ["N = 50", "N = 100"]
+
+
+def test_the_open_loop_figure_has_a_training_and_a_test_panel_over_k():
+    rows = [dict(K=k, train_mse=1e-3 / k, test_mse=1e-3 + 1e-5 * (k - 4) ** 2) for k in (4, 1, 2)]
+    fig = open_loop_error_against_components(rows)
+    train, test = fig.axes
+    assert [ax.get_title() for ax in fig.axes] == ["(a) training error", "(b) test error"]
+    assert list(train.lines[0].get_xdata()) == [1, 2, 4]  # sorted by K
+    assert list(test.lines[0].get_ydata()) == [
+        r["test_mse"] for r in sorted(rows, key=lambda r: r["K"])
+    ]
+    assert train.get_yscale() == "log"
+    with pytest.raises(ValueError, match="missing \\['test_mse'\\]"):
+        open_loop_error_against_components([dict(K=1, train_mse=1.0)])

@@ -4,6 +4,7 @@ import os
 import stat
 import warnings
 
+import numpy as np
 import pytest
 import torch
 
@@ -143,3 +144,64 @@ def test_old_libraries_are_pruned(fresh):
     os.utime(stale, (old, old))
     assert _native.available()
     assert not stale.exists() and recent.exists()
+
+
+@needs_compiler
+def test_float64_tanh_is_within_three_ulp_of_libm():
+    x = torch.cat(
+        [
+            torch.linspace(-25.0, 25.0, 200_001, dtype=torch.float64),
+            torch.logspace(-12, 0, 20_001, dtype=torch.float64),
+            torch.tensor([0.0, -0.0, float("nan")], dtype=torch.float64),
+        ]
+    )
+    ours = torch.empty_like(x)
+    _native._loader.load().tanh_f64_many(len(x), x.data_ptr(), ours.data_ptr())
+    reference = torch.from_numpy(np.tanh(x.numpy()))
+    ulp = torch.from_numpy(np.spacing(np.abs(reference.numpy())))
+    finite = torch.isfinite(reference)
+    assert ((ours - reference)[finite].abs() <= 3 * ulp[finite]).all()
+    assert torch.isnan(ours[-1]) and ours[-3] == 0
+
+
+@needs_compiler
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("density", [0.05, 1.0])  # the CSR and the dense weights
+def test_block_kernels_agree_with_the_torch_path(monkeypatch, dtype, density):
+    res = Reservoir(
+        2, 60, leak_rate=0.3, density=density, seed=1, instances=3, feedback_size=1, dtype=dtype
+    )
+    assert (res.operator().csr is None) == (density == 1.0)
+    u, fb, h0 = torch.randn(3 * 9, 50, 2, dtype=dtype), torch.randn(27, 50, 1, dtype=dtype), None
+    h0 = 0.1 * torch.randn(27, 60, dtype=dtype)
+    assert _native.runs_blocks(27, 3)
+    # blocks narrower than an instance's 9 sequences: each instance runs as several blocks
+    monkeypatch.setattr(_native, "BLOCK_BYTES", 2 * 60 * 4 * torch.finfo(dtype).bits // 8)
+    native, last = res(u, h0, fb)
+    only_last = res.last_state(u, h0, fb)
+    monkeypatch.setattr(_native, "available", lambda: False)
+    reference, _ = res(u, h0, fb)
+    tolerance = 2e-5 if dtype == torch.float32 else 1e-13
+    torch.testing.assert_close(native, reference, rtol=0, atol=tolerance)
+    torch.testing.assert_close(only_last, last, rtol=0, atol=0)
+
+
+@needs_compiler
+def test_last_only_needs_several_sequences_per_instance():
+    res = Reservoir(1, 20, instances=2, seed=0)
+    operator = res.operator()
+    u = torch.randn(2, 30, 1)
+    assert operator.last_state(u, torch.zeros(2, 20)) is None  # one sequence each: chunked
+    with pytest.raises(ValueError, match="last_only needs at least 4"):
+        _native.leaky_sequence(
+            u,
+            operator.input_t.mT,
+            operator.bias[:, 0],
+            operator.weight,
+            operator.csr,
+            operator.retention,
+            operator.leak_rate,
+            torch.zeros(2, 20),
+            last_only=True,
+        )
+    torch.testing.assert_close(res.last_state(u), res(u)[1], rtol=0, atol=0)

@@ -78,3 +78,16 @@ def test_bad_arguments():
         draw_bases(
             2, 1, instances=1, density=0.25, distribution="uniform", input_density=1.0, seed=seed
         )
+
+
+def test_repeated_seeds_share_one_draw_equal_to_a_single_draw():
+    common = dict(density=0.2, distribution="uniform", input_density=0.5, feedback_size=2)
+    bases = draw_bases(25, 2, instances=4, seed=[3, 5, 3, 3], **common)
+    for e, seed in enumerate([3, 5, 3, 3]):
+        single = draw_bases(25, 2, instances=1, seed=seed, **common)
+        assert torch.equal(bases.recurrent[e], single.recurrent[0])
+        assert torch.equal(bases.input[e], single.input[0])
+        assert torch.equal(bases.feedback[e], single.feedback[0])
+    assert not torch.equal(bases.recurrent[0], bases.recurrent[1])
+    bases.recurrent[0].zero_()  # copies, not views of one draw
+    assert bases.recurrent[2].abs().sum() > 0

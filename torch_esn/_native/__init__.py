@@ -35,10 +35,14 @@ from pathlib import Path
 
 import torch
 
-__all__ = ["NativeStatus", "available", "leaky_sequence", "status"]
+__all__ = ["NativeStatus", "available", "leaky_sequence", "runs_blocks", "status"]
 
 _SOURCE = Path(__file__).with_name("leaky.c")
 BUILD_TIMEOUT_S = 120
+# From this many batch elements per instance the block kernels run them together; a block's
+# two state buffers take at most this many bytes (they should stay in the L2 cache).
+BLOCK_MIN_ELEMENTS = 4
+BLOCK_BYTES = 256 * 1024
 PRUNE_AFTER_DAYS = 30
 
 
@@ -221,9 +225,15 @@ def _declare(library: ctypes.CDLL) -> None:
     for suffix in ("f32", "f64"):
         dense = getattr(library, f"leaky_dense_{suffix}")
         csr = getattr(library, f"leaky_csr_{suffix}")
-        dense.restype = csr.restype = None
+        block_dense = getattr(library, f"leaky_block_dense_{suffix}")
+        block_csr = getattr(library, f"leaky_block_csr_{suffix}")
+        dense.restype = csr.restype = block_dense.restype = block_csr.restype = None
         dense.argtypes = [ctypes.c_int64] * 5 + [ctypes.c_void_p] * 9
         csr.argtypes = [ctypes.c_int64] * 5 + [ctypes.c_void_p] * 11
+        block_dense.argtypes = [ctypes.c_int64] * 6 + [ctypes.c_void_p] * 9 + [ctypes.c_int64]
+        block_csr.argtypes = [ctypes.c_int64] * 6 + [ctypes.c_void_p] * 11 + [ctypes.c_int64]
+    library.tanh_f64_many.restype = None
+    library.tanh_f64_many.argtypes = [ctypes.c_int64, ctypes.c_void_p, ctypes.c_void_p]
 
 
 def status() -> NativeStatus:
@@ -267,6 +277,8 @@ def leaky_sequence(
     retention: torch.Tensor,
     leak_rate: torch.Tensor,
     h0: torch.Tensor,
+    *,
+    last_only: bool = False,
 ) -> torch.Tensor:
     """Run ``h_t = r h_{t−1} + λ tanh(bias + V x_t + W h_{t−1})`` for all t.
 
@@ -278,9 +290,12 @@ def leaky_sequence(
             or None for the dense one.
         retention, leak_rate: (E,) per-instance coefficients r and λ.
         h0: (B, N) initial state.
+        last_only: return only h_T (B, N), never storing the others; needs
+            :func:`runs_blocks` (B, E).
 
     Returns:
-        (B, T, N) states, in the dtype of ``x`` (float32 or float64, CPU).
+        (B, T, N) states (or (B, N) with ``last_only``), in the dtype of ``x`` (float32 or
+        float64, CPU).
     """
     library = _loader.load()
     if library is None:
@@ -290,18 +305,25 @@ def leaky_sequence(
     E, N, _ = weight.shape
     head = [t.contiguous() for t in (x, input_weight, bias)]
     tail = [t.contiguous() for t in (retention, leak_rate, h0)]
-    instance = torch.arange(B) // (B // E)
-    out = x.new_empty(B, T, N)
+    blocks = runs_blocks(B, E)
+    if last_only and not blocks:
+        raise ValueError(
+            f"last_only needs at least {BLOCK_MIN_ELEMENTS} batch elements per instance, "
+            f"got {B} for {E} instances"
+        )
+    out = x.new_empty(B, N) if last_only else x.new_empty(B, T, N)
     if csr is None:
-        kernel = getattr(library, f"leaky_dense_{suffix}")
         middle = [weight.contiguous()]
     else:
-        kernel = getattr(library, f"leaky_csr_{suffix}")
         middle = [csr.instance_row_pointers(N), csr.columns, csr.values.contiguous()]
-    tensors = [head[0], instance, head[1], head[2], *middle, *tail, out]
-    pointers = [t.data_ptr() for t in tensors]
-
     workers = max(1, min(B, torch.get_num_threads()))
+    if blocks:
+        keep_all = 0 if last_only else 1
+        _block_sequence(library, suffix, B, T, N, K, E, head, middle, tail, out, workers, keep_all)
+        return out
+    kernel = getattr(library, f"leaky_{'dense' if csr is None else 'csr'}_{suffix}")
+    instance = torch.arange(B) // (B // E)
+    pointers = [t.data_ptr() for t in (head[0], instance, head[1], head[2], *middle, *tail, out)]
     if workers == 1:
         kernel(0, B, T, N, K, *pointers)
         return out
@@ -313,3 +335,43 @@ def leaky_sequence(
     for job in jobs:
         job.result()
     return out
+
+
+def runs_blocks(batch: int, instances: int) -> bool:
+    """Whether a batch of ``batch`` elements over ``instances`` runs on the block kernels."""
+    return batch // instances >= BLOCK_MIN_ELEMENTS
+
+
+def _block_sequence(
+    library, suffix, B, T, N, K, E, head, middle, tail, out, workers, keep_all
+) -> None:
+    """Run the block kernels: each instance's k = B / E elements in blocks small enough that
+    their two (N, block) state buffers stay in cache, the blocks shared out among the
+    workers in contiguous runs."""
+    kernel = getattr(library, f"leaky_block_{'dense' if len(middle) == 1 else 'csr'}_{suffix}")
+    per_instance = B // E
+    width = max(1, min(per_instance, BLOCK_BYTES // (2 * N * out.element_size())))
+    blocks = [
+        (e, begin, min(begin + width, per_instance))
+        for e in range(E)
+        for begin in range(0, per_instance, width)
+    ]
+    pointers = [t.data_ptr() for t in (*head, *middle, *tail, out)]
+    workers = min(workers, len(blocks))
+
+    def run(share):
+        scratch = out.new_empty((2 * N + K) * width)
+        for e, begin, end in share:
+            b = e * per_instance
+            kernel(b + begin, b + end, e, T, N, K, *pointers, scratch.data_ptr(), keep_all)
+
+    shares = [
+        blocks[len(blocks) * w // workers : len(blocks) * (w + 1) // workers]
+        for w in range(workers)
+    ]
+    if workers == 1:
+        run(shares[0])
+        return
+    pool = _workers(workers)
+    for job in [pool.submit(run, share) for share in shares]:
+        job.result()

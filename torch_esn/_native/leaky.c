@@ -9,12 +9,18 @@
  * independent, so the caller splits [b_begin, b_end) across threads. Plain C, no Python
  * or torch headers: it compiles in well under a second. `omp simd` (with -fopenmp-simd,
  * no OpenMP runtime) lets the compiler vectorise the dot-product reductions.
+ *
+ * The `block` kernels run k batch elements of one instance together, their states held
+ * unit-major (N, k) in `scratch`: each weight is then applied to k contiguous values, a
+ * vectorised multiply-add instead of one gather per weight and element, and W is read once
+ * per step for all k. They give the per-element kernels' answer to rounding.
  */
 #include <math.h>
 #include <stdint.h>
+#include <string.h>
 
 /* tanh for float32 as a rational function, |error| < 1e-6 (Eigen's ptanh_float
- * coefficients); vectorisable, unlike libm's tanhf. float64 keeps libm's tanh. */
+ * coefficients); vectorisable, unlike libm's tanhf. */
 static inline float tanh_f32(float x) {
     const float clamp = 7.90531110763549805f;
     x = x > clamp ? clamp : (x < -clamp ? -clamp : x);
@@ -31,6 +37,44 @@ static inline float tanh_f32(float x) {
     q = q * x2 + 2.26843463243900e-03f;
     q = q * x2 + 4.89352518554385e-03f;
     return x * p / q;
+}
+
+/* tanh for float64 as expm1(2x) / (expm1(2x) + 2), within 3 ulp of libm's tanh (checked
+ * against it on a dense grid in the tests) and vectorisable: libm's tanh costs ~15 ns per
+ * call here, more than the rest of a sparse reservoir step. expm1(y) = 2^n (e^r − 1) +
+ * (2^n − 1) with y = n ln 2 + r, |r| ≤ ln 2 / 2 (Cody-Waite split of ln 2), e^r − 1 by its
+ * Taylor series to r^13 (truncation < 1e-17 relative). |x| > 19 rounds to ±1 anyway. */
+static inline double tanh_f64(double x) {
+    const double clamp = 19.0;
+    x = x > clamp ? clamp : (x < -clamp ? -clamp : x);
+    const double y = 2.0 * x;
+    const double shift = 0x1.8p52; /* adding and subtracting it rounds to an integer */
+    const double n = (y * 1.4426950408889634 + shift) - shift;
+    const double r = (y - n * 6.93147180369123816490e-01) - n * 1.90821492927058770002e-10;
+    double p = 1.0 / 6227020800.0;
+    p = p * r + 1.0 / 479001600.0;
+    p = p * r + 1.0 / 39916800.0;
+    p = p * r + 1.0 / 3628800.0;
+    p = p * r + 1.0 / 362880.0;
+    p = p * r + 1.0 / 40320.0;
+    p = p * r + 1.0 / 5040.0;
+    p = p * r + 1.0 / 720.0;
+    p = p * r + 1.0 / 120.0;
+    p = p * r + 1.0 / 24.0;
+    p = p * r + 1.0 / 6.0;
+    p = p * r + 0.5;
+    p = p * r * r + r; /* e^r − 1 */
+    const int64_t bits = ((int64_t)n + 1023) << 52;
+    double scale; /* 2^n */
+    memcpy(&scale, &bits, sizeof scale);
+    const double em1 = scale * p + (scale - 1.0);
+    return em1 / (em1 + 2.0);
+}
+
+/* One tanh per batch of n values, for the tests to compare against libm. */
+void tanh_f64_many(int64_t n, const double *x, double *out) {
+    _Pragma("omp simd")
+    for (int64_t i = 0; i < n; ++i) out[i] = tanh_f64(x[i]);
 }
 
 #define DEFINE_KERNELS(SUFFIX, REAL, TANH)                                                  \
@@ -93,5 +137,98 @@ static inline float tanh_f32(float x) {
         }                                                                                   \
     }
 
+/* Shared by the block kernels: load the k inputs of step t unit-major and clear the
+ * pre-activations; FINISH adds bias + V x, applies the update, writes the k states out
+ * element-major and swaps the buffers. */
+#define BLOCK_DRIVE(REAL)                                                                   \
+    for (int64_t j = 0; j < k; ++j)                                                         \
+        for (int64_t m = 0; m < K; ++m) xin[m * k + j] = x[((b_begin + j) * T + t) * K + m]; \
+    for (int64_t i = 0; i < N; ++i) {                                                       \
+        REAL *acc = cur + i * k;                                                            \
+        for (int64_t j = 0; j < k; ++j) acc[j] = 0;                                         \
+    }
+
+#define BLOCK_FINISH(REAL, TANH)                                                            \
+    for (int64_t i = 0; i < N; ++i) {                                                       \
+        REAL *acc = cur + i * k;                                                            \
+        const REAL *p = prev + i * k;                                                       \
+        const REAL *v = w_in + (e * N + i) * K;                                             \
+        const REAL bi = bias[e * N + i];                                                    \
+        for (int64_t j = 0; j < k; ++j) {                                                   \
+            REAL d = bi;                                                                    \
+            for (int64_t m = 0; m < K; ++m) d += v[m] * xin[m * k + j];                     \
+            acc[j] += d;                                                                    \
+        }                                                                                   \
+        _Pragma("omp simd")                                                                 \
+        for (int64_t j = 0; j < k; ++j) acc[j] = r * p[j] + g * TANH(acc[j]);               \
+    }                                                                                       \
+    if (keep_all || t == T - 1) {                                                           \
+        for (int64_t j = 0; j < k; ++j) {                                                   \
+            REAL *o = out + (b_begin + j) * N * (keep_all ? T : 1) + (keep_all ? t * N : 0); \
+            for (int64_t i = 0; i < N; ++i) o[i] = cur[i * k + j];                          \
+        }                                                                                   \
+    }                                                                                       \
+    REAL *swap = prev;                                                                      \
+    prev = cur;                                                                             \
+    cur = swap;
+
+#define BLOCK_START(REAL)                                                                   \
+    const int64_t k = b_end - b_begin;                                                      \
+    const REAL r = retention[e], g = leak_rate[e];                                          \
+    REAL *prev = scratch, *cur = scratch + N * k, *xin = scratch + 2 * N * k;               \
+    for (int64_t j = 0; j < k; ++j)                                                         \
+        for (int64_t i = 0; i < N; ++i) prev[i * k + j] = h0[(b_begin + j) * N + i];
+
+#define DEFINE_BLOCK_KERNELS(SUFFIX, REAL, TANH)                                            \
+    void leaky_block_csr_##SUFFIX(int64_t b_begin, int64_t b_end, int64_t e, int64_t T,     \
+                                  int64_t N, int64_t K, const REAL *x, const REAL *w_in,    \
+                                  const REAL *bias, const int64_t *row_ptr,                 \
+                                  const int32_t *col, const REAL *val,                      \
+                                  const REAL *retention, const REAL *leak_rate,             \
+                                  const REAL *h0, REAL *out, REAL *scratch,                 \
+                                  int64_t keep_all) {                                       \
+        BLOCK_START(REAL)                                                                   \
+        const int64_t *rp = row_ptr + e * (N + 1);                                          \
+        for (int64_t t = 0; t < T; ++t) {                                                   \
+            BLOCK_DRIVE(REAL)                                                               \
+            for (int64_t i = 0; i < N; ++i) {                                               \
+                REAL *acc = cur + i * k;                                                    \
+                for (int64_t n = rp[i]; n < rp[i + 1]; ++n) {                               \
+                    const REAL w = val[n];                                                  \
+                    const REAL *p = prev + (int64_t)col[n] * k;                             \
+                    _Pragma("omp simd")                                                     \
+                    for (int64_t j = 0; j < k; ++j) acc[j] += w * p[j];                     \
+                }                                                                           \
+            }                                                                               \
+            BLOCK_FINISH(REAL, TANH)                                                        \
+        }                                                                                   \
+    }                                                                                       \
+                                                                                            \
+    void leaky_block_dense_##SUFFIX(int64_t b_begin, int64_t b_end, int64_t e, int64_t T,   \
+                                    int64_t N, int64_t K, const REAL *x, const REAL *w_in,  \
+                                    const REAL *bias, const REAL *weight,                   \
+                                    const REAL *retention, const REAL *leak_rate,           \
+                                    const REAL *h0, REAL *out, REAL *scratch,               \
+                                    int64_t keep_all) {                                     \
+        BLOCK_START(REAL)                                                                   \
+        const REAL *w = weight + e * N * N;                                                 \
+        for (int64_t t = 0; t < T; ++t) {                                                   \
+            BLOCK_DRIVE(REAL)                                                               \
+            for (int64_t i = 0; i < N; ++i) {                                               \
+                REAL *acc = cur + i * k;                                                    \
+                const REAL *row = w + i * N;                                                \
+                for (int64_t c = 0; c < N; ++c) {                                           \
+                    const REAL wc = row[c];                                                 \
+                    const REAL *p = prev + c * k;                                           \
+                    _Pragma("omp simd")                                                     \
+                    for (int64_t j = 0; j < k; ++j) acc[j] += wc * p[j];                    \
+                }                                                                           \
+            }                                                                               \
+            BLOCK_FINISH(REAL, TANH)                                                        \
+        }                                                                                   \
+    }
+
 DEFINE_KERNELS(f32, float, tanh_f32)
-DEFINE_KERNELS(f64, double, tanh)
+DEFINE_KERNELS(f64, double, tanh_f64)
+DEFINE_BLOCK_KERNELS(f32, float, tanh_f32)
+DEFINE_BLOCK_KERNELS(f64, double, tanh_f64)

@@ -1,0 +1,42 @@
+"""Learning-curve figures and saving figures to files and TensorBoard (headless, Agg)."""
+
+import pytest
+import torch
+
+pytest.importorskip("matplotlib")
+import matplotlib.pyplot as plt
+
+from rl.plots import learning_curve, save_figure
+
+
+def test_the_learning_curve_draws_mean_best_tenth_and_best_trial():
+    records = torch.arange(20, dtype=torch.float64).view(4, 5)  # (R = 4, trials = 5)
+    records[:, 3] += 100  # trial 3 is best
+    scores = records.mean(0)
+    fig = learning_curve(records, scores, minimum_steps=50, thesis=dict(mean=100.0), title="t")
+    (ax,) = fig.axes
+    lines = {line.get_label(): line for line in ax.lines}
+    assert list(lines["best trial"].get_ydata()) == records[:, 3].tolist()
+    assert list(lines["mean over trials"].get_ydata()) == records.mean(1).tolist()
+    assert list(lines["minimum time"].get_ydata()) == [20.0, 20.0]  # 1000 / 50 goals per 1000
+    assert ax.get_xlabel() == "training steps (thousands)" and ax.get_title() == "t"
+    plt.close(fig)
+
+
+def test_save_figure_writes_the_file_and_the_tensorboard_run_and_closes_it(tmp_path):
+    from torch.utils.tensorboard import SummaryWriter
+
+    fig = learning_curve(torch.ones(3, 2), torch.ones(2))
+    writer = SummaryWriter(tmp_path / "run")
+    path = save_figure(fig, tmp_path / "figures", "curve", writer)
+    writer.close()
+    assert path == tmp_path / "figures" / "curve.png" and path.stat().st_size > 1000
+    assert not plt.fignum_exists(fig.number)
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(tmp_path / "run"))
+    events.Reload()
+    assert events.Tags()["images"] == ["curve"]
+    other = learning_curve(torch.ones(3, 2), torch.ones(2))
+    save_figure(other, tmp_path, "alone")  # without a writer: the file only, still closed
+    assert (tmp_path / "alone.png").exists() and not plt.fignum_exists(other.number)
