@@ -2,9 +2,11 @@
 
     python -m experiments.outcome_prediction                  # 1000 trials, 155k steps
     python -m experiments.outcome_prediction --trials 200 --json out.json --plots figures
+    python -m experiments.outcome_prediction --recipe nn50-thesis   # the thesis's learner
 
 B full-state NN₅₀ learners (our chapter-5 recipe: SARSA rate 1, γ 0.95, held exploration,
-goal shaping) train on Mountain Car while the closed-loop fixed points of each greedy
+goal shaping; or ``nn50-thesis``, the thesis's: one-step exploration, no shaping, random
+steps not trained on) train on Mountain Car while the closed-loop fixed points of each greedy
 policy are recorded every 1000 steps. A trial's score is its goals in steps 101k–155k (the
 thesis's window); the success threshold is the scores' natural break (two-group Jenks),
 which the thesis put at 1500 escapes for its dynamics. For embedding lengths 10k…100k the
@@ -22,7 +24,7 @@ from pathlib import Path
 
 import torch
 
-from rl.analysis import embed, natural_break, predict_outcomes, record_fixed_points
+from rl.analysis import natural_break, outcome_components, predict_outcomes, record_fixed_points
 
 from .recipes import RECIPES, build
 
@@ -34,12 +36,15 @@ def main() -> None:
     parser.add_argument("--trials", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=5, help="31k-step schedule repeats")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--recipe", default="nn50", choices=["nn50", "nn50-thesis"], help="the NN₅₀ learner"
+    )
     parser.add_argument("--json", type=Path)
     parser.add_argument("--plots", type=Path)
     args = parser.parse_args()
     torch.set_num_threads(1)
 
-    run = build(RECIPES["nn50"], args.trials, args.repeats, seed=args.seed)
+    run = build(RECIPES[args.recipe], args.trials, args.repeats, seed=args.seed)
     total = run.schedule.total_steps
     start = time.perf_counter()
     records = record_fixed_points(
@@ -73,11 +78,9 @@ def main() -> None:
         print(f"{step:>17}  {s:>15.3f}  {f:>15.3f}  {b:>26.3f}")
     print(f"earliest ≥ 90 % balanced accuracy: {result.earliest(0.9)} steps; thesis: {THESIS}")
 
-    from sklearn.decomposition import PCA
-
     at = min(46, len(records.steps))  # up to step 45k
-    pca = PCA(4).fit(embed(records.kind, at).numpy())
-    explained = ", ".join(f"{v:.2f}" for v in pca.explained_variance_ratio_)
+    components = outcome_components(records, success, at)
+    explained = ", ".join(f"{v:.2f}" for v in components.explained.tolist())
     print(
         f"PCA of the embeddings up to step {int(records.steps[at - 1])}: variance explained "
         f"by components 1–4: {explained}"
@@ -98,23 +101,13 @@ def main() -> None:
             )
         )
     if args.plots:
-        import matplotlib
+        from rl.plots import outcome_components_figure, outcome_prediction_figure, save_figure
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        args.plots.mkdir(parents=True, exist_ok=True)
-        fig, ax = plt.subplots(figsize=(6, 3.5))
-        ax.plot(result.steps, result.kmeans_success, label="K-means: successful")
-        ax.plot(result.steps, result.kmeans_failure, label="K-means: unsuccessful")
-        ax.plot(result.steps, result.logistic_balanced, label="logistic (balanced, 5-fold)")
-        ax.axhline(0.5, color="k", lw=0.6, ls=":")
-        ax.set_xlabel("embedding length (steps)")
-        ax.set_ylabel("accuracy")
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        fig.savefig(args.plots / "outcome-prediction.png", dpi=120)
-        print(f"figure: {args.plots / 'outcome-prediction.png'}")
+        for name, figure in (
+            ("outcome-prediction", outcome_prediction_figure(result, THESIS)),
+            ("outcome-components", outcome_components_figure(components)),
+        ):
+            print(f"figure: {save_figure(figure, args.plots, name)}")
 
 
 if __name__ == "__main__":

@@ -134,6 +134,17 @@ RECIPES = {
         trainer_kwargs=dict(rate=0.0005, gamma=0.9, skip_random=False),
     ),
     "esn-lr-thesis": ESN_LR_THESIS,
+    # the NN₅₀ of ch. 4.5 as written (Fig. 4.8, the outcome-prediction learner): one-step
+    # exploration, no goal shaping, random-action steps not trained on; γ is not stated and
+    # stays ours
+    "nn50-thesis": Recipe(
+        critic="fnn",
+        trainer="sarsa",
+        observe="full",
+        epsilon=NN_EPSILON,
+        critic_kwargs=dict(hidden_size=50),
+        trainer_kwargs=dict(NN_TRAINER, skip_random=True),
+    ),
 }
 # TD learning that works on echo states (experiments.mountain_car_td has the screens): the
 # TD fixed point in closed form, and preconditioned TD steps; traces for every TD learner.

@@ -400,6 +400,64 @@ def predict_outcomes(
     return OutcomePrediction(steps, tp_success, tp_failure, balanced)
 
 
+@dataclass
+class OutcomeComponents:
+    """Principal components of the time-embedded fixed-point records (ch. 4.6, Fig. 4.12),
+    each reshaped to (records, cells, 3): the weight of every (record, cell, class).
+
+    Attributes:
+        unsuccessful, successful: the first component of each class's trials alone.
+        overall: (C, records, cells, 3) the first C components of all trials.
+        explained: (C,) the share of variance each overall component explains.
+        steps: (records,) training steps; positions: (cells,) the cells' midpoints.
+    """
+
+    unsuccessful: torch.Tensor
+    successful: torch.Tensor
+    overall: torch.Tensor
+    explained: torch.Tensor
+    steps: torch.Tensor
+    positions: torch.Tensor
+
+
+def outcome_components(
+    records: FixedPointRecords, success: torch.Tensor, length: int, components: int = 4
+) -> OutcomeComponents:
+    """PCA (scikit-learn) of :func:`embed` over the first ``length`` records, as the thesis
+    does it: on the unsuccessful trials, on the successful ones, and on all. The sign of a
+    component is arbitrary; each is returned with its largest weight positive."""
+    from sklearn.decomposition import PCA
+
+    success = torch.as_tensor(success, dtype=torch.bool)
+    if success.shape != (records.kind.shape[1],):
+        raise ValueError(
+            f"success must have shape ({records.kind.shape[1]},), got {tuple(success.shape)}"
+        )
+    cells = torch.nonzero((records.kind != NONE).any(0).any(0)).flatten()
+    x = embed(records.kind, length, cells).numpy()
+    y = success.numpy()
+    for name, rows in (("unsuccessful", ~y), ("successful", y)):
+        if rows.sum() < 2:
+            raise ValueError(f"need at least two {name} trials, got {int(rows.sum())}")
+
+    def fitted(data, count):
+        pca = PCA(count).fit(data)
+        weights = torch.from_numpy(pca.components_)
+        largest = weights.gather(1, weights.abs().argmax(1, keepdim=True))
+        return weights * largest.sign(), torch.from_numpy(pca.explained_variance_ratio_)
+
+    shape = (length, len(cells), 3)
+    overall, explained = fitted(x, min(components, *x.shape))
+    return OutcomeComponents(
+        unsuccessful=fitted(x[~y], 1)[0][0].view(shape),
+        successful=fitted(x[y], 1)[0][0].view(shape),
+        overall=overall.view(-1, *shape),
+        explained=explained,
+        steps=records.steps[:length].clone(),
+        positions=((records.grid[:-1] + records.grid[1:]) / 2)[cells],
+    )
+
+
 # ------------------------------------------------------------ echo-state maps (ch. 5.4, Fig. 5.6)
 @dataclass
 class GreedyRollout:

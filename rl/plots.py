@@ -7,7 +7,16 @@ from pathlib import Path
 
 import torch
 
-from .analysis import CLASS_NAMES, NONE, SEMI_STABLE, STABLE, UNSTABLE, FixedPointRecords
+from .analysis import (
+    CLASS_NAMES,
+    NONE,
+    SEMI_STABLE,
+    STABLE,
+    UNSTABLE,
+    FixedPointRecords,
+    OutcomeComponents,
+    OutcomePrediction,
+)
 
 STYLE = {
     STABLE: dict(marker="o", color="tab:blue"),
@@ -228,3 +237,59 @@ def save_figure(figure, directory, name: str, writer=None) -> Path:
     else:
         _pyplot().close(figure)
     return path
+
+
+def outcome_prediction_figure(result: OutcomePrediction, thesis: str | None = None):
+    """Fig. 4.11: how well a trial's outcome is told from its fixed points embedded over the
+    first L steps — K-means (k = 2) true-positive rate of each class and the cross-validated
+    logistic regression's balanced accuracy, against L."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(result.steps, result.kmeans_success, label="K-means: successful")
+    ax.plot(result.steps, result.kmeans_failure, label="K-means: unsuccessful")
+    ax.plot(result.steps, result.logistic_balanced, label="logistic (balanced, 5-fold)")
+    ax.axhline(0.5, color="k", lw=0.6, ls=":")
+    ax.set_ylim(0, 1.02)
+    ax.set_xlabel("embedding length (steps)")
+    ax.set_ylabel("accuracy")
+    if thesis:
+        ax.set_title(f"thesis: {thesis}", fontsize=7)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def outcome_components_figure(components: OutcomeComponents):
+    """Fig. 4.12: principal components of the embedded fixed-point records as images —
+    training steps across, the (cell, class) of the reduced state space down (cells by
+    position, each split into stable / unstable / semi-stable rows): (a) the first
+    component of the unsuccessful trials, (b) of the successful ones, (c) the first four of
+    all trials with the variance each explains."""
+    plt = _pyplot()
+    overall = components.overall
+    fig, axes = plt.subplots(2, 3, figsize=(12, 6), sharex=True, sharey=True)
+    panels = [
+        (components.unsuccessful, "(a) unsuccessful trials: component 1"),
+        (components.successful, "(b) successful trials: component 1"),
+    ] + [
+        (overall[c], f"(c) all trials: component {c + 1} ({components.explained[c]:.0%})")
+        for c in range(min(4, len(overall)))
+    ]
+    steps = components.steps.double() / 1000
+    rows = components.positions.numel() * 3
+    extent = (float(steps[0]), float(steps[-1]), rows - 0.5, -0.5)
+    for ax, (weights, title) in zip(axes.flat, panels, strict=False):
+        image = weights.permute(1, 2, 0).reshape(rows, -1).numpy()  # (cells·3, records)
+        scale = float(abs(image).max()) or 1.0
+        ax.imshow(image, aspect="auto", cmap="RdBu_r", vmin=-scale, vmax=scale, extent=extent)
+        ax.set_title(title, fontsize=8)
+    for ax in axes.flat[len(panels) :]:
+        ax.axis("off")
+    ticks = range(1, rows, 3)
+    for ax in axes[:, 0]:
+        ax.set_yticks(list(ticks), [f"{float(x):+.2f}" for x in components.positions])
+        ax.set_ylabel("cell x (stable / unstable / semi-stable)", fontsize=7)
+    for ax in axes[-1]:
+        ax.set_xlabel("training steps (thousands)")
+    fig.tight_layout()
+    return fig

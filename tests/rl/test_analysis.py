@@ -237,6 +237,73 @@ def test_outcomes_are_predicted_once_the_attractors_part():
         analysis.predict_outcomes(records, torch.ones(B, dtype=torch.bool), [3])
 
 
+def outcome_records():
+    """60 trials, no fixed points until record 6; then the successful ones hold a stable
+    point in cell 2 and the others an unstable one in cell 5; within each class half the
+    trials add a feature of their own: successful a semi-stable point in cell 7 from record
+    8, unsuccessful a stable point in cell 0 from record 9."""
+    R, B, cells = 12, 60, 8
+    kind = torch.zeros(R, B, cells, dtype=torch.int8)
+    success = torch.arange(B) % 3 != 0
+    kind[6:, success, 2] = STABLE
+    kind[6:, ~success, 5] = UNSTABLE
+    half = torch.arange(B) % 2 == 0
+    kind[8:, success & half, 7] = SEMI_STABLE
+    kind[9:, ~success & half, 0] = STABLE
+    records = analysis.FixedPointRecords(
+        grid=torch.linspace(0, 1, cells + 1, dtype=torch.float64),
+        steps=torch.arange(R) * 1000,
+        location=torch.zeros(R, B, cells),
+        kind=kind,
+        goals=torch.zeros(1, B),
+    )
+    return records, success
+
+
+def test_principal_components_find_the_class_split_and_each_class_own_variation():
+    records, success = outcome_records()
+    found = analysis.outcome_components(records, success, 12)
+    # reduced space: the cells that ever hold a fixed point, 0, 2, 5, 7 → rows 0…3
+    torch.testing.assert_close(
+        found.positions, torch.tensor([0.0625, 0.3125, 0.6875, 0.9375], dtype=torch.float64)
+    )
+    assert found.overall.shape == (4, 12, 4, 3) and found.unsuccessful.shape == (12, 4, 3)
+    assert (found.explained[:-1] >= found.explained[1:]).all()
+
+    def support(weights, tolerance=1e-9):
+        return {tuple(i) for i in torch.nonzero(weights.abs() > tolerance).tolist()}
+
+    first = found.overall[0]  # the split between the classes, opposite signs
+    assert {(r, c, k) for r, c, k in support(first) if r < 6} == set()
+    stable_2, unstable_5 = first[6:, 1, STABLE - 1], first[6:, 2, UNSTABLE - 1]
+    assert (stable_2.sign() == -unstable_5.sign()).all() and stable_2.abs().min() > 0.1
+    # each class's own first component is its own half-split, nothing of the other class
+    assert support(found.successful) == {(r, 3, SEMI_STABLE - 1) for r in range(8, 12)}
+    assert support(found.unsuccessful) == {(r, 0, STABLE - 1) for r in range(9, 12)}
+    assert found.successful.max() > 0  # the sign convention: largest weight positive
+    with pytest.raises(ValueError, match="at least two successful"):
+        analysis.outcome_components(records, torch.arange(60) == 0, 12)
+
+
+def test_the_outcome_figures_draw_headless():
+    pytest.importorskip("matplotlib")
+    from rl.plots import outcome_components_figure, outcome_prediction_figure
+
+    records, success = outcome_records()
+    fig = outcome_components_figure(analysis.outcome_components(records, success, 12))
+    assert len(fig.axes) == 6 and fig.axes[0].get_title().startswith("(a) unsuccessful")
+    assert fig.axes[0].images[0].get_array().shape == (4 * 3, 12)  # (cells·classes, records)
+    result = analysis.predict_outcomes(records, success, [3, 7, 12])
+    fig = outcome_prediction_figure(result, "thesis text")
+    (ax,) = fig.axes
+    assert [line.get_label() for line in ax.lines[:3]] == [
+        "K-means: successful",
+        "K-means: unsuccessful",
+        "logistic (balanced, 5-fold)",
+    ]
+    assert list(ax.lines[2].get_xdata()) == [2000, 6000, 11000]
+
+
 def test_cluster_means_explain_what_the_labels_encode():
     values = torch.tensor([[0.0, 1.0], [0.0, 2.0], [10.0, 3.0], [10.0, 4.0]])  # (T 4, B 2)
     labels = torch.tensor([[0, 0], [0, 0], [1, 1], [1, 1]])
