@@ -26,9 +26,11 @@ lint: $(INSTALLED)
 
 # The thesis's figures in their quick form (a few minutes), into figures/.
 figures: $(INSTALLED)
-	$(BIN)/python examples/attractor.py --plots figures
+	$(BIN)/python examples/echo_response.py --plots figures
+	$(BIN)/python examples/attractor.py --recipe table nn50 esn-lr --plots figures
 	$(BIN)/python examples/echo_states.py --plots figures
 	$(BIN)/python examples/lorenz_mor.py --plots figures
+	$(BIN)/python examples/mackey_glass_mor.py --plots figures
 	$(BIN)/python -m experiments.outcome_prediction --trials 200 --repeats 1 --plots figures
 	$(BIN)/python -m experiments.chapter6 modified-mountain-car --recipe esn-lr --trials 20 --scale 0.2 --plots figures
 

@@ -96,12 +96,15 @@ def main() -> None:
     parser.add_argument("--trials", type=int, default=30)
     parser.add_argument("--repeats", type=int, default=1, help="31k-step schedule repeats")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--plots", type=Path, help="write bifurcation diagrams here")
+    parser.add_argument(
+        "--plots", type=Path, help="write the bifurcation diagrams and mobility curves here"
+    )
     args = parser.parse_args()
 
     optimum = optimal_attractor().points(0)
     print(f"optimal policy's fixed points: {describe(optimum)}")
     print("thesis (its table, Fig. 4.5): −0.545, +0.388, +0.418\n")
+    mobility = {}
     for name in args.recipe:
         trainer, schedule, shaping = learner(name, args.trials, args.repeats, args.seed)
         records = record_fixed_points(
@@ -113,6 +116,7 @@ def main() -> None:
         )
         ept = final_five(records.goals)
         events = records.mobility().double()  # (R − 1, B)
+        mobility[name] = (records.steps, events)
         fifth = max(1, len(events) // 5)
         best = int(ept.argmax())
         final = FixedPoints(records.grid, records.location[-1], records.kind[-1])
@@ -125,13 +129,15 @@ def main() -> None:
         )
         print(f"  best trial ({best}, EPT {ept[best]:.1f}): {describe(final.points(best))}")
         if args.plots:
-            from rl.plots import bifurcation_diagram
+            from rl.plots import bifurcation_diagram, save_figure
 
-            args.plots.mkdir(parents=True, exist_ok=True)
             fig = bifurcation_diagram(records, best, reference=optimum)
-            path = args.plots / f"bifurcation-{name}.png"
-            fig.savefig(path, dpi=120)
-            print(f"  figure: {path}")
+            print(f"  figure: {save_figure(fig, args.plots, f'bifurcation-{name}')}")
+    if args.plots:
+        from rl.plots import mobility_curves, save_figure
+
+        fig = mobility_curves(mobility, smooth=3)
+        print(f"figure: {save_figure(fig, args.plots, 'mobility')} (Fig. 5.7)")
 
 
 if __name__ == "__main__":

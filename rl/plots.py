@@ -293,3 +293,29 @@ def outcome_components_figure(components: OutcomeComponents):
         ax.set_xlabel("training steps (thousands)")
     fig.tight_layout()
     return fig
+
+
+def mobility_curves(curves: dict, smooth: int = 1):
+    """Fig. 5.7: attractor mobility over training — per learner, the mean over trials of the
+    mobility events between successive fixed-point records (``FixedPointRecords.mobility``),
+    with the band of its 10th–90th percentiles over trials. ``curves`` maps a learner's name
+    to (steps (R,), events (R − 1, B)); ``smooth`` averages that many records."""
+    if not curves:
+        raise ValueError("curves must name at least one learner")
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    for name, (steps, events) in curves.items():
+        events = torch.as_tensor(events, dtype=torch.float64)
+        if smooth > 1:
+            kernel = torch.ones(1, 1, smooth, dtype=torch.float64) / smooth
+            events = torch.nn.functional.conv1d(events.T.unsqueeze(1), kernel).squeeze(1).T
+        at = torch.as_tensor(steps, dtype=torch.float64)[-len(events) :] / 1000
+        low, high = events.quantile(0.1, dim=1), events.quantile(0.9, dim=1)
+        (line,) = ax.plot(at, events.mean(1), label=name)
+        ax.fill_between(at, low, high, color=line.get_color(), alpha=0.15)
+    ax.set_xlabel("training steps (thousands)")
+    ax.set_ylabel("mobility events per record")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig

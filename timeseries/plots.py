@@ -107,3 +107,35 @@ def open_loop_error_against_components(rows: Sequence[dict]):
         ax.set_title(title, fontsize=9)
     fig.tight_layout()
     return fig
+
+
+def echo_response(times: torch.Tensor, inputs: torch.Tensor, states: torch.Tensor, units: int = 8):
+    """Fig. 5.1: the echoes of two input sequences in identical reservoirs — per sequence a
+    panel of its input and the first ``units`` unit activations over time, and a panel of
+    the distance between the two states (log scale). times: (T,); inputs: (2, T); states:
+    (2, T, N)."""
+    if states.dim() != 3 or states.shape[0] != 2 or inputs.shape != states.shape[:2]:
+        raise ValueError(
+            f"states must be (2, T, N) and inputs (2, T), got {tuple(states.shape)} and "
+            f"{tuple(inputs.shape)}"
+        )
+    plt = _pyplot()
+    t = times.detach().double().cpu()
+    x, u = states.detach().double().cpu(), inputs.detach().double().cpu()
+    fig, axes = plt.subplots(3, 1, figsize=(7, 6.5), sharex=True)
+    for ax, name, k in zip(axes[:2], ("A", "B"), range(2), strict=True):
+        ax.plot(t, x[k, :, :units], lw=0.8)
+        ax.set_ylabel(f"reservoir {name}: units 1–{units}", fontsize=8)
+        reach = float(x[:, :, :units].abs().max()) or 1.0
+        ax.set_ylim(-1.1 * reach, 1.1 * reach)  # symmetric, so both zeros line up
+        drive = ax.twinx()  # the input on its own scale
+        drive.fill_between(t, u[k], color="k", alpha=0.25, lw=0)
+        drive.set_ylabel("input (shaded)", fontsize=8)
+        scale = float(u.abs().max()) or 1.0
+        drive.set_ylim(-1.1 * scale, 1.1 * scale)
+    gap = (x[0] - x[1]).norm(dim=-1)
+    axes[2].semilogy(t, gap.clamp_min(1e-18), color="tab:red")
+    axes[2].set_ylabel("‖x_A − x_B‖ (1e-18: equal)", fontsize=8)
+    axes[2].set_xlabel("time (s)")
+    fig.tight_layout()
+    return fig

@@ -40,3 +40,21 @@ def test_save_figure_writes_the_file_and_the_tensorboard_run_and_closes_it(tmp_p
     other = learning_curve(torch.ones(3, 2), torch.ones(2))
     save_figure(other, tmp_path, "alone")  # without a writer: the file only, still closed
     assert (tmp_path / "alone.png").exists() and not plt.fignum_exists(other.number)
+
+
+def test_mobility_curves_draw_the_mean_over_trials_per_learner():
+    from rl.plots import mobility_curves
+
+    steps = torch.arange(6) * 1000
+    events = torch.tensor([[0, 2], [2, 2], [4, 0], [1, 1], [0, 0.0]])  # (R − 1 = 5, B = 2)
+    fig = mobility_curves({"table": (steps, events), "esn": (steps, events * 0)})
+    (ax,) = fig.axes
+    table, esn = ax.lines
+    assert table.get_label() == "table" and list(table.get_ydata()) == [1, 2, 2, 1, 0]
+    assert esn.get_label() == "esn" and not esn.get_ydata().any()
+    assert list(table.get_xdata()) == [1, 2, 3, 4, 5]  # the record each change ends at
+    smoothed = mobility_curves({"table": (steps, events)}, smooth=2).axes[0].lines[0]
+    assert list(smoothed.get_ydata()) == [1.5, 2, 1.5, 0.5]
+    with pytest.raises(ValueError, match="at least one learner"):
+        mobility_curves({})
+    plt.close("all")

@@ -6,6 +6,7 @@ from timeseries.evaluation import ClosedLoopResult, SweepCell
 pytest.importorskip("matplotlib")
 from timeseries.plots import (
     closed_loop_attractor,
+    echo_response,
     open_loop_error_against_components,
     t_closed_against_components,
 )
@@ -47,3 +48,18 @@ def test_the_open_loop_figure_has_a_training_and_a_test_panel_over_k():
     assert train.get_yscale() == "log"
     with pytest.raises(ValueError, match="missing \\['test_mse'\\]"):
         open_loop_error_against_components([dict(K=1, train_mse=1.0)])
+
+
+def test_the_echo_response_figure_has_both_reservoirs_and_their_distance():
+    t = torch.arange(1, 101, dtype=torch.float64) * 0.1
+    inputs = torch.zeros(2, 100, dtype=torch.float64)
+    inputs[:, 20], inputs[0, 50], inputs[1, 50] = 0.5, 0.5, -0.5
+    states = torch.randn(2, 100, 12, dtype=torch.float64)
+    states[1, :50] = states[0, :50]
+    fig = echo_response(t, inputs, states, units=5)
+    a, b, gap = fig.axes[:3]
+    assert len(a.lines) == len(b.lines) == 5 and a.get_ylim()[0] == -a.get_ylim()[1]
+    distance = gap.lines[0].get_ydata()
+    assert (distance[:50] == 1e-18).all() and (distance[50:] > 1e-3).all()
+    with pytest.raises(ValueError, match="states must be"):
+        echo_response(t, inputs, states[:1])
