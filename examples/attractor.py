@@ -23,7 +23,15 @@ from pathlib import Path
 
 import torch
 
-from rl.analysis import FixedPoints, fixed_points, record_fixed_points
+from rl.analysis import (
+    FixedPoints,
+    fixed_points,
+    greedy_policy,
+    greedy_rollout,
+    phase_portrait,
+    record_fixed_points,
+    rest_acceleration,
+)
 from rl.critics import ESNCritic, FNNCritic, TableCritic
 from rl.envs import MountainCar
 from rl.metrics import final_five
@@ -84,6 +92,36 @@ def optimal_attractor() -> FixedPoints:
     return fixed_points(env, policy)
 
 
+def draw_attractor(name, trainer, records, final, best, optimum, directory) -> None:
+    """The best trial's bifurcation diagram (Fig. 4.6, 4.8, 5.3) and its final attractor:
+    for the full-state learners ẍ at rest with the fixed points (Fig. 4.5) and the
+    closed-loop paths from eight rest states (Fig. 4.7, 4.9); for ESN_lr, which has no
+    policy at arbitrary states, the path its greedy policy takes (Fig. 5.4)."""
+    from rl.plots import (
+        bifurcation_diagram,
+        fixed_point_analysis,
+        phase_portrait_figure,
+        save_figure,
+        state_trajectories,
+    )
+
+    figures = {f"bifurcation-{name}": bifurcation_diagram(records, best, reference=optimum)}
+    if name == "esn-lr":
+        steps = 600
+        rollout = greedy_rollout(trainer.critic, trainer.env, steps)
+        lengths = torch.full((trainer.env.num_envs,), steps)
+        figures[f"attractor-{name}"] = state_trajectories(rollout.states, lengths, [best])
+    else:
+        policy = greedy_policy(trainer.critic)
+        at_rest = rest_acceleration(trainer.env, policy, final.grid)
+        figures[f"fixed-points-{name}"] = fixed_point_analysis(final.grid, at_rest, final, best)
+        starts = torch.stack([torch.linspace(-1.1, 0.3, 8), torch.zeros(8)], -1)
+        paths = phase_portrait(trainer.env, policy, starts)
+        figures[f"attractor-{name}"] = phase_portrait_figure(paths, best, final)
+    for file, figure in figures.items():
+        print(f"  figure: {save_figure(figure, directory, file)}")
+
+
 def describe(points: list[tuple[float, str]]) -> str:
     return ", ".join(f"{x:+.3f} {kind}" for x, kind in points) or "none"
 
@@ -129,10 +167,7 @@ def main() -> None:
         )
         print(f"  best trial ({best}, EPT {ept[best]:.1f}): {describe(final.points(best))}")
         if args.plots:
-            from rl.plots import bifurcation_diagram, save_figure
-
-            fig = bifurcation_diagram(records, best, reference=optimum)
-            print(f"  figure: {save_figure(fig, args.plots, f'bifurcation-{name}')}")
+            draw_attractor(name, trainer, records, final, best, optimum, args.plots)
     if args.plots:
         from rl.plots import mobility_curves, save_figure
 

@@ -3,6 +3,9 @@
     python examples/echo_states.py                         # quick: 30 trials, 31k steps
     python examples/echo_states.py --repeats 5 --plots figures
 
+With ``--plots`` it also draws Fig. 5.2: the echo states and Q of a greedy rollout after a
+tenth, half and all of training (each look leaves the training run as it was).
+
 ESN_lr learns Mountain Car from the car's position alone (the chapter-5 recipe, as
 ``examples/mountain_car.py``). Then each trained critic drives the car greedily for 3000
 steps while its echo states are recorded beside the true (x, ẋ); K-means (K = 20, one
@@ -15,6 +18,7 @@ states explain of ẋ beyond it is the velocity the reservoir reconstructs.
 from __future__ import annotations
 
 import argparse
+import copy
 from pathlib import Path
 
 import torch
@@ -53,6 +57,15 @@ def esn_lr(trials: int, repeats: int, seed: int):
     return trainer, schedule
 
 
+def glimpse(trainer, steps: int) -> GreedyRollout:
+    """A greedy rollout of every trial that leaves the training run as it was: the trainer's
+    whole state is saved before and restored after (a later ``run`` continues exactly)."""
+    saved = copy.deepcopy(trainer.state_dict())
+    rollout = greedy_rollout(trainer.critic, trainer.env, steps)
+    trainer.load_state_dict(saved)
+    return rollout
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--trials", type=int, default=30)
@@ -64,7 +77,10 @@ def main() -> None:
     args = parser.parse_args()
 
     trainer, schedule = esn_lr(args.trials, args.repeats, args.seed)
-    records = trainer.run(schedule.total_steps, schedule.restarts())
+    total, phases = schedule.total_steps, []
+    for end in (total // 10, total // 2, total):  # Fig. 5.2: a look at three phases
+        records = trainer.run(end, schedule.restarts())
+        phases.append((f"after {end // 1000}k steps", glimpse(trainer, 300)))
     ept = final_five(records)
     rollout = greedy_rollout(trainer.critic, trainer.env, args.steps)
     found = echo_state_map(rollout, args.clusters, seed=args.seed)
@@ -82,13 +98,17 @@ def main() -> None:
         f"({baseline.min():.3f}–{baseline.max():.3f})"
     )
     if args.plots:
-        from rl.plots import echo_state_clusters
+        from rl.plots import echo_dynamics, echo_state_clusters, save_figure
 
-        args.plots.mkdir(parents=True, exist_ok=True)
         best = int(ept.argmax())
-        path = args.plots / "echo-state-clusters.png"
-        echo_state_clusters(rollout, found, best).savefig(path, dpi=120)
-        print(f"figure: {path}")
+        figure = echo_state_clusters(rollout, found, best)
+        print(f"figure: {save_figure(figure, args.plots, 'echo-state-clusters')}")
+        critic = trainer.critic  # the three units the final readout weights most
+        weights = critic.readout.weight[best, 0, critic._state_columns].abs()
+        units = weights.topk(3).indices.tolist()
+        drawn = [(label, r.echo_states[:, best], r.values[:, best]) for label, r in phases]
+        figure = echo_dynamics(drawn, units)
+        print(f"figure: {save_figure(figure, args.plots, 'echo-dynamics')} (Fig. 5.2)")
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ and significance tests of ESN_lr against the networks.
     python -m experiments.mountain_car                  # every critic at 31k, 30 trials
     python -m experiments.mountain_car --full           # 31k…155k, then 150 trials at 155k
     python -m experiments.mountain_car --critic esn-lr --trials 150 --repeats 5
+    python -m experiments.mountain_car --plots figures   # and Fig. 5.5's learning curves
 
 Each row is a recipe of ``experiments.recipes`` (``--critic``) on one schedule; rows run
 side by side in ``--workers`` processes (default: one per core with ``--full``), which
@@ -65,6 +66,7 @@ def run_row(name: str, trials: int, repeats: int, seed: int, logdir: str, thread
         std=float(ept.std()),
         max=float(ept.max()),
         seconds=seconds,
+        records=run.records.tolist(),  # (R, B) goals per 1000 steps, for the figures
     )
 
 
@@ -128,6 +130,21 @@ def significance(results: list[dict]) -> None:
         print("\n".join(lines))
 
 
+def draw_comparisons(results: list[dict], optimum: float, directory) -> None:
+    """Fig. 5.5: one figure per schedule and trial count, every critic's learning curve."""
+    from rl.plots import critic_comparison, save_figure
+
+    groups: dict[tuple[int, int], dict] = {}
+    for r in results:
+        groups.setdefault((r["schedule_steps"], r["trials"]), {})[r["critic"]] = r["records"]
+    for (steps, trials), curves in groups.items():
+        figure = critic_comparison(curves, optimum, smooth=3)
+        figure.axes[0].set_title(f"Mountain Car, {trials} trials, {steps} steps", fontsize=9)
+        figure.tight_layout()
+        name = f"mountain-car-critics-{steps // 1000}k-{trials}"
+        print(f"figure: {save_figure(figure, directory, name)}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--critic", choices=[*RECIPES, "all"], nargs="+", default=["all"])
@@ -140,6 +157,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--logdir", default="runs/mountain_car")
     parser.add_argument("--json", default=None)
+    parser.add_argument("--plots", default=None, help="write Fig. 5.5 per schedule here")
     args = parser.parse_args()
     critics = TABLE_CRITICS if "all" in args.critic or args.full else args.critic
     repeats = args.repeats or ([1, 2, 3, 4, 5] if args.full else [1])
@@ -170,6 +188,8 @@ def main() -> None:
     total = time.perf_counter() - start
     print(f"\nall rows: {total:.0f} s of wall time ({workers} worker(s))")
     significance(results)
+    if args.plots:
+        draw_comparisons(results, opt, args.plots)
     if args.json:
         with open(args.json, "w") as f:
             config = dict(vars(args), recipes={c: repr(RECIPES[c]) for c in critics})

@@ -181,14 +181,16 @@ class Run:
     trainer: SarsaTrainer | FiniteHorizonTrainer
     schedule: StagedSchedule
     shaping: dict
+    records: torch.Tensor | None = None  # (R, B) goal records, once trained
 
     def train(self) -> tuple[torch.Tensor, float]:
-        """Train the whole schedule: (per-trial final-five EPT (B,), wall seconds)."""
+        """Train the whole schedule: (per-trial final-five EPT (B,), wall seconds). The goal
+        records (R, B) stay in ``self.records``."""
         start = time.perf_counter()
-        records = self.trainer.run(
+        self.records = self.trainer.run(
             self.schedule.total_steps, self.schedule.restarts(), self.shaping
         )
-        return final_five(records), time.perf_counter() - start
+        return final_five(self.records), time.perf_counter() - start
 
 
 def build(

@@ -159,15 +159,28 @@ def fixed_points(
         grid: (G,) positions or (low, high, G); default the thesis's 0.1 grid.
         perturbation: ε, the velocity perturbation of eq. 4.4.
     """
+    if isinstance(perturbation, bool) or not float(perturbation) > 0:
+        raise ValueError(f"perturbation must be a positive number, got {perturbation!r}")
+    acceleration = closed_loop_acceleration(env, policy)
+    grid = check_grid(grid)
+    B = env.num_envs
+    x = grid.to(device=env.device).expand(B, -1).contiguous()
+    f = acceleration(x, torch.zeros_like(x))  # (B, G)
+    crossing, location, at = sign_changes(x, f)
+    eps = torch.full_like(at, float(perturbation))
+    kind = classify(acceleration(at, -eps), acceleration(at, eps))
+    kind = torch.where(crossing, kind, torch.zeros_like(kind))
+    return FixedPoints(grid=grid, location=location, kind=kind)
+
+
+def closed_loop_acceleration(env, policy: Policy) -> Callable:
+    """ẍ = f(x, ẋ, π(x, ẋ)) of a car environment under ``policy``: a function of positions
+    and velocities (B, G) → (B, G)."""
     if not hasattr(env, "acceleration") or not hasattr(env, "action_values"):
         raise TypeError(
             f"env must have acceleration(x, v, a) and action_values (a car environment), "
             f"got {type(env).__name__}"
         )
-    if isinstance(perturbation, bool) or not float(perturbation) > 0:
-        raise ValueError(f"perturbation must be a positive number, got {perturbation!r}")
-    grid = check_grid(grid)
-    B = env.num_envs
     forces = torch.as_tensor(env.action_values, dtype=torch.float64)
 
     def acceleration(x: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
@@ -180,13 +193,39 @@ def fixed_points(
         a = forces.to(actions.device)[actions.long()].to(x)
         return env.acceleration(x, v, a)
 
-    x = grid.to(device=env.device).expand(B, -1).contiguous()
-    f = acceleration(x, torch.zeros_like(x))  # (B, G)
-    crossing, location, at = sign_changes(x, f)
-    eps = torch.full_like(at, float(perturbation))
-    kind = classify(acceleration(at, -eps), acceleration(at, eps))
-    kind = torch.where(crossing, kind, torch.zeros_like(kind))
-    return FixedPoints(grid=grid, location=location, kind=kind)
+    return acceleration
+
+
+def rest_acceleration(env, policy: Policy, grid=THESIS_GRID) -> torch.Tensor:
+    """ẍ at rest, f(x_g, 0, π(x_g, 0)), on the grid (B, G): the curve whose sign changes
+    are :func:`fixed_points` (Fig. 4.5)."""
+    grid = check_grid(grid)
+    x = grid.to(device=env.device).expand(env.num_envs, -1).contiguous()
+    return closed_loop_acceleration(env, policy)(x, torch.zeros_like(x))
+
+
+@torch.no_grad()
+def phase_portrait(env, policy: Policy, starts: torch.Tensor, steps: int = 400) -> torch.Tensor:
+    """Closed-loop paths of each trial's ``policy`` from S start states (Fig. 4.7, 4.9):
+    (steps + 1, B, S, 2) states (x, ẋ) under ``env``'s dynamics, NaN after a path reaches
+    the goal. ``starts``: (S, 2). The environment itself is not stepped."""
+    if not all(hasattr(env, name) for name in ("_advance", "action_values", "x_goal")):
+        raise TypeError(f"env must be a Mountain Car environment, got {type(env).__name__}")
+    starts = torch.as_tensor(starts, dtype=torch.float64)
+    if starts.dim() != 2 or starts.shape[-1] != 2:
+        raise ValueError(f"starts must be (S, 2) states (x, ẋ), got {tuple(starts.shape)}")
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps <= 0:
+        raise ValueError(f"steps must be a positive integer, got {steps!r}")
+    forces = torch.as_tensor(env.action_values, dtype=torch.float64, device=env.device)
+    state = starts.to(env.device).expand(env.num_envs, -1, -1).clone()  # (B, S, 2)
+    done = torch.zeros(state.shape[:2], dtype=torch.bool, device=env.device)
+    paths = [state.clone()]
+    for _ in range(steps):
+        a = forces[policy(state).long()]
+        state = torch.where(done.unsqueeze(-1), state, env._advance(state, a))
+        paths.append(torch.where(done.unsqueeze(-1), float("nan"), state))
+        done |= state[..., 0] >= env.x_goal
+    return torch.stack(paths)
 
 
 @torch.no_grad()
@@ -207,8 +246,8 @@ def probe_fixed_points(env, critic, grid=THESIS_GRID) -> FixedPoints:
     for name in ("h", "reset", "q_values", "commit"):
         if not hasattr(critic, name):
             raise TypeError(f"{type(critic).__name__} lacks {name}: the probe needs an ESN critic")
-    if not hasattr(env, "_advance") or not hasattr(env, "action_values"):
-        raise TypeError(f"env must be a car environment, got {type(env).__name__}")
+    if not all(hasattr(env, name) for name in ("_advance", "action_values", "x_goal")):
+        raise TypeError(f"env must be a Mountain Car environment, got {type(env).__name__}")
     grid = check_grid(grid).to(device=critic.h.device, dtype=critic.h.dtype)
     saved, saved_features = critic.h.clone(), critic._features
     forces = torch.as_tensor(env.action_values, dtype=critic.h.dtype, device=critic.h.device)
@@ -462,19 +501,24 @@ def outcome_components(
 @dataclass
 class GreedyRollout:
     """What a critic saw and did on greedy steps: echo states (T, B, N), the environment's
-    full states (T, B, S) at the same steps, and the actions (T, B)."""
+    full states (T, B, S) at the same steps, the actions (T, B) and their Q values (T, B)
+    (None where not recorded)."""
 
     echo_states: torch.Tensor
     states: torch.Tensor
     actions: torch.Tensor
+    values: torch.Tensor | None = None
 
 
 def _greedy_steps(critic, env, obs: torch.Tensor, steps: int, echo: bool = False):
     """Greedy steps (ties to the lowest index) from ``obs``, restarting finished episodes;
-    yields per step the action (B,), the full state it was taken in (B, S), the echo state
-    after the choice (B, N) if ``echo`` (else None) and whether the episode ended (B,)."""
+    yields per step the action (B,), its Q (B,), the full state it was taken in (B, S), the
+    echo state after the choice (B, N) if ``echo`` (else None) and whether the episode
+    ended (B,)."""
     for _ in range(steps):
-        action = critic.q_values(obs).argmax(-1)
+        values = critic.q_values(obs)
+        action = values.argmax(-1)
+        q = values.gather(-1, action.unsqueeze(-1))[:, 0]
         critic.commit(action)
         state = env.full_state.clone()
         h = critic.h.clone() if echo else None
@@ -483,7 +527,7 @@ def _greedy_steps(critic, env, obs: torch.Tensor, steps: int, echo: bool = False
         if bool(done.any()):
             obs = env.reset(done)
             critic.reset(done, obs)
-        yield action, state, h, done
+        yield action, q, state, h, done
 
 
 @torch.no_grad()
@@ -496,12 +540,14 @@ def greedy_rollout(critic, env, steps: int) -> GreedyRollout:
         raise TypeError(f"{type(critic).__name__} has no echo state h (an ESNCritic has)")
     if isinstance(steps, bool) or not isinstance(steps, int) or steps <= 0:
         raise ValueError(f"steps must be a positive integer, got {steps!r}")
-    echo, states, actions = [], [], []
-    for action, state, h, _ in _greedy_steps(critic, env, env.observation, steps, echo=True):
+    echo, states, actions, values = [], [], [], []
+    steps = _greedy_steps(critic, env, env.observation, steps, echo=True)
+    for action, q, state, h, _ in steps:
         states.append(state)
         echo.append(h)
         actions.append(action)
-    return GreedyRollout(torch.stack(echo), torch.stack(states), torch.stack(actions))
+        values.append(q)
+    return GreedyRollout(*(torch.stack(v) for v in (echo, states, actions, values)))
 
 
 def explained_by_clusters(values: torch.Tensor, labels: torch.Tensor, clusters: int):
@@ -634,7 +680,7 @@ def greedy_episodes(critic, env, max_steps: int) -> Episodes:
     lengths = torch.full((obs.shape[0],), max_steps, device=obs.device)
     running = torch.ones(obs.shape[0], dtype=torch.bool, device=obs.device)
     actions, states = [], []
-    for t, (action, state, _, done) in enumerate(_greedy_steps(critic, env, obs, max_steps)):
+    for t, (action, _, state, _, done) in enumerate(_greedy_steps(critic, env, obs, max_steps)):
         actions.append(action)
         states.append(state)
         lengths[done & running] = t + 1

@@ -14,6 +14,7 @@ from .analysis import (
     STABLE,
     UNSTABLE,
     FixedPointRecords,
+    FixedPoints,
     OutcomeComponents,
     OutcomePrediction,
 )
@@ -295,27 +296,132 @@ def outcome_components_figure(components: OutcomeComponents):
     return fig
 
 
-def mobility_curves(curves: dict, smooth: int = 1):
-    """Fig. 5.7: attractor mobility over training — per learner, the mean over trials of the
-    mobility events between successive fixed-point records (``FixedPointRecords.mobility``),
-    with the band of its 10th–90th percentiles over trials. ``curves`` maps a learner's name
-    to (steps (R,), events (R − 1, B)); ``smooth`` averages that many records."""
+def curves_over_training(curves: dict, ylabel: str, smooth: int = 1, reference=None):
+    """Per learner, the mean over trials of a quantity recorded during training, with the
+    band of its 10th–90th percentiles over trials. ``curves`` maps a learner's name to
+    (steps (R,), values (R', B)), the values taken at the last R' steps; ``smooth``
+    averages that many records; ``reference`` (name, value) draws a horizontal line."""
     if not curves:
         raise ValueError("curves must name at least one learner")
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6, 3.6))
-    for name, (steps, events) in curves.items():
-        events = torch.as_tensor(events, dtype=torch.float64)
+    for name, (steps, values) in curves.items():
+        values = torch.as_tensor(values, dtype=torch.float64)
         if smooth > 1:
             kernel = torch.ones(1, 1, smooth, dtype=torch.float64) / smooth
-            events = torch.nn.functional.conv1d(events.T.unsqueeze(1), kernel).squeeze(1).T
-        at = torch.as_tensor(steps, dtype=torch.float64)[-len(events) :] / 1000
-        low, high = events.quantile(0.1, dim=1), events.quantile(0.9, dim=1)
-        (line,) = ax.plot(at, events.mean(1), label=name)
+            values = torch.nn.functional.conv1d(values.T.unsqueeze(1), kernel).squeeze(1).T
+        at = torch.as_tensor(steps, dtype=torch.float64)[-len(values) :] / 1000
+        low, high = values.quantile(0.1, dim=1), values.quantile(0.9, dim=1)
+        (line,) = ax.plot(at, values.mean(1), label=name)
         ax.fill_between(at, low, high, color=line.get_color(), alpha=0.15)
+    if reference is not None:
+        label, value = reference
+        ax.axhline(value, color="k", ls="--", lw=0.8, label=label)
     ax.set_xlabel("training steps (thousands)")
-    ax.set_ylabel("mobility events per record")
+    ax.set_ylabel(ylabel)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def mobility_curves(curves: dict, smooth: int = 1):
+    """Fig. 5.7: attractor mobility over training — per learner the mobility events between
+    successive fixed-point records (``FixedPointRecords.mobility``): ``curves`` maps a name
+    to (record steps (R,), events (R − 1, B))."""
+    return curves_over_training(curves, "mobility events per record", smooth)
+
+
+def critic_comparison(curves: dict, optimum: float | None = None, smooth: int = 1):
+    """Fig. 5.5: goals per 1000 steps over training for several critics (mean over trials,
+    10th–90th percentile band): ``curves`` maps a name to its goal records (R, B), one per
+    1000 steps; ``optimum`` the value-iteration rate as a ceiling."""
+    steps = {name: torch.arange(1, len(r) + 1) * 1000 for name, r in curves.items()}
+    return curves_over_training(
+        {name: (steps[name], records) for name, records in curves.items()},
+        "goals per 1000 steps",
+        smooth,
+        None if optimum is None else ("optimum (value iteration)", optimum),
+    )
+
+
+def _mark_fixed_points(ax, points: FixedPoints, trial: int, y: float = 0.0) -> None:
+    for code, style in STYLE.items():
+        at = points.location[trial][points.kind[trial] == code].double().cpu()
+        if len(at):
+            ax.plot(at, torch.full_like(at, y), ls="", ms=7, label=CLASS_NAMES[code], **style)
+
+
+def fixed_point_analysis(grid, acceleration, points: FixedPoints, trial: int = 0):
+    """Fig. 4.5: the car's acceleration at rest under the greedy policy, ẍ(x, 0) on the
+    grid (``rl.analysis.rest_acceleration``, (B, G)), with the fixed points where it
+    crosses zero marked by class. Stable points are where ẍ falls through zero."""
+    plt = _pyplot()
+    grid = torch.as_tensor(grid, dtype=torch.float64).cpu()
+    f = torch.as_tensor(acceleration, dtype=torch.float64)[trial].cpu()
+    if f.shape != grid.shape:
+        raise ValueError(
+            f"acceleration must be (B, {len(grid)}) on the grid, got {tuple(acceleration.shape)}"
+        )
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    ax.plot(grid, f, color="k", lw=1.0, marker=".", label="ẍ(x, 0) under the greedy policy")
+    ax.axhline(0.0, color="gray", lw=0.6)
+    _mark_fixed_points(ax, points, trial)
+    ax.set_xlabel("x")
+    ax.set_ylabel("ẍ at ẋ = 0")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def phase_portrait_figure(paths: torch.Tensor, trial: int = 0, points: FixedPoints | None = None):
+    """Fig. 4.7, 4.9: one trial's closed-loop paths in the (x, ẋ) plane from many starts
+    (``rl.analysis.phase_portrait``, (T, B, S, 2)), each start a dot, with the fixed points
+    at rest marked."""
+    if paths.dim() != 4 or paths.shape[-1] != 2:
+        raise ValueError(f"paths must be (T, B, S, 2), got {tuple(paths.shape)}")
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    own = paths[:, trial].double().cpu()  # (T, S, 2)
+    for s in range(own.shape[1]):
+        (line,) = ax.plot(own[:, s, 0], own[:, s, 1], lw=0.7)
+        ax.plot(own[0, s, 0], own[0, s, 1], "o", ms=3, color=line.get_color())
+    if points is not None:
+        _mark_fixed_points(ax, points, trial)
+        ax.legend(fontsize=7)
+    ax.set_xlabel("x")
+    ax.set_ylabel("ẋ")
+    fig.tight_layout()
+    return fig
+
+
+def echo_dynamics(phases, units, names=None):
+    """Fig. 5.2: echo states through learning — per phase (a column), (a) the activations of
+    a few chosen units (e.g. those the final readout weights most) and (b) the Q of the
+    greedy action, over a greedy rollout of one trial. ``phases``: a list of (label, echo
+    states (T, N), Q (T,)); ``units``: the unit indices to draw."""
+    if not phases:
+        raise ValueError("phases must hold at least one (label, echo states, Q) triple")
+    plt = _pyplot()
+    fig, axes = plt.subplots(
+        2, len(phases), figsize=(4 * len(phases), 5), sharex=True, sharey="row", squeeze=False
+    )
+    for column, (label, echo, q) in enumerate(phases):
+        echo, q = torch.as_tensor(echo).double().cpu(), torch.as_tensor(q).double().cpu()
+        if echo.dim() != 2 or q.shape != echo.shape[:1]:
+            raise ValueError(
+                f"phase {label!r}: echo states must be (T, N) and Q (T,), got "
+                f"{tuple(echo.shape)} and {tuple(q.shape)}"
+            )
+        top, bottom = axes[0, column], axes[1, column]
+        for k, unit in enumerate(units):
+            name = f"unit {unit}" if names is None else names[k]
+            top.plot(echo[:, unit], lw=0.9, label=name)
+        bottom.plot(q, color="k", lw=0.9)
+        top.set_title(label, fontsize=9)
+        bottom.set_xlabel("greedy steps")
+    axes[0, 0].set_ylabel("(a) echo states")
+    axes[1, 0].set_ylabel("(b) Q of the greedy action")
+    axes[0, 0].legend(fontsize=7)
     fig.tight_layout()
     return fig

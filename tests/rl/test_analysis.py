@@ -473,3 +473,53 @@ def test_the_policy_figures_draw_headless():
     rollout = analysis.GreedyRollout(torch.zeros(3, 3, 1), states, actions)
     fig = policy_map(rollout, 0, ["−1", "0", "+1"])
     assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == ["−1", "0"]
+
+
+def test_rest_acceleration_is_gravity_alone_without_force():
+    grid = torch.linspace(-1.2, 0.5, 18, dtype=torch.float64)
+    f = analysis.rest_acceleration(MountainCar(2), policy_of(lambda x, v: 0 * x))
+    assert f.shape == (2, 18)
+    torch.testing.assert_close(f[1], -9.8 * 0.2 * torch.cos(3 * grid))  # ẍ = −g m cos 3x
+
+
+def test_phase_portraits_follow_the_environment_step_for_step():
+    pump = policy_of(lambda x, v: torch.where(v >= 0, 1.0, -1.0))  # push along the velocity
+    starts = torch.tensor([[-0.5, 0.0], [-0.9, 0.02]], dtype=torch.float64)
+    paths = analysis.phase_portrait(MountainCar(3), pump, starts, steps=300)
+    assert paths.shape == (301, 3, 2, 2)
+    for s, (x0, v0) in enumerate(starts.tolist()):
+        env = MountainCar(1, observe="full", start_low=x0, start_high=x0)
+        env.reset()
+        env.full_state[:, 1] = v0
+        expected = [env.full_state[0].clone()]
+        for _ in range(300):
+            action = pump(env.full_state[None])[0]
+            _, _, terminated, _, _ = env.step(action)
+            expected.append(env.full_state[0].clone())
+            if bool(terminated[0]):
+                break
+        n = len(expected)
+        assert n < 300  # the pump escapes
+        torch.testing.assert_close(paths[:n, 1, s], torch.stack(expected), rtol=0, atol=1e-12)
+        assert torch.isnan(paths[n:, 1, s]).all()  # nothing after the goal
+    with pytest.raises(ValueError, match="starts must be"):
+        analysis.phase_portrait(MountainCar(1), pump, torch.zeros(3))
+
+
+def test_the_fixed_point_figures_draw_headless():
+    pytest.importorskip("matplotlib")
+    from rl.plots import fixed_point_analysis, phase_portrait_figure
+
+    env = MountainCar(1)
+    rule = policy_of(lambda x, v: torch.sign(v))
+    points = analysis.fixed_points(env, rule)
+    grid = torch.linspace(-1.2, 0.5, 18, dtype=torch.float64)
+    fig = fixed_point_analysis(grid, analysis.rest_acceleration(env, rule), points)
+    (ax,) = fig.axes
+    labels = [line.get_label() for line in ax.lines]
+    assert labels[0].startswith("ẍ(x, 0)") and "unstable" in labels
+    starts = torch.tensor([[-0.5, 0.0], [-1.0, 0.0], [0.0, 0.01]], dtype=torch.float64)
+    fig = phase_portrait_figure(analysis.phase_portrait(env, rule, starts, 50), 0, points)
+    assert len(fig.axes[0].lines) == 2 * 3 + 1  # a path and a start dot each, the point
+    with pytest.raises(ValueError, match="acceleration must be"):
+        fixed_point_analysis(grid[:5], analysis.rest_acceleration(env, rule), points)

@@ -58,3 +58,30 @@ def test_mobility_curves_draw_the_mean_over_trials_per_learner():
     with pytest.raises(ValueError, match="at least one learner"):
         mobility_curves({})
     plt.close("all")
+
+
+def test_the_critic_comparison_has_a_curve_per_critic_and_the_optimum():
+    from rl.plots import critic_comparison
+
+    records = {"table": torch.full((6, 3), 40.0), "esn-lr": torch.full((6, 3), 30.0)}
+    fig = critic_comparison(records, optimum=50.0)
+    (ax,) = fig.axes
+    labels = [line.get_label() for line in ax.lines]
+    assert labels == ["table", "esn-lr", "optimum (value iteration)"]
+    assert list(ax.lines[0].get_xdata()) == [1, 2, 3, 4, 5, 6]  # thousands of steps
+    assert list(ax.lines[1].get_ydata()) == [30.0] * 6
+    plt.close("all")
+
+
+def test_echo_dynamics_draws_a_column_per_phase():
+    from rl.plots import echo_dynamics
+
+    phases = [(f"phase {k}", torch.randn(50, 10), torch.randn(50)) for k in range(3)]
+    fig = echo_dynamics(phases, units=[1, 4])
+    assert len(fig.axes) == 6
+    assert [ax.get_title() for ax in fig.axes[:3]] == ["phase 0", "phase 1", "phase 2"]
+    assert len(fig.axes[0].lines) == 2 and len(fig.axes[3].lines) == 1
+    assert list(fig.axes[1].lines[1].get_ydata()) == phases[1][1][:, 4].tolist()
+    with pytest.raises(ValueError, match="echo states must be"):
+        echo_dynamics([("bad", torch.randn(50, 10), torch.randn(49))], units=[0])
+    plt.close("all")
