@@ -27,6 +27,7 @@ lint: $(INSTALLED)
 # The thesis's figures in their quick form (a few minutes), into figures/.
 figures: $(INSTALLED)
 	$(BIN)/python examples/echo_response.py --plots figures
+	$(BIN)/python -m experiments.mountain_car --critic table nn25 nn50 esn-td esn-lr-thesis esn-lr --trials 10 --plots figures
 	$(BIN)/python examples/attractor.py --recipe table nn50 esn-lr --plots figures
 	$(BIN)/python examples/echo_states.py --plots figures
 	$(BIN)/python examples/lorenz_mor.py --plots figures

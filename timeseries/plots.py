@@ -75,6 +75,7 @@ def t_closed_against_components(cells, thesis: dict | None = None):
     for label, value in (thesis or {}).items():
         ax.axhline(value, ls=":", lw=0.8, color="k")
         ax.annotate(label, (ax.get_xlim()[0], value), fontsize=7, va="bottom")
+    ax.set_xticks(sorted({c.components for c in cells}))
     ax.set_xlabel("mixture components K")
     ax.set_ylabel("T_closed (steps)")
     ax.legend(fontsize=7)
