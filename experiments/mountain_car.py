@@ -43,6 +43,8 @@ THESIS = {  # Tables 5.1 / 5.2 at the 155k schedule, ch. 5.3.1: (mean, std, max)
     "esn-sarsa-lambda": ("—", "—", "—"),
     "table-sarsa-lambda": (49.9, 3.1, 56.5),
     "nn50-sarsa-lambda": (30.1, 3.2, 36.1),
+    "esn-lr-mor": ("—", "—", "—"),  # proposed in ch. 7.3, never run
+    "esn-lr-mor-q": ("—", "—", "—"),
 }
 TABLE_CRITICS = ["table", "nn25", "nn50", "nn-2frame", "esn-lr"]
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import torch
 
-from rl.critics import ESNCritic, FNNCritic, TableCritic
+from rl.critics import ESNCritic, FNNCritic, MixtureCritic, TableCritic
 from rl.envs import MountainCar
 from rl.metrics import final_five
 from rl.schedules import (
@@ -26,7 +26,7 @@ from rl.schedules import (
 )
 from rl.trainers import Exploration, FiniteHorizonTrainer, LSTDTrainer, SarsaTrainer
 
-CRITICS = {"table": TableCritic, "fnn": FNNCritic, "esn": ESNCritic}
+CRITICS = {"table": TableCritic, "fnn": FNNCritic, "esn": ESNCritic, "mixture": MixtureCritic}
 TRAINERS = {"sarsa": SarsaTrainer, "finite-horizon": FiniteHorizonTrainer, "lstd": LSTDTrainer}
 
 
@@ -35,7 +35,8 @@ class Recipe:
     """One learner: which critic and trainer, what it observes, how it explores.
 
     Attributes:
-        critic: ``"table"``, ``"fnn"`` or ``"esn"``; critic_kwargs: its settings.
+        critic: ``"table"``, ``"fnn"``, ``"esn"`` or ``"mixture"``; critic_kwargs: its
+            settings.
         trainer: ``"sarsa"``, ``"finite-horizon"`` or ``"lstd"``; trainer_kwargs: its
             settings.
         observe: ``"full"`` (x, ẋ) or ``"position"`` (x).
@@ -170,6 +171,17 @@ RECIPES.update(
         "nn50-sarsa-lambda": RECIPES["nn50"].with_trainer(
             "sarsa", rate=1.0, gamma=0.95, skip_random=False, trace_decay=0.7
         ),
+        # ch. 7.3's mixture of readouts as the critic's readout (rl.critics.MixtureCritic):
+        # K = 3 components gated on the echo state, or on it and the last Q (the gate
+        # refitted every 10 fits), each shrunk towards the trial's global readout. Chosen
+        # on 10 trials at seed 0, 31k steps (RESULTS.md, "Mixture-of-readouts critics").
+        "esn-lr-mor": ESN_LR.but(critic="mixture", critic_kwargs=dict(components=3, shrinkage=3.0)),
+        "esn-lr-mor-q": ESN_LR.but(
+            critic="mixture",
+            critic_kwargs=dict(
+                components=3, gate_input="echo+q", refit_gate_every=10, shrinkage=1.0
+            ),
+        ),
     }
 )
 
@@ -206,14 +218,14 @@ def build(
     schedule = StagedSchedule(recipe.epsilon or ESN_EPSILON, repeats=repeats)
     env = MountainCar(trials, seed=seed, observe=recipe.observe, device=device)
     critic_kwargs = dict(recipe.critic_kwargs)
-    if recipe.critic == "esn":
+    if recipe.critic in ("esn", "mixture"):
         critic_kwargs.setdefault("device", device)
         if recipe.rest_grid:  # where episodes start
             critic_kwargs["rest_grid"] = (env.start_low, env.start_high, 171)
     if recipe.critic != "table":
         critic_kwargs.setdefault("seed", seed)
     critic = CRITICS[recipe.critic](trials, **critic_kwargs)
-    if recipe.critic != "esn":
+    if recipe.critic not in ("esn", "mixture"):
         critic = critic.to(device)
     epsilon = PiecewiseConstant((0.0,), ()) if recipe.epsilon is None else schedule.as_piecewise()
     trainer = TRAINERS[recipe.trainer](

@@ -216,6 +216,45 @@ class RidgeStatistics:
             solutions.append(solution)
         return torch.stack(solutions) if many else solutions[0]
 
+    def solve_towards(
+        self, prior: torch.Tensor, strength: float, *, standardize: bool = False
+    ) -> torch.Tensor:
+        r"""Ridge regression shrunk towards ``prior`` instead of towards zero,
+
+        .. math:: C = (G + \lambda D)^{-1} (X + \lambda D\,C_0),
+
+        the minimiser of :math:`\sum_t w_t \|y_t - C^\top \tilde z_t\|^2 + \lambda
+        \|D^{1/2}(C - C_0)\|^2` with D as in :meth:`solve` (every coefficient penalised,
+        the bias too). λ → ∞ gives ``prior``; λ → 0 the least-squares fit; an instance
+        without rows (zero count) gets ``prior``.
+
+        Args:
+            prior: (E, F', O) coefficients C₀. strength: λ > 0.
+            standardize: scale each feature's penalty by its variance (:meth:`solve`).
+        """
+        lam = _checks.finite_number("strength", strength, minimum=0.0)
+        if not lam > 0:
+            raise ValueError(f"strength must be positive, got {strength!r}")
+        prior = _checks.tensor("prior", prior, ndim=3, like=self.cross)
+        if prior.shape != self.cross.shape:
+            raise ValueError(
+                f"prior must have the coefficients' shape {tuple(self.cross.shape)}, got "
+                f"{tuple(prior.shape)}"
+            )
+        penalty = self._penalty(standardize)
+        if penalty.dim() == 1:
+            penalty = penalty.expand(self.gram.shape[:-1])
+        # an instance without rows: penalise as one unit row, so C = C₀
+        penalty = torch.where(self.count[:, None] > 0, penalty, torch.ones_like(penalty))
+        target = self.cross + lam * penalty.unsqueeze(-1) * prior
+        rcond = 1000 * self.gram.shape[-1] * torch.finfo(self.gram.dtype).eps
+        solution = torch.empty_like(self.cross)
+        for chunk in _instance_chunks(self.gram):
+            solution[chunk] = _solve_chunk(
+                self.gram[chunk], target[chunk], lam * penalty[chunk], True, rcond
+            )
+        return solution
+
     def _penalty(self, standardize: bool) -> torch.Tensor:
         """The diagonal of D, (F',) or (E, F') when standardised."""
         f = self.gram.shape[-1]

@@ -60,6 +60,12 @@ class WindowedStatistics:
     def __len__(self) -> int:
         return len(self._window)
 
+    def clear(self) -> None:
+        """Forget every block (a readout whose rows are re-partitioned starts afresh)."""
+        self._window.clear()
+        self._total = None
+        self._pushes = 0
+
     def nbytes(self) -> int:
         """Memory held by the stored blocks and the total, in bytes."""
 

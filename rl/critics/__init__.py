@@ -19,6 +19,7 @@ value where actions are forces or torques (the thesis's (−1, 0, +1)), one-hot 
 from ._common import EPISODE_STARTS, action_encoding, default_actions
 from .esn import ESNCritic
 from .fnn import FNNCritic
+from .mixture import MixtureCritic
 from .population import VotingCritic
 from .rest import RestStateTable
 from .table import TableCritic
@@ -28,6 +29,7 @@ __all__ = [
     "EPISODE_STARTS",
     "ESNCritic",
     "FNNCritic",
+    "MixtureCritic",
     "RestStateTable",
     "TableCritic",
     "TileCoder",

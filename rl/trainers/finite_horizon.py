@@ -106,17 +106,20 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
             if self.population == 1
             else (self.population, critic.num_features)
         )
-        self.buffer = RowBuffer(
-            env.num_envs,
-            fit_every + horizon,
-            {
-                "z": (z_shape, dtype),
-                "reward": ((), dtype),
-                "done": ((), torch.bool),
-                "random": ((), torch.bool),
-            },
-            device,
-        )
+        # a mixture critic (rl.critics.MixtureCritic) has K readouts per trial, each fitted
+        # on the rows its gate assigned to it
+        self.components = getattr(critic, "components", 1)
+        if self.components > 1 and self.population > 1:
+            raise ValueError("a population of mixture critics is not supported")
+        fields = {
+            "z": (z_shape, dtype),
+            "reward": ((), dtype),
+            "done": ((), torch.bool),
+            "random": ((), torch.bool),
+        }
+        if hasattr(critic, "row_gate"):
+            fields.update(component=((), torch.int64), gate_q=((), dtype))
+        self.buffer = RowBuffer(env.num_envs, fit_every + horizon, fields, device)
 
     def _fit(self, step: int | None) -> None:
         rows = self.buffer.rows()  # (T, B, ·)
@@ -135,7 +138,27 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
             rows = rows.transpose(1, 2).reshape(-1, ready, rows.shape[-1])
             targets = targets.repeat_interleave(P, 0)
             weight = None if weight is None else weight.repeat_interleave(P, 0)
-        block = RidgeStatistics.from_data(
+        if self.components > 1:
+            block = self._component_statistics(rows, targets, weight, ready)
+        else:
+            block = self._statistics(rows, targets, weight)
+        self.window.push(block)
+        self.buffer.drop(ready)
+        fit = dict(ridge=self.ridge, standardize=self.standardize)
+        if self.components > 1:
+            self.critic.fit_components(self.window.total, **fit)
+            self.critic.count_fit()
+        else:
+            self.critic.readout.fit_statistics(self.window.total, **fit)
+        if self.writer is not None and step is not None:
+            total = self.window.total
+            residual = total.residual(self.critic.readout.coefficients().detach())[..., 0]
+            per_row = residual / total.count.clamp(min=1)
+            self.writer.add_scalar("train/fit_residual", float(per_row.mean()), step)
+
+    def _statistics(self, rows, targets, weight) -> RidgeStatistics:
+        """One block of statistics: rows (E, T, F), targets (E, T), weights (E, T) or None."""
+        return RidgeStatistics.from_data(
             rows,
             targets.unsqueeze(-1),
             weight,
@@ -143,13 +166,26 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
             bias=self.critic.readout.bias is not None,
             batch_invariant=True,  # a trial's fits do not depend on how many run beside it
         )
-        self.window.push(block)
-        self.buffer.drop(ready)
-        self.critic.readout.fit_statistics(
-            self.window.total, ridge=self.ridge, standardize=self.standardize
+
+    def _component_statistics(self, rows, targets, weight, ready: int) -> RidgeStatistics:
+        """A mixture critic's block: per trial b and component k (instance b·K + k) the
+        statistics of the rows its gate assigned to k. When the gate is due, it is (re)fitted
+        on this block first, every buffered row is relabelled, and the window restarts (its
+        blocks were partitioned by the old gate)."""
+        critic, K = self.critic, self.components
+        stored = self.buffer.rows()
+        if critic.gate_due():
+            critic.fit_gate(rows, stored["gate_q"][:ready].mT)
+            z, gate_q = stored["z"].transpose(0, 1), stored["gate_q"].mT
+            self.buffer["component"][:] = critic.components_of(z, gate_q).mT
+            self.window.clear()
+        labels = self.buffer["component"][:ready].mT  # (B, ready)
+        base = torch.ones_like(targets) if weight is None else weight
+        blocks = [self._statistics(rows, targets, base * (labels == k)) for k in range(K)]
+        return RidgeStatistics(
+            *(
+                torch.stack([getattr(b, name) for b in blocks], 1).flatten(0, 1)
+                for name in ("gram", "cross", "target_power", "count")
+            ),
+            bias=blocks[0].bias,
         )
-        if self.writer is not None and step is not None:
-            total = self.window.total
-            residual = total.residual(self.critic.readout.coefficients().detach())[..., 0]
-            per_row = residual / total.count.clamp(min=1)
-            self.writer.add_scalar("train/fit_residual", float(per_row.mean()), step)

@@ -270,7 +270,8 @@ class WindowedFitTrainer(TrainingLoop):
         z = self.critic.commit(action)
         next_obs, reward, terminated, done = self.env_step(step, action)
         # the buffer keeps the fields it has (the finite-horizon one has no goal column)
-        self.buffer.append(z=z, reward=reward, goal=terminated, done=done, random=random)
+        gate = self.critic.row_gate() if hasattr(self.critic, "row_gate") else {}
+        self.buffer.append(z=z, reward=reward, goal=terminated, done=done, random=random, **gate)
         if (step + 1) % self.fit_every == 0:
             self.fit(step + 1)
         return next_obs
