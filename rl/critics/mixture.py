@@ -57,10 +57,6 @@ class MixtureCritic(ESNCritic):
         shrinkage: float | None = None,
         **kwargs,
     ) -> None:
-        super().__init__(num_trials, hidden_size, **kwargs)
-        seed = kwargs.get("seed")
-        # trial b's gate draws are keyed by seed + b, as its reservoir is: batched = single
-        self.gate_seed = int(torch.randint(0, 2**40, ())) if seed is None else int(seed)
         if isinstance(components, bool) or not isinstance(components, int) or components < 1:
             raise ValueError(f"components must be a positive integer, got {components!r}")
         if gate_input not in GATE_INPUTS:
@@ -77,6 +73,10 @@ class MixtureCritic(ESNCritic):
             isinstance(shrinkage, int | float) and not isinstance(shrinkage, bool) and shrinkage > 0
         ):
             raise ValueError(f"shrinkage must be a positive number or None, got {shrinkage!r}")
+        super().__init__(num_trials, hidden_size, **kwargs)
+        seed = kwargs.get("seed")
+        # trial b's gate draws are keyed by seed + b, as its reservoir is: batched = single
+        self.gate_seed = int(torch.randint(0, 2**40, ())) if seed is None else int(seed)
         self.components, self.gate_input, self.shrinkage = components, gate_input, shrinkage
         self.refit_gate_every = refit_gate_every
         like = self.h

@@ -1,0 +1,140 @@
+"""The mixture-of-readouts critic (ch. 7.3) and ridge regression towards a prior."""
+
+import numpy as np
+import pytest
+import torch
+
+from rl.critics import ESNCritic, MixtureCritic
+from rl.envs import MountainCar
+from rl.trainers import Exploration, FiniteHorizonTrainer, SarsaTrainer
+from torch_esn import RidgeStatistics
+
+COMMON = dict(density=0.2, episode_start="rest")
+
+
+def trainer_for(critic, trials, seed, steps=None):
+    trainer = FiniteHorizonTrainer(
+        MountainCar(trials, seed=seed, observe="position", x_goal=-0.2),  # a near goal
+        critic,
+        Exploration(lambda s: 0.3, hold=3),
+        horizon=20,
+        window=2000,
+        fit_every=500,
+        ridge=1e-3,
+        standardize=True,
+        fit_random=True,
+        seed=seed,
+    )
+    records = None if steps is None else trainer.run(steps)
+    return trainer, records
+
+
+def test_one_component_is_the_plain_critic_exactly():
+    plain, records = trainer_for(ESNCritic(3, 30, seed=5, **COMMON), 3, 1, 4000)
+    mixed, mixed_records = trainer_for(
+        MixtureCritic(3, 30, components=1, seed=5, **COMMON), 3, 1, 4000
+    )
+    assert torch.equal(records, mixed_records) and int(records.sum()) > 0
+    assert torch.equal(plain.critic.readout.weight, mixed.critic.readout.weight)
+    obs = torch.tensor([[-0.5], [0.1], [-1.0]], dtype=torch.float64)
+    assert torch.equal(plain.critic.q_values(obs), mixed.critic.q_values(obs))
+
+
+def test_each_component_is_fitted_on_the_rows_its_gate_assigns():
+    trainer, _ = trainer_for(MixtureCritic(2, 30, components=3, seed=0, **COMMON), 2, 0)
+    trainer.run(500)  # the first fit: the 481 rows whose 20-step horizon is complete
+    critic = trainer.critic
+    stored = trainer.buffer.rows()
+    assert bool(critic.gate.fitted) and trainer.buffer.len == 19
+    counts = trainer.window.total.count.view(2, 3)
+    assert counts.sum(1).tolist() == [481.0, 481.0] and (counts > 0).all()
+    labels = critic.components_of(stored["z"].transpose(0, 1), stored["gate_q"].mT)
+    assert torch.equal(labels, stored["component"].mT)  # the rows left, relabelled too
+    # each component's readout solves its own rows' statistics
+    total = trainer.window.total
+    expected = total.solve(1e-3, standardize=True)
+    torch.testing.assert_close(critic.readout.coefficients(), expected, rtol=0, atol=0)
+
+
+def test_q_is_the_readout_of_the_gated_component():
+    trainer, _ = trainer_for(MixtureCritic(2, 30, components=3, seed=2, **COMMON), 2, 3, 1500)
+    critic = trainer.critic
+    obs = torch.tensor([[-0.5], [0.2]], dtype=torch.float64)
+    q = critic.q_values(obs)
+    z = critic._features  # (B, C, F), the candidates just scored
+    g = (z[..., critic._state_columns] - critic.gate_center[:, None]) / critic.gate_scale[:, None]
+    nearest = torch.cdist(g, critic.gate.centers).argmin(-1)  # (B, C)
+    weight = critic.readout.weight.view(2, 3, -1)
+    bias = critic.readout.bias.view(2, 3)
+    for b in range(2):
+        for c in range(3):
+            k = int(nearest[b, c])
+            manual = weight[b, k] @ z[b, c] + bias[b, k]
+            torch.testing.assert_close(q[b, c], manual, rtol=1e-12, atol=1e-12)
+
+
+def test_batched_trials_equal_single_runs():
+    kwargs = dict(components=3, gate_input="echo+q", refit_gate_every=2, shrinkage=1.0)
+    batched, records = trainer_for(MixtureCritic(3, 30, seed=10, **kwargs, **COMMON), 3, 20, 3000)
+    for b in range(3):
+        single, one = trainer_for(MixtureCritic(1, 30, seed=10 + b, **kwargs, **COMMON), 1, 20 + b)
+        one = single.run(3000)
+        assert torch.equal(one[:, 0], records[:, b])
+        w = batched.critic.readout.weight.view(3, 3, -1)[b]
+        torch.testing.assert_close(w, single.critic.readout.weight.view(3, -1), rtol=0, atol=0)
+    assert int(batched.critic.gate_fits) == 3  # fits 1, 3, 5 of 6: the refits of every 2
+
+
+def test_echo_and_q_gating_uses_the_previous_q_and_forgets_it_at_an_episode_start():
+    critic = MixtureCritic(2, 20, components=2, gate_input="echo+q", seed=0, **COMMON)
+    critic.reset(None, torch.tensor([[-0.5], [-0.4]], dtype=torch.float64))
+    critic.readout.bias.data.fill_(2.0)  # every Q is 2
+    critic.q_values(torch.tensor([[-0.5], [-0.4]], dtype=torch.float64))
+    critic.commit(torch.tensor([0, 1]))
+    assert critic.last_q.tolist() == [2.0, 2.0] and critic.chosen_gate_q.tolist() == [0.0, 0.0]
+    assert critic.gate_vectors(torch.zeros(2, critic.num_features), critic.last_q).shape == (2, 21)
+    critic.reset(torch.tensor([True, False]), torch.tensor([[-0.5], [-0.4]], dtype=torch.float64))
+    assert critic.last_q.tolist() == [0.0, 2.0]
+
+
+def test_bad_settings_and_td_training_are_refused():
+    with pytest.raises(ValueError, match="components must be a positive integer"):
+        MixtureCritic(2, 20, components=0, density=0.2)
+    with pytest.raises(ValueError, match="gate_input must be one of"):
+        MixtureCritic(2, 20, gate_input="q")
+    with pytest.raises(ValueError, match="shrinkage must be a positive number"):
+        MixtureCritic(2, 20, shrinkage=-1.0)
+    critic = MixtureCritic(2, 20, components=2, seed=0, density=0.2)
+    trainer = SarsaTrainer(MountainCar(2), critic, Exploration(lambda s: 0.0))
+    with pytest.raises(TypeError, match="not by TD steps"):
+        trainer.run(3)
+
+
+def test_ridge_towards_a_prior_is_least_squares_on_augmented_rows():
+    # min Σ w (y − C·z̃)² + λ Σ d_i (C_i − C0_i)²  ≡  least squares on the rows plus one
+    # row per coefficient, sqrt(λ d_i) e_i with target sqrt(λ d_i) C0_i (numpy's lstsq)
+    g = torch.Generator().manual_seed(0)
+    z = torch.randn(2, 40, 3, generator=g, dtype=torch.float64) * torch.tensor([1.0, 5.0, 0.1])
+    y = torch.randn(2, 40, 1, generator=g, dtype=torch.float64)
+    w = torch.rand(2, 40, generator=g, dtype=torch.float64)
+    stats = RidgeStatistics.from_data(z, y, w, instances=2)
+    prior = torch.randn(2, 4, 1, generator=g, dtype=torch.float64)
+    lam = 0.7
+    ours = stats.solve_towards(prior, lam, standardize=True)
+    penalty = stats._penalty(True)  # n σ² per feature, the bias's n
+    for e in range(2):
+        design = np.hstack([z[e].numpy(), np.ones((40, 1))]) * np.sqrt(w[e].numpy())[:, None]
+        target = y[e, :, 0].numpy() * np.sqrt(w[e].numpy())
+        root = np.sqrt(lam * penalty[e].numpy())
+        design = np.vstack([design, np.diag(root)])
+        target = np.concatenate([target, root * prior[e, :, 0].numpy()])
+        expected = np.linalg.lstsq(design, target, rcond=None)[0]
+        np.testing.assert_allclose(ours[e, :, 0].numpy(), expected, rtol=1e-9, atol=1e-12)
+    far = stats.solve_towards(prior, 1e12)
+    torch.testing.assert_close(far, prior, rtol=0, atol=1e-6)
+    empty = RidgeStatistics.from_data(z, y, torch.zeros_like(w), instances=2)
+    torch.testing.assert_close(empty.solve_towards(prior, lam), prior)  # no rows: the prior
+    with pytest.raises(ValueError, match="strength must be positive"):
+        stats.solve_towards(prior, 0.0)
+    with pytest.raises(ValueError, match="prior must have"):
+        stats.solve_towards(prior[:, :2], lam)
