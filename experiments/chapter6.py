@@ -138,7 +138,7 @@ def our_esn_lr(problem: str, hidden_size: int, horizon: int) -> Recipe:
     )
 
 
-PACKED = dict(statistics="packed")
+PACKED = dict(statistics="packed", row_dtype=torch.float32)
 
 
 def nn_sarsa(observe: str, observation_size: int) -> Recipe:
@@ -173,7 +173,8 @@ RECIPES = {
         "nn-full": nn_sarsa("full", 2),
     },
     "acrobot": {
-        # 808 features and a 20k window: float32-packed blocks keep 150 trials in memory
+        # 808 features and a 20k window: float32-packed blocks and float32 rows keep 150
+        # trials in memory
         "esn-lr": our_esn_lr("acrobot", 400, 200).but(trainer_kwargs=PACKED),
         "esn-lr-thesis": thesis_esn_lr("acrobot", 400, 200).but(trainer_kwargs=PACKED),
         "nn-2frame": nn_sarsa("position", 2),

@@ -63,6 +63,8 @@ class RidgeStatistics:
         would have in any other batch (batched trials then equal single runs).
         """
         z, y, w = _rows(z, y, sample_weight, instances)
+        if batch_invariant:
+            return cls._batch_invariant(z, y, w, bias, dtype)
         z, y = z.to(dtype), y.to(dtype)
         if w is None:
             count = z.new_full((z.shape[0],), float(z.shape[1]))
@@ -72,23 +74,6 @@ class RidgeStatistics:
             count = w.sum(-1)
             z, y, y_weighted = z * root, y * root, y * w.unsqueeze(-1)
         # Rows scaled by sqrt(w), so the Gram matrix is a plain symmetric product.
-        if batch_invariant:
-            # one batched product of [z, 1, y] (the constant column sqrt(w) when weighted)
-            # gives every sum: no kernel or reduction order then depends on E or strides
-            columns = [z]
-            if bias:
-                columns.append(root if w is not None else z.new_ones(*z.shape[:-1], 1))
-            F = z.shape[-1] + int(bias)
-            width = F + y.shape[-1]
-            full = z.new_empty(z.shape[0], width, width)
-            for chunk in _instance_chunks(full):  # [z, 1, y] copied a slice at a time
-                m = torch.cat([c[chunk] for c in (*columns, y)], -1)
-                full[chunk] = m.mT @ m
-            # cross and target_power are copied out: a packed store keeps them, and a view
-            # would keep the whole product alive
-            cross = full[..., :F, F:].clone()
-            target_power = full[..., F:, F:].diagonal(dim1=-2, dim2=-1).clone()
-            return cls(full[..., :F, :F], cross, target_power, count, bias)
         gram, cross, target_power = _symmetric_product(z), z.mT @ y, y.square().sum(1)
         if bias:  # append the constant feature without copying z: its sums border the Gram
             z_sum = z.sum(1) if w is None else (root * z).sum(1)
@@ -102,6 +87,33 @@ class RidgeStatistics:
             )
             cross = torch.cat([cross, y_sum.unsqueeze(1)], 1)
         return cls(gram, cross, target_power, count, bias)
+
+    @classmethod
+    def _batch_invariant(cls, z, y, w, bias: bool, dtype) -> RidgeStatistics:
+        """One batched product of [√w z, √w, √w y] per slice of instances gives every sum: no
+        kernel or reduction order then depends on E or strides. Rows are weighted and
+        converted to ``dtype`` a slice at a time, so neither the weighted rows nor a float64
+        copy of float32 rows ever exist whole."""
+        E, T, _ = z.shape
+        F = z.shape[-1] + int(bias)
+        width = F + y.shape[-1]
+        full = torch.empty(E, width, width, dtype=dtype, device=z.device)
+        count = full.new_full((E,), float(T)) if w is None else w.to(dtype).sum(-1)
+        for chunk in _instance_chunks(full):
+            zc, yc = z[chunk].to(dtype), y[chunk].to(dtype)
+            if w is None:
+                columns = [zc, zc.new_ones(*zc.shape[:-1], 1)] if bias else [zc]
+            else:
+                root = w[chunk].to(dtype).sqrt().unsqueeze(-1)
+                columns = [zc * root, root] if bias else [zc * root]
+                yc = yc * root
+            m = torch.cat([*columns, yc], -1)
+            full[chunk] = m.mT @ m
+        # cross and target_power are copied out: a packed store keeps them, and a view
+        # would keep the whole product alive
+        cross = full[..., :F, F:].clone()
+        target_power = full[..., F:, F:].diagonal(dim1=-2, dim2=-1).clone()
+        return cls(full[..., :F, :F], cross, target_power, count, bias)
 
     @classmethod
     def zeros(

@@ -70,7 +70,9 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
     105 MB for the Acrobot critic's 808 features and a 20k window, 16 GB for 150 trials.
     ``statistics="packed"`` keeps the blocks waiting to leave the window as float32 upper
     triangles (:class:`torch_esn.PackedGram`, 26 MB per Acrobot trial); the running total
-    and every new block stay float64.
+    and every new block stay float64. ``row_dtype=torch.float32`` keeps the rows waiting
+    for their horizon in float32 (half of 7.8 MB per Acrobot trial); their statistics are
+    still accumulated in float64.
     """
 
     def __init__(
@@ -87,6 +89,7 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
         standardize: bool = False,
         fit_random: bool = False,
         statistics: str = "exact",
+        row_dtype: torch.dtype | None = None,
         seed: int = 0,
         writer=None,
         step_threads: int | None = 1,
@@ -99,6 +102,11 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
         store = PackedGram() if statistics == "packed" else None
         self.window = WindowedStatistics(max(1, window // fit_every), store=store)
         dtype, device = critic.readout.weight.dtype, critic.readout.weight.device
+        if row_dtype not in (None, torch.float32, torch.float64):
+            raise ValueError(
+                f"row_dtype must be None, torch.float32 or torch.float64, got {row_dtype!r}"
+            )
+        self.row_dtype = row_dtype or dtype
         # a population critic (rl.critics.VotingCritic) keeps P members' features per trial
         self.population = getattr(critic, "population", 1)
         z_shape = (
@@ -112,7 +120,7 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
         if self.components > 1 and self.population > 1:
             raise ValueError("a population of mixture critics is not supported")
         fields = {
-            "z": (z_shape, dtype),
+            "z": (z_shape, self.row_dtype),
             "reward": ((), dtype),
             "done": ((), torch.bool),
             "random": ((), torch.bool),
@@ -175,8 +183,9 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
         critic, K = self.critic, self.components
         stored = self.buffer.rows()
         if critic.gate_due():
-            critic.fit_gate(rows, stored["gate_q"][:ready].mT)
-            z, gate_q = stored["z"].transpose(0, 1), stored["gate_q"].mT
+            like = critic.h
+            critic.fit_gate(rows.to(like), stored["gate_q"][:ready].mT)
+            z, gate_q = stored["z"].transpose(0, 1).to(like), stored["gate_q"].mT
             self.buffer["component"][:] = critic.components_of(z, gate_q).mT
             self.window.clear()
         labels = self.buffer["component"][:ready].mT  # (B, ready)

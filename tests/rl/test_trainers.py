@@ -314,3 +314,26 @@ def test_shortest_goal_episode_is_the_fewest_steps_the_environment_counted():
     expected = torch.where(late == 10**6, 0, late)
     assert torch.equal(trainer.shortest_goal_episode, expected)
     assert int(expected[expected > 0].min()) == 5  # 4 → 9 in five steps, found at random
+
+
+def test_float32_rows_halve_the_buffer_and_barely_move_the_fit():
+    def trained(row_dtype):
+        trainer = FiniteHorizonTrainer(
+            MountainCar(2, seed=0, observe="position"),
+            ESNCritic(2, 30, density=0.2, seed=0),
+            Exploration(lambda s: 0.5),
+            horizon=10,
+            window=1000,
+            fit_every=500,
+            ridge=1e-3,
+            row_dtype=row_dtype,
+        )
+        trainer.run(500)  # one fit, from the same trajectory (the fit comes after it)
+        return trainer
+
+    wide, narrow = trained(None), trained(torch.float32)
+    assert narrow.buffer.nbytes() < 0.6 * wide.buffer.nbytes()
+    a, b = wide.window.total.gram, narrow.window.total.gram
+    assert not torch.equal(a, b) and torch.allclose(a, b, rtol=1e-6, atol=1e-6)
+    with pytest.raises(ValueError, match="row_dtype must be"):
+        trained(torch.int64)

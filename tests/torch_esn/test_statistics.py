@@ -130,3 +130,16 @@ def test_batch_invariant_statistics_equal_a_one_instance_call_bit_for_bit(weight
         for name in ("gram", "cross", "target_power", "count"):
             assert torch.equal(getattr(batch, name)[b], getattr(alone, name)[0]), name
             torch.testing.assert_close(getattr(batch, name), getattr(reference, name))
+
+
+def test_float32_rows_accumulate_exactly_as_their_float64_values():
+    g = torch.Generator().manual_seed(3)
+    z = torch.randn(3, 50, 6, generator=g).float()
+    y = torch.randn(3, 50, 1, generator=g).float()
+    w = torch.rand(3, 50, generator=g).float()
+    kwargs = dict(instances=3, batch_invariant=True)
+    narrow = RidgeStatistics.from_data(z, y, w, **kwargs)
+    wide = RidgeStatistics.from_data(z.double(), y.double(), w.double(), **kwargs)
+    assert narrow.gram.dtype == torch.float64
+    for name in ("gram", "cross", "target_power", "count"):
+        assert torch.equal(getattr(narrow, name), getattr(wide, name))
