@@ -17,6 +17,10 @@ Beyond the thesis (as in chapter 5): random actions held U{1..5} steps, the echo
 started at rest, random-action rows kept, ridge 1e-6 on standardised features; the window's
 blocks are stored as float32 upper triangles (a quarter of the memory).
 ``python -m experiments.chapter6 acrobot`` runs the thesis's literal recipe and baselines.
+
+``--components K`` makes the readout a mixture of K readouts gated on the echo state (ch.
+7.3, :class:`rl.critics.MixtureCritic`); ``--vote P`` makes each trial an agent of P
+critics that vote (ch. 4.7, :class:`rl.critics.VotingCritic`).
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ import argparse
 
 from torch.utils.tensorboard import SummaryWriter
 
-from rl.critics import ESNCritic
+from rl.critics import esn_critic
 from rl.envs import Acrobot
 from rl.optimal import acrobot_minimum_time
 from rl.schedules import ACROBOT_EPSILON, ACROBOT_HEIGHT
@@ -36,7 +40,16 @@ THESIS = dict(mean=188.7, best_tenth=152.2, best=109.0)  # steps per goal, its s
 STEPS, SCORED = 170_000, 20_000  # the run, and its final ε = 0, height-1 segment
 
 
-def esn_lr(trials: int, scale: float, seed: int, device: str, integrator: str, writer=None):
+def esn_lr(
+    trials: int,
+    scale: float,
+    seed: int,
+    device: str,
+    integrator: str,
+    writer=None,
+    components=1,
+    vote=1,
+):
     """ESN_lr on the angles-only Acrobot: trainer, shaping, steps, scored."""
     env = Acrobot(
         trials,
@@ -46,7 +59,7 @@ def esn_lr(trials: int, scale: float, seed: int, device: str, integrator: str, w
         integrator=integrator,
         device=device,
     )  # episodes capped at 5000 steps
-    critic = ESNCritic(
+    critic = esn_critic(  # an ESN critic per trial, a mixture of readouts, or voters
         trials,
         400,  # N; input (θ₁, θ₂, a, b = 0.2); features [u, x, u², x²]: 808
         observation_size=2,
@@ -56,6 +69,8 @@ def esn_lr(trials: int, scale: float, seed: int, device: str, integrator: str, w
         episode_start="rest",
         seed=seed,
         device=device,
+        components=components,  # --components K: ch. 7.3's mixture of readouts
+        vote=vote,  # --vote P: agents of P voting critics (ch. 4.7)
     )
     trainer = FiniteHorizonTrainer(
         env,
@@ -83,6 +98,8 @@ def main() -> None:
     parser.add_argument("--scale", type=float, default=0.2, help="fraction of the 170k run")
     parser.add_argument("--integrator", default="semi-implicit", choices=["semi-implicit", "rk4"])
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--components", type=int, default=1, help="K: mixture of readouts")
+    parser.add_argument("--vote", type=int, default=1, help="P: voting critics per agent")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--plots", default=None, help="write the learning curve here")
     parser.add_argument("--logdir", default="runs/acrobot")
@@ -93,7 +110,14 @@ def main() -> None:
     print(f"minimum time to height 1 (beam search): {minimum} steps ({args.integrator})")
     writer = SummaryWriter(f"{args.logdir}/esn-lr_{args.integrator}_scale{args.scale}")
     trainer, shaping, steps, scored = esn_lr(
-        args.trials, args.scale, args.seed, args.device, args.integrator, writer
+        args.trials,
+        args.scale,
+        args.seed,
+        args.device,
+        args.integrator,
+        writer,
+        args.components,
+        args.vote,
     )
     trainer.run(steps - scored, (), shaping)
     trainer.shortest_goal_episode.zero_()  # the best episode of the scored segment

@@ -16,6 +16,10 @@ Beyond the thesis (as in chapter 5): random actions held U{1..5} steps, the echo
 started at rest under x₀, random-action rows kept, ridge 1e-6 on standardised features.
 ``python -m experiments.chapter6 modified-mountain-car`` runs the thesis's literal recipe
 and the feed-forward baselines beside it.
+
+``--components K`` makes the readout a mixture of K readouts gated on the echo state (ch.
+7.3, :class:`rl.critics.MixtureCritic`); ``--vote P`` makes each trial an agent of P
+critics that vote (ch. 4.7, :class:`rl.critics.VotingCritic`).
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ import argparse
 
 from torch.utils.tensorboard import SummaryWriter
 
-from rl.critics import ESNCritic
+from rl.critics import esn_critic
 from rl.envs import ModifiedMountainCar
 from rl.optimal import modified_mountain_car_optimum
 from rl.schedules import MODIFIED_MOUNTAIN_CAR_EPSILON, MODIFIED_MOUNTAIN_CAR_GOAL_STEPS
@@ -35,11 +39,11 @@ THESIS = dict(mean=500.0, best_tenth=62.5, best=28.6)  # steps per goal, its own
 STEPS, SCORED = 155_000, 15_000  # the run, and its final ε = 0, T_goal = 10 segment
 
 
-def esn_lr(trials: int, scale: float, seed: int, device: str, writer=None):
+def esn_lr(trials: int, scale: float, seed: int, device: str, writer=None, components=1, vote=1):
     """ESN_lr on the position-only Modified Mountain Car: trainer, shaping, steps, scored."""
     env = ModifiedMountainCar(trials, seed=seed, observe="position", device=device)
     x0 = float(env.observation[0, 0])  # every episode starts at (1.572, 0)
-    critic = ESNCritic(
+    critic = esn_critic(  # an ESN critic per trial, a mixture of readouts, or voters
         trials,
         200,  # N; input (x, a, b = 0.2); features [u, x, u², x²]: 406
         time_constant=0.44,  # leaky integrator, ch. 5.1.3: C = 0.44, a = 0.9, Δt = 0.05
@@ -49,6 +53,8 @@ def esn_lr(trials: int, scale: float, seed: int, device: str, writer=None):
         rest_grid=(x0 - 1e-3, x0 + 1e-3, 2),
         seed=seed,
         device=device,
+        components=components,  # --components K: ch. 7.3's mixture of readouts
+        vote=vote,  # --vote P: agents of P voting critics (ch. 4.7)
     )
     trainer = FiniteHorizonTrainer(
         env,
@@ -74,6 +80,8 @@ def main() -> None:
     parser.add_argument("--trials", type=int, default=20)
     parser.add_argument("--scale", type=float, default=0.2, help="fraction of the 155k run")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--components", type=int, default=1, help="K: mixture of readouts")
+    parser.add_argument("--vote", type=int, default=1, help="P: voting critics per agent")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--plots", default=None, help="write the learning curve here")
     parser.add_argument("--logdir", default="runs/modified_mountain_car")
@@ -83,7 +91,7 @@ def main() -> None:
     print(f"minimum time at T_goal = 10 (value iteration): {minimum:.0f} steps per goal")
     writer = SummaryWriter(f"{args.logdir}/esn-lr_scale{args.scale}")
     trainer, shaping, steps, scored = esn_lr(
-        args.trials, args.scale, args.seed, args.device, writer
+        args.trials, args.scale, args.seed, args.device, writer, args.components, args.vote
     )
     records = trainer.run(steps, (), shaping)  # (steps // 1000, trials) goals per 1000 steps
 

@@ -16,6 +16,10 @@ Beyond the thesis (each change is measured by ``python -m experiments.mountain_c
 random actions are held for U{1..5} steps, episodes start the echo state at rest under x₀,
 random-action rows stay in the fit, the horizon is 60 and the ridge 1e-6 on standardised
 features. ``python -m experiments.mountain_car --full`` runs every critic of Tables 5.1/5.2.
+
+``--components K`` makes ESN_lr's readout a mixture of K readouts gated on the echo state
+(ch. 7.3, :class:`rl.critics.MixtureCritic`); ``--vote P`` makes each trial an agent of P
+critics that vote (ch. 4.7, :class:`rl.critics.VotingCritic`).
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ from pathlib import Path
 
 from torch.utils.tensorboard import SummaryWriter
 
-from rl.critics import ESNCritic, TableCritic
+from rl.critics import TableCritic, esn_critic
 from rl.envs import MountainCar
 from rl.metrics import final_five
 from rl.optimal import mountain_car_optimum
@@ -36,17 +40,19 @@ from rl.trainers import Exploration, FiniteHorizonTrainer, SarsaTrainer
 THESIS = {"table": (49.9, 3.1, 56.5), "esn-lr": (29.0, 12.3, 42.6)}  # @155k: mean, std, max
 
 
-def esn_lr(trials: int, repeats: int, seed: int, device: str, writer=None):
+def esn_lr(trials: int, repeats: int, seed: int, device: str, writer=None, components=1, vote=1):
     """ESN_lr on position-only Mountain Car: the trainer and its schedule."""
     schedule = StagedSchedule(ESN_EPSILON, repeats=repeats)  # ε per stage of 1000, 5000×6
     env = MountainCar(trials, seed=seed, observe="position", device=device)
-    critic = ESNCritic(
+    critic = esn_critic(  # an ESN critic per trial, a mixture of readouts, or voters
         trials,
         100,  # N reservoir units; input (x, a, b = 0.2); features [u, x, u², x²]: 206
         episode_start="rest",  # the echo state starts each episode at rest under x₀
         rest_grid=(env.start_low, env.start_high, 171),  # rest states tabulated over x₀
         seed=seed,
         device=device,
+        components=components,  # --components K: ch. 7.3's mixture of readouts
+        vote=vote,  # --vote P: agents of P voting critics (ch. 4.7)
     )
     trainer = FiniteHorizonTrainer(
         env,
@@ -80,6 +86,8 @@ def main() -> None:
     parser.add_argument("--trials", type=int, default=30)
     parser.add_argument("--repeats", type=int, default=1, help="n: the 31k·n-step schedule")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--components", type=int, default=1, help="K: mixture of readouts")
+    parser.add_argument("--vote", type=int, default=1, help="P: voting critics per agent")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--logdir", default="runs/mountain_car")
     parser.add_argument("--json", default=None)
@@ -98,7 +106,18 @@ def main() -> None:
     results = []
     for name, make in (("table", lookup_table), ("esn-lr", esn_lr)):
         writer = SummaryWriter(f"{args.logdir}/{name}_n{args.repeats}")
-        trainer, schedule = make(args.trials, args.repeats, args.seed, args.device, writer)
+        if name == "esn-lr":
+            trainer, schedule = esn_lr(
+                args.trials,
+                args.repeats,
+                args.seed,
+                args.device,
+                writer,
+                args.components,
+                args.vote,
+            )
+        else:
+            trainer, schedule = make(args.trials, args.repeats, args.seed, args.device, writer)
         save = {}
         if args.checkpoint:  # every few steps; a rerun with the same flags resumes from it
             path = Path(args.checkpoint) / f"{name}_n{args.repeats}_seed{args.seed}.pt"

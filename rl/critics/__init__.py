@@ -18,6 +18,7 @@ value where actions are forces or torques (the thesis's (−1, 0, +1)), one-hot 
 
 from ._common import EPISODE_STARTS, action_encoding, default_actions
 from .esn import ESNCritic
+from .factory import esn_critic
 from .fnn import FNNCritic
 from .mixture import MixtureCritic
 from .population import VotingCritic
@@ -37,4 +38,5 @@ __all__ = [
     "VotingCritic",
     "action_encoding",
     "default_actions",
+    "esn_critic",
 ]
