@@ -94,3 +94,14 @@ def test_td_training_and_bad_populations_are_refused():
     trainer = SarsaTrainer(MountainCar(2), VotingCritic(members, 3), Exploration(lambda s: 0.0))
     with pytest.raises(TypeError, match="train it with FiniteHorizonTrainer"):
         trainer.run(3)
+
+
+def test_batched_agents_equal_single_agent_runs():
+    """Agent b of a batch of 3 (members seeded 3b … 3b + 2, streams seed + b) is the
+    one-agent run with the same members and seed."""
+    batched = run(VotingCritic(ESNCritic(9, 30, density=0.2, seed=0), 3), 3, 5)
+    for b in range(3):
+        members = ESNCritic(3, 30, density=0.2, seed=[3 * b, 3 * b + 1, 3 * b + 2])
+        single = run(VotingCritic(members, 3), 1, 5 + b)
+        assert torch.equal(single[:, 0], batched[:, b])
+    assert int(batched.sum()) > 0
