@@ -141,3 +141,19 @@ class OneHotCritic(torch.nn.Module):
 
     def reset(self, mask=None, obs=None):
         pass
+
+
+def near_goal_trainer(critic, trials: int, seed: int, **kwargs):
+    """ESN_lr on position-only Mountain Car with a near goal (x ≥ −0.2: goals within a few
+    thousand steps), small windows and fits every 500 steps; ``kwargs`` override."""
+    from rl.envs import MountainCar
+    from rl.trainers import Exploration, FiniteHorizonTrainer
+
+    settings = dict(horizon=20, window=2000, fit_every=500, ridge=1e-3, standardize=True)
+    return FiniteHorizonTrainer(
+        MountainCar(trials, seed=seed, observe="position", x_goal=-0.2),
+        critic,
+        Exploration(lambda s: 0.3, hold=3),
+        seed=seed,
+        **{**settings, **kwargs},
+    )

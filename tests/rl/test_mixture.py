@@ -6,27 +6,17 @@ import torch
 
 from rl.critics import ESNCritic, MixtureCritic
 from rl.envs import MountainCar
-from rl.trainers import Exploration, FiniteHorizonTrainer, SarsaTrainer
+from rl.trainers import Exploration, SarsaTrainer
 from torch_esn import RidgeStatistics
+
+from .problems import near_goal_trainer
 
 COMMON = dict(density=0.2, episode_start="rest")
 
 
 def trainer_for(critic, trials, seed, steps=None):
-    trainer = FiniteHorizonTrainer(
-        MountainCar(trials, seed=seed, observe="position", x_goal=-0.2),  # a near goal
-        critic,
-        Exploration(lambda s: 0.3, hold=3),
-        horizon=20,
-        window=2000,
-        fit_every=500,
-        ridge=1e-3,
-        standardize=True,
-        fit_random=True,
-        seed=seed,
-    )
-    records = None if steps is None else trainer.run(steps)
-    return trainer, records
+    trainer = near_goal_trainer(critic, trials, seed, fit_random=True)
+    return trainer, None if steps is None else trainer.run(steps)
 
 
 def test_one_component_is_the_plain_critic_exactly():

@@ -4,7 +4,9 @@ from torch import nn
 
 from rl.critics import ESNCritic, VotingCritic
 from rl.envs import MountainCar
-from rl.trainers import Exploration, FiniteHorizonTrainer, SarsaTrainer
+from rl.trainers import Exploration, SarsaTrainer
+
+from .problems import near_goal_trainer
 
 
 class FixedQ(nn.Module):
@@ -50,18 +52,7 @@ def test_the_majority_vote_by_hand():
 
 
 def run(critic, trials, seed):
-    trainer = FiniteHorizonTrainer(
-        MountainCar(trials, seed=seed, observe="position", x_goal=-0.2),  # a near goal
-        critic,
-        Exploration(lambda s: 0.3, hold=3),
-        horizon=20,
-        window=2000,
-        fit_every=500,
-        ridge=1e-3,
-        standardize=True,
-        seed=seed,
-    )
-    return trainer.run(6000)
+    return near_goal_trainer(critic, trials, seed).run(6000)
 
 
 def test_a_population_of_identical_members_acts_as_one_of_them():
