@@ -177,6 +177,11 @@ RECIPES = {
         # trials in memory
         "esn-lr": our_esn_lr("acrobot", 400, 200).but(trainer_kwargs=PACKED),
         "esn-lr-thesis": thesis_esn_lr("acrobot", 400, 200).but(trainer_kwargs=PACKED),
+        # agents of 10 voting ESN_lr critics: 15 agents are the 150 reservoirs of a 150-trial
+        # esn-lr run (agent b's members are its trials 10b … 10b + 9)
+        "esn-lr-vote10": our_esn_lr("acrobot", 400, 200).but(
+            critic="esn-vote", critic_kwargs=dict(population=10), trainer_kwargs=PACKED
+        ),
         "nn-2frame": nn_sarsa("position", 2),
         "nn-full": nn_sarsa("full", 4),
         # Sutton (1996): full state, 48 tilings, SARSA(λ 0.9) with replacing traces,
