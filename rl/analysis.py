@@ -208,8 +208,10 @@ def rest_acceleration(env, policy: Policy, grid=THESIS_GRID) -> torch.Tensor:
 def phase_portrait(env, policy: Policy, starts: torch.Tensor, steps: int = 400) -> torch.Tensor:
     """Closed-loop paths of each trial's ``policy`` from S start states (Fig. 4.7, 4.9):
     (steps + 1, B, S, 2) states (x, ẋ) under ``env``'s dynamics, NaN after a path reaches
-    the goal. ``starts``: (S, 2). The environment itself is not stepped."""
-    if not all(hasattr(env, name) for name in ("_advance", "action_values", "x_goal")):
+    the goal (the environment's own test). ``starts``: (S, 2). The environment itself is
+    not stepped."""
+    needs = ("_advance", "_terminated", "action_values", "x_goal")
+    if not all(hasattr(env, name) for name in needs):
         raise TypeError(f"env must be a Mountain Car environment, got {type(env).__name__}")
     starts = torch.as_tensor(starts, dtype=torch.float64)
     if starts.dim() != 2 or starts.shape[-1] != 2:
@@ -221,10 +223,16 @@ def phase_portrait(env, policy: Policy, starts: torch.Tensor, steps: int = 400) 
     done = torch.zeros(state.shape[:2], dtype=torch.bool, device=env.device)
     paths = [state.clone()]
     for _ in range(steps):
-        a = forces[policy(state).long()]
-        state = torch.where(done.unsqueeze(-1), state, env._advance(state, a))
+        actions = policy(state)
+        if actions.shape != state.shape[:2]:
+            raise ValueError(
+                f"policy must return action indices of shape {tuple(state.shape[:2])}, got "
+                f"{tuple(actions.shape)}"
+            )
+        state = torch.where(done.unsqueeze(-1), state, env._advance(state, forces[actions.long()]))
         paths.append(torch.where(done.unsqueeze(-1), float("nan"), state))
-        done |= state[..., 0] >= env.x_goal
+        # the environment's own goal test (Gymnasium's dynamics also need ẋ ≥ 0)
+        done |= env._terminated(state.reshape(-1, 2)).view(done.shape)
     return torch.stack(paths)
 
 
@@ -246,8 +254,8 @@ def probe_fixed_points(env, critic, grid=THESIS_GRID) -> FixedPoints:
     for name in ("h", "reset", "q_values", "commit"):
         if not hasattr(critic, name):
             raise TypeError(f"{type(critic).__name__} lacks {name}: the probe needs an ESN critic")
-    if not all(hasattr(env, name) for name in ("_advance", "action_values", "x_goal")):
-        raise TypeError(f"env must be a Mountain Car environment, got {type(env).__name__}")
+    if not hasattr(env, "_advance") or not hasattr(env, "action_values"):
+        raise TypeError(f"env must be a car environment, got {type(env).__name__}")
     grid = check_grid(grid).to(device=critic.h.device, dtype=critic.h.dtype)
     saved, saved_features = critic.h.clone(), critic._features
     forces = torch.as_tensor(env.action_values, dtype=critic.h.dtype, device=critic.h.device)
@@ -473,8 +481,8 @@ def outcome_components(
             f"success must have shape ({records.kind.shape[1]},), got {tuple(success.shape)}"
         )
     cells = torch.nonzero((records.kind != NONE).any(0).any(0)).flatten()
-    x = embed(records.kind, length, cells).numpy()
-    y = success.numpy()
+    x = embed(records.kind.cpu(), length, cells.cpu()).numpy()
+    y = success.cpu().numpy()
     for name, rows in (("unsuccessful", ~y), ("successful", y)):
         if rows.sum() < 2:
             raise ValueError(f"need at least two {name} trials, got {int(rows.sum())}")

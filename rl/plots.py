@@ -303,10 +303,13 @@ def curves_over_training(curves: dict, ylabel: str, smooth: int = 1, reference=N
     averages that many records; ``reference`` (name, value) draws a horizontal line."""
     if not curves:
         raise ValueError("curves must name at least one learner")
+    shortest = min(len(values) for _, values in curves.values())
+    if isinstance(smooth, bool) or not isinstance(smooth, int) or not 1 <= smooth <= shortest:
+        raise ValueError(f"smooth must be an integer in [1, {shortest}], got {smooth!r}")
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6, 3.6))
     for name, (steps, values) in curves.items():
-        values = torch.as_tensor(values, dtype=torch.float64)
+        values = torch.as_tensor(values, dtype=torch.float64).cpu()
         if smooth > 1:
             kernel = torch.ones(1, 1, smooth, dtype=torch.float64) / smooth
             values = torch.nn.functional.conv1d(values.T.unsqueeze(1), kernel).squeeze(1).T
@@ -358,7 +361,8 @@ def fixed_point_analysis(grid, acceleration, points: FixedPoints, trial: int = 0
     crosses zero marked by class. Stable points are where ẍ falls through zero."""
     plt = _pyplot()
     grid = torch.as_tensor(grid, dtype=torch.float64).cpu()
-    f = torch.as_tensor(acceleration, dtype=torch.float64)[trial].cpu()
+    acceleration = torch.as_tensor(acceleration, dtype=torch.float64)
+    f = acceleration[trial].cpu()
     if f.shape != grid.shape:
         raise ValueError(
             f"acceleration must be (B, {len(grid)}) on the grid, got {tuple(acceleration.shape)}"

@@ -210,7 +210,7 @@ class RidgeStatistics:
             _checks.finite_number("ridge", r, minimum=0.0) for r in (ridge if many else [ridge])
         ]
         f = self.gram.shape[-1]
-        penalty = self._penalty(standardize)
+        penalty = self.penalty(standardize)
         if self.bias and not regularize_bias:
             penalty[..., -1] = 0.0
         if rcond is None:
@@ -229,20 +229,28 @@ class RidgeStatistics:
         return torch.stack(solutions) if many else solutions[0]
 
     def solve_towards(
-        self, prior: torch.Tensor, strength: float, *, standardize: bool = False
+        self,
+        prior: torch.Tensor,
+        strength: float,
+        *,
+        standardize: bool = False,
+        penalty: torch.Tensor | None = None,
     ) -> torch.Tensor:
         r"""Ridge regression shrunk towards ``prior`` instead of towards zero,
 
         .. math:: C = (G + \lambda D)^{-1} (X + \lambda D\,C_0),
 
         the minimiser of :math:`\sum_t w_t \|y_t - C^\top \tilde z_t\|^2 + \lambda
-        \|D^{1/2}(C - C_0)\|^2` with D as in :meth:`solve` (every coefficient penalised,
-        the bias too). λ → ∞ gives ``prior``; λ → 0 the least-squares fit; an instance
-        without rows (zero count) gets ``prior``.
+        \|D^{1/2}(C - C_0)\|^2`, every coefficient penalised (the bias too). D is
+        ``penalty`` (E, F') if given, else this problem's own (:meth:`penalty`: then it
+        grows with the instance's rows as G does, and the shrinkage is the same for a
+        problem of few rows as of many). λ → ∞ gives ``prior``; an instance without rows
+        gets ``prior``.
 
         Args:
             prior: (E, F', O) coefficients C₀. strength: λ > 0.
-            standardize: scale each feature's penalty by its variance (:meth:`solve`).
+            standardize: with the default D, scale each feature's penalty by its variance.
+            penalty: (E, F') or (F',) positive diagonal of D.
         """
         lam = _checks.finite_number("strength", strength, minimum=0.0)
         if not lam > 0:
@@ -253,11 +261,15 @@ class RidgeStatistics:
                 f"prior must have the coefficients' shape {tuple(self.cross.shape)}, got "
                 f"{tuple(prior.shape)}"
             )
-        penalty = self._penalty(standardize)
-        if penalty.dim() == 1:
+        if penalty is None:
+            penalty = self.penalty(standardize).expand(self.gram.shape[:-1])
+            # an instance without rows: penalise as one unit row, so C = C₀
+            penalty = torch.where(self.count[:, None] > 0, penalty, torch.ones_like(penalty))
+        else:
+            penalty = _checks.tensor("penalty", penalty, ndim=(1, 2), like=self.gram)
             penalty = penalty.expand(self.gram.shape[:-1])
-        # an instance without rows: penalise as one unit row, so C = C₀
-        penalty = torch.where(self.count[:, None] > 0, penalty, torch.ones_like(penalty))
+            if not bool((penalty > 0).all()):
+                raise ValueError("penalty must be positive")
         target = self.cross + lam * penalty.unsqueeze(-1) * prior
         rcond = 1000 * self.gram.shape[-1] * torch.finfo(self.gram.dtype).eps
         solution = torch.empty_like(self.cross)
@@ -267,8 +279,9 @@ class RidgeStatistics:
             )
         return solution
 
-    def _penalty(self, standardize: bool) -> torch.Tensor:
-        """The diagonal of D, (F',) or (E, F') when standardised."""
+    def penalty(self, standardize: bool) -> torch.Tensor:
+        """The diagonal of :meth:`solve`'s D: ones (F',), or n σ²_i per instance (E, F')
+        when standardised (a constant feature, the bias among them, counts as σ² = 1)."""
         f = self.gram.shape[-1]
         if not standardize:
             return torch.ones(f, dtype=self.gram.dtype, device=self.gram.device)

@@ -75,8 +75,8 @@ class MixtureCritic(ESNCritic):
             raise ValueError(f"shrinkage must be a positive number or None, got {shrinkage!r}")
         super().__init__(num_trials, hidden_size, **kwargs)
         seed = kwargs.get("seed")
-        # trial b's gate draws are keyed by seed + b, as its reservoir is: batched = single
-        self.gate_seed = int(torch.randint(0, 2**40, ())) if seed is None else int(seed)
+        if seed is not None and not isinstance(seed, int):
+            raise ValueError(f"a MixtureCritic needs an int seed (or None), got {seed!r}")
         self.components, self.gate_input, self.shrinkage = components, gate_input, shrinkage
         self.refit_gate_every = refit_gate_every
         like = self.h
@@ -96,6 +96,10 @@ class MixtureCritic(ESNCritic):
         self.register_buffer("last_q", like.new_zeros(num_trials))
         self.register_buffer("fits_since_gate", torch.zeros((), dtype=torch.int64))
         self.register_buffer("gate_fits", torch.zeros((), dtype=torch.int64))
+        # trial b's gate draws are keyed by seed + b, as its reservoir is: batched = single;
+        # a buffer, so a checkpoint of a seedless critic resumes with the same draws
+        gate_seed = int(torch.randint(0, 2**40, ())) if seed is None else seed
+        self.register_buffer("gate_seed", torch.tensor(gate_seed, dtype=torch.int64))
         self.chosen_component = torch.zeros(num_trials, dtype=torch.int64, device=like.device)
         self.chosen_gate_q = like.new_zeros(num_trials)
         self._labels: torch.Tensor | None = None
@@ -147,7 +151,7 @@ class MixtureCritic(ESNCritic):
         spread = g.std(1)
         scale = torch.where(spread > 1e-12 * spread.amax(-1, keepdim=True), spread, 1.0)
         g = (g - center[:, None]) / scale[:, None]
-        streams = StreamRNG(B, self.gate_seed + 1_000_003 * int(self.gate_fits), g.device)
+        streams = StreamRNG(B, int(self.gate_seed) + 1_000_003 * int(self.gate_fits), g.device)
         first = streams.uniform(n=T).topk(K, dim=-1).indices  # K distinct rows per trial
         init = g.gather(1, first.unsqueeze(-1).expand(-1, -1, g.shape[-1]))
         self.gate_center.copy_(center)
@@ -157,12 +161,16 @@ class MixtureCritic(ESNCritic):
         self.gate_fits += 1
 
     @torch.no_grad()
-    def fit_components(self, stats, *, ridge: float, standardize: bool) -> None:
+    def fit_components(self, stats, *, ridge: float | None = None, standardize: bool = False):
         """Fit the K readouts of every trial from per-component statistics (B·K instances,
-        component-minor). Without ``shrinkage`` each is a ridge fit of its own rows; with
-        it, each is shrunk towards the trial's global fit (all its rows, the plain critic's
-        readout), by :meth:`torch_esn.RidgeStatistics.solve_towards` with λ = shrinkage:
-        a component with few rows stays near the global readout instead of near zero."""
+        component-minor). Without ``shrinkage`` each is a ridge fit of its own rows. With
+        it, each is shrunk towards the trial's global fit (all its rows: the plain critic's
+        readout) by :meth:`torch_esn.RidgeStatistics.solve_towards`, λ = shrinkage, with
+        one penalty for all components of a trial — with ``standardize`` the whole trial's
+        n σ² divided by K (what a component of average size would have), else the plain
+        ridge's identity: a component with few rows stays near the global readout, one with
+        many follows its own rows."""
+        ridge = self.readout.ridge if ridge is None else ridge
         if self.shrinkage is None:
             self.readout.fit_statistics(stats, ridge=ridge, standardize=standardize)
             return
@@ -176,10 +184,14 @@ class MixtureCritic(ESNCritic):
         )
         solve = dict(regularize_bias=self.readout.regularize_bias, standardize=standardize)
         overall = whole.solve(ridge, **solve)  # (B, F', 1)
-        prior = overall.repeat_interleave(K, 0)
-        self.readout.set_coefficients(
-            stats.solve_towards(prior, self.shrinkage, standardize=standardize)
+        penalty = whole.penalty(standardize).expand(whole.gram.shape[:-1])
+        if standardize:  # n σ² of the whole trial: a component of average size has n / K
+            penalty = penalty / K
+        penalty = penalty.clamp(min=torch.finfo(penalty.dtype).tiny).repeat_interleave(K, 0)
+        coefficients = stats.solve_towards(
+            overall.repeat_interleave(K, 0), self.shrinkage, penalty=penalty
         )
+        self.readout.set_coefficients(coefficients)
 
     def count_fit(self) -> None:
         """Count a readout fit (for ``refit_gate_every``)."""

@@ -119,6 +119,11 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
         self.components = getattr(critic, "components", 1)
         if self.components > 1 and self.population > 1:
             raise ValueError("a population of mixture critics is not supported")
+        if self.components > 1 and self.row_dtype != dtype:
+            raise ValueError(
+                "a mixture critic's rows keep the critic's dtype (its gate relabels them): "
+                f"row_dtype={row_dtype} is not supported with it"
+            )
         fields = {
             "z": (z_shape, self.row_dtype),
             "reward": ((), dtype),
@@ -183,9 +188,8 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
         critic, K = self.critic, self.components
         stored = self.buffer.rows()
         if critic.gate_due():
-            like = critic.h
-            critic.fit_gate(rows.to(like), stored["gate_q"][:ready].mT)
-            z, gate_q = stored["z"].transpose(0, 1).to(like), stored["gate_q"].mT
+            critic.fit_gate(rows, stored["gate_q"][:ready].mT)
+            z, gate_q = stored["z"].transpose(0, 1), stored["gate_q"].mT
             self.buffer["component"][:] = critic.components_of(z, gate_q).mT
             self.window.clear()
         labels = self.buffer["component"][:ready].mT  # (B, ready)

@@ -7,7 +7,7 @@ import torch
 from rl.critics import ESNCritic, MixtureCritic
 from rl.envs import MountainCar
 from rl.trainers import Exploration, SarsaTrainer
-from torch_esn import RidgeStatistics
+from torch_esn import Readout, RidgeStatistics
 
 from .problems import near_goal_trainer
 
@@ -111,7 +111,7 @@ def test_ridge_towards_a_prior_is_least_squares_on_augmented_rows():
     prior = torch.randn(2, 4, 1, generator=g, dtype=torch.float64)
     lam = 0.7
     ours = stats.solve_towards(prior, lam, standardize=True)
-    penalty = stats._penalty(True)  # n σ² per feature, the bias's n
+    penalty = stats.penalty(True)  # n σ² per feature, the bias n
     for e in range(2):
         design = np.hstack([z[e].numpy(), np.ones((40, 1))]) * np.sqrt(w[e].numpy())[:, None]
         target = y[e, :, 0].numpy() * np.sqrt(w[e].numpy())
@@ -128,3 +128,44 @@ def test_ridge_towards_a_prior_is_least_squares_on_augmented_rows():
         stats.solve_towards(prior, 0.0)
     with pytest.raises(ValueError, match="prior must have"):
         stats.solve_towards(prior[:, :2], lam)
+
+
+def test_a_component_with_few_rows_stays_nearer_the_global_readout():
+    # two components of one trial: 400 rows on one line, 8 rows on another; shrunk with
+    # one penalty, the small one moves less far from the global fit than the large one
+    g = torch.Generator().manual_seed(1)
+    z = torch.randn(1, 408, 2, generator=g, dtype=torch.float64)
+    y = torch.cat(
+        [
+            z[0, :400] @ torch.tensor([1.0, 2.0], dtype=torch.float64),
+            z[0, 400:] @ torch.tensor([-3.0, 1.0], dtype=torch.float64),
+        ]
+    )
+    labels = torch.cat([torch.zeros(400), torch.ones(8)]).bool()
+    parts = [
+        RidgeStatistics.from_data(z, y.view(1, -1, 1), (labels == k).double().view(1, -1))
+        for k in (False, True)
+    ]
+    stats = RidgeStatistics(
+        *(
+            torch.cat([getattr(p, n) for p in parts])
+            for n in ("gram", "cross", "target_power", "count")
+        )
+    )
+    critic = MixtureCritic(1, 20, components=2, shrinkage=1.0, density=0.2, seed=0)
+    critic.readout = Readout(2, 1, instances=2, dtype=torch.float64)  # two features only
+    critic.fit_components(stats, ridge=1e-6, standardize=True)
+    fitted = critic.readout.coefficients()[:, :2, 0]
+    whole = (parts[0] + parts[1]).solve(1e-6, standardize=True)[0, :2, 0]
+    own = stats.solve(1e-9, standardize=True)[:, :2, 0]
+
+    def moved(c):  # 0: at the global fit, 1: at the component's own
+        return (c - whole).norm(dim=-1) / (own - whole).norm(dim=-1)
+
+    shared = moved(fitted)  # one penalty, n σ² / K: 400 / (400 + 204) and 8 / (8 + 204)
+    assert 0.6 < shared[0] < 0.7 and shared[1] < 0.1
+    prior = torch.stack([whole, whole]).unsqueeze(-1)
+    prior = torch.cat([prior, fitted.new_zeros(2, 1, 1)], 1)  # the bias row
+    prior[:, 2, 0] = (parts[0] + parts[1]).solve(1e-6, standardize=True)[0, 2, 0]
+    each = moved(stats.solve_towards(prior, 1.0, standardize=True)[:, :2, 0])
+    assert abs(float(each[0] - each[1])) < 0.1  # each its own n σ²: both halfway

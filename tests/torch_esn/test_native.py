@@ -205,3 +205,23 @@ def test_last_only_needs_several_sequences_per_instance():
             last_only=True,
         )
     torch.testing.assert_close(res.last_state(u), res(u)[1], rtol=0, atol=0)
+
+
+@needs_compiler
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_a_sparse_sequence_is_the_same_alone_and_among_others(dtype):
+    # one sequence per instance runs the per-element kernel, four the block kernel: with
+    # CSR weights both sum in the same order, bit for bit
+    res = Reservoir(2, 400, density=0.02, leak_rate=0.4, input_bias=0.1, seed=3, dtype=dtype)
+    assert res.operator().csr is not None
+    u = torch.randn(4, 100, 2, dtype=dtype)
+    with torch.no_grad():
+        alone, _ = res(u[:1])
+        together, _ = res(u)
+    assert torch.equal(alone[0], together[0])
+    op = Reservoir(2, 40, instances=2, density=0.2, seed=0, dtype=dtype).operator()
+    with pytest.raises(ValueError, match="not a multiple"):
+        _native.leaky_sequence(
+            torch.randn(3, 20, 2, dtype=dtype), op.input_t.mT, op.bias[:, 0], op.weight, op.csr,
+            op.retention, op.leak_rate, torch.zeros(3, 40, dtype=dtype),
+        )  # fmt: skip

@@ -188,7 +188,10 @@ def _plan() -> tuple[str, list[str], Path, str] | NativeStatus:
     version = _compiler_version(compiler)
     described = f"{compiler} ({version or 'version unknown'})"
     cpu = _cpu_identity()
-    flags = ["-O3", "-fopenmp-simd", "-shared", "-fPIC", *(["-march=native"] if cpu else [])]
+    # -ffp-contract=off: no fused multiply-adds, so a vectorised loop and its scalar remainder
+    # (the block and the per-element kernels) round every product alike
+    flags = ["-O3", "-fopenmp-simd", "-ffp-contract=off", "-shared", "-fPIC"]
+    flags += ["-march=native"] if cpu else []
     identity = [_SOURCE.read_text(), compiler, version or "", *flags, platform.machine()]
     identity += [sys.platform, cpu or ""]
     key = hashlib.sha256("\0".join(identity).encode()).hexdigest()[:16]
@@ -303,6 +306,10 @@ def leaky_sequence(
     suffix = "f32" if x.dtype == torch.float32 else "f64"
     B, T, K = x.shape
     E, N, _ = weight.shape
+    if B % E:
+        raise ValueError(f"the batch of {B} is not a multiple of the {E} instances")
+    if T == 0:
+        return h0.clone() if last_only else x.new_empty(B, 0, N)
     head = [t.contiguous() for t in (x, input_weight, bias)]
     tail = [t.contiguous() for t in (retention, leak_rate, h0)]
     blocks = runs_blocks(B, E)
@@ -338,7 +345,10 @@ def leaky_sequence(
 
 
 def runs_blocks(batch: int, instances: int) -> bool:
-    """Whether a batch of ``batch`` elements over ``instances`` runs on the block kernels."""
+    """Whether a batch of ``batch`` elements over ``instances`` runs on the block kernels.
+    With CSR weights both kernels give the same states bit for bit; with dense weights they
+    agree to rounding, so a sequence's float64 states may then differ in the last bits
+    between a batch with fewer and one with more than ``BLOCK_MIN_ELEMENTS`` per instance."""
     return batch // instances >= BLOCK_MIN_ELEMENTS
 
 

@@ -13,7 +13,10 @@
  * The `block` kernels run k batch elements of one instance together, their states held
  * unit-major (N, k) in `scratch`: each weight is then applied to k contiguous values, a
  * vectorised multiply-add instead of one gather per weight and element, and W is read once
- * per step for all k. They give the per-element kernels' answer to rounding.
+ * per step for all k. For CSR weights they give the per-element kernel's answer bit for bit
+ * (the same sums in the same order), so a sequence's states do not depend on how many run
+ * beside it; for dense weights the per-element dot products are vectorised reductions, equal
+ * to rounding only.
  */
 #include <math.h>
 #include <stdint.h>
@@ -44,8 +47,10 @@ static inline float tanh_f32(float x) {
  * call here, more than the rest of a sparse reservoir step. expm1(y) = 2^n (e^r − 1) +
  * (2^n − 1) with y = n ln 2 + r, |r| ≤ ln 2 / 2 (Cody-Waite split of ln 2), e^r − 1 by its
  * Taylor series to r^13 (truncation < 1e-17 relative). |x| > 19 rounds to ±1 anyway. */
-static inline double tanh_f64(double x) {
+static inline double tanh_f64(double input) {
     const double clamp = 19.0;
+    /* NaN: computed on 0 (no undefined integer conversion), returned as NaN at the end */
+    double x = input == input ? input : 0.0;
     x = x > clamp ? clamp : (x < -clamp ? -clamp : x);
     const double y = 2.0 * x;
     const double shift = 0x1.8p52; /* adding and subtracting it rounds to an integer */
@@ -64,11 +69,11 @@ static inline double tanh_f64(double x) {
     p = p * r + 1.0 / 6.0;
     p = p * r + 0.5;
     p = p * r * r + r; /* e^r − 1 */
-    const int64_t bits = ((int64_t)n + 1023) << 52;
+    const uint64_t bits = (uint64_t)((int64_t)n + 1023) << 52; /* |n| ≤ 55: a normal 2^n */
     double scale; /* 2^n */
     memcpy(&scale, &bits, sizeof scale);
     const double em1 = scale * p + (scale - 1.0);
-    return em1 / (em1 + 2.0);
+    return input == input ? em1 / (em1 + 2.0) : input;
 }
 
 /* One tanh per batch of n values, for the tests to compare against libm. */
@@ -122,8 +127,7 @@ void tanh_f64_many(int64_t n, const double *x, double *out) {
                 const REAL *u = x + (b * T + t) * K;                                        \
                 REAL *cur = out + (b * T + t) * N;                                          \
                 for (int64_t i = 0; i < N; ++i) {                                           \
-                    REAL s = 0;                                                             \
-                    _Pragma("omp simd reduction(+ : s)")                                    \
+                    REAL s = 0; /* in order, as the block kernel sums: the same result */ \
                     for (int64_t k = rp[i]; k < rp[i + 1]; ++k) s += val[k] * prev[col[k]]; \
                     const REAL *v = w_in + (e * N + i) * K;                                 \
                     REAL d = bias[e * N + i];                                               \
