@@ -30,11 +30,14 @@ from torch_esn import ESN, KMeansGate, MixtureOfReadouts, Reservoir, delay_embed
 
 EMBEDDING = 13
 CONFIG = dict(spectral_radius=0.8, leak_rate=1.0, input_scale=1.0, input_bias=0.2)
-# For NRMSE84: the best of 200 settings searched at N = 1000 on reservoir seed 0 by
-#   python -m experiments.search_timeseries mackey-glass --trials 200 --batch 10 --evaluate
-# (at the unseen seeds 100…109: median 5.2e-5, mean 5.0e-5).
-NRMSE_CONFIG = dict(spectral_radius=1.088, leak_rate=0.681, input_scale=1.243, input_bias=0.332)
-NRMSE_RIDGE = 6.9e-11
+# For NRMSE84: the best of 200 settings searched at N = 1000, each scored on reservoir seeds
+# 0, 1 and 2 (a setting must hold on three reservoirs, not one), by
+#   python -m experiments.search_timeseries mackey-glass --trials 200 --batch 10 \
+#       --seeds 0 1 2 --evaluate
+# (at the unseen seeds 100…109: mean 4.8e-5, median 4.5e-5, worst 7.2e-5; on another
+# stretch of the attractor mean 3.5e-5, worst 6.0e-5).
+NRMSE_CONFIG = dict(spectral_radius=1.067, leak_rate=0.731, input_scale=1.059, input_bias=0.272)
+NRMSE_RIDGE = 5.45e-11
 
 
 def reservoir(n: int, instances: int, seed: int, device: str, config: dict = CONFIG):
