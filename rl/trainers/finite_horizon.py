@@ -132,6 +132,7 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
         }
         if hasattr(critic, "row_gate"):
             fields.update(component=((), torch.int64), gate_q=((), dtype))
+            self._row_gate = critic.row_gate
         self.buffer = RowBuffer(env.num_envs, fit_every + horizon, fields, device)
 
     def _fit(self, step: int | None) -> None:

@@ -256,7 +256,10 @@ class WindowedFitTrainer(TrainingLoop):
     fields among z, reward, goal, done, random), turns rows into a block of statistics for
     the sliding ``self.window`` every ``fit_every`` steps and refits the readout from it:
     ESN_lr (:class:`FiniteHorizonTrainer`) and LSTD-Q(λ) (:class:`LSTDTrainer`).
-    Subclasses set ``buffer``, ``window`` and ``fit_every`` and write :meth:`_fit`."""
+    Subclasses set ``buffer``, ``window`` and ``fit_every`` and write :meth:`_fit`; a
+    subclass whose buffer keeps a mixture critic's gate fields sets ``_row_gate``."""
+
+    _row_gate = None  # the critic's row_gate, resolved once, if the buffer stores it
 
     def restart(self) -> torch.Tensor:
         # A stage repetition ends every open episode: mark the last recorded row done.
@@ -270,7 +273,7 @@ class WindowedFitTrainer(TrainingLoop):
         z = self.critic.commit(action)
         next_obs, reward, terminated, done = self.env_step(step, action)
         # the buffer keeps the fields it has (the finite-horizon one has no goal column)
-        gate = self.critic.row_gate() if hasattr(self.critic, "row_gate") else {}
+        gate = {} if self._row_gate is None else self._row_gate()
         self.buffer.append(z=z, reward=reward, goal=terminated, done=done, random=random, **gate)
         if (step + 1) % self.fit_every == 0:
             self.fit(step + 1)
