@@ -345,6 +345,7 @@ def run_row(
     return dict(
         recipe=recipe_name,
         trials=trials,
+        seed=seed,
         episodes=greedy,
         ept=result.ept.tolist(),
         records=records.tolist(),
@@ -389,13 +390,89 @@ def policy_figures(problem_name: str, results, directory) -> list[Path]:
 
 def run_rows(rows, workers: int):
     """Each row in a fresh process (so that its peak memory is its own), ``workers`` at a
-    time; results as they finish."""
+    time; results as they finish. With more workers than rows, each row's trials are split
+    into shards (:func:`shard_row`) that run side by side and are merged
+    (:func:`merge_shards`): trial b seeded s runs exactly as one trial seeded s + b, so the
+    merged row equals the unsplit one."""
     threads = max(1, _cores() // workers)
+    shards = max(1, workers // max(1, len(rows)))
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(workers, mp_context=context, max_tasks_per_child=1) as pool:
-        futures = [pool.submit(run_row, *row, threads) for row in rows]
+        futures = {
+            pool.submit(run_row, *part, threads): i
+            for i, row in enumerate(rows)
+            for part in shard_row(row, shards)
+        }
+        parts: dict[int, list] = {}
         for future in as_completed(futures):
-            yield future.result()
+            i = futures[future]
+            parts.setdefault(i, []).append(future.result())
+            if len(parts[i]) == len(shard_row(rows[i], shards)):
+                yield merge_shards(parts.pop(i))
+
+
+def shard_row(row: tuple, shards: int) -> list[tuple]:
+    """A row's trials (its third field) as up to ``shards`` contiguous runs, each with its
+    seed (the fourth) moved to its first trial."""
+    trials, seed = row[2], row[3]
+    bounds = [trials * k // shards for k in range(shards + 1)]
+    return [
+        (*row[:2], hi - lo, seed + lo, *row[4:]) for lo, hi in itertools.pairwise(bounds) if hi > lo
+    ]
+
+
+def merge_shards(parts: list[dict]) -> dict:
+    """One row's result from its shards' (in any order): trials in seed order, the scores of
+    all of them, the wall time of the slowest shard (they ran side by side) and the sum of
+    their peak memories (what the machine held)."""
+    if len(parts) == 1:
+        return parts[0]
+    parts = sorted(parts, key=lambda r: r["seed"])
+    ept = torch.tensor([e for r in parts for e in r["ept"]], dtype=torch.float64)
+    result = Score(ept)
+    episodes = [r["best_episode"] for r in parts if r["best_episode"] is not None]
+    merged = dict(
+        parts[0],
+        trials=len(ept),
+        ept=ept.tolist(),
+        records=torch.cat([torch.tensor(r["records"]) for r in parts], 1).tolist(),
+        mean=result.mean,
+        best_tenth=result.best_tenth,
+        best=result.best,
+        best_episode=min(episodes) if episodes else None,
+        seconds=max(r["seconds"] for r in parts),
+        peak_rss_gb=sum(r["peak_rss_gb"] for r in parts),
+        shards=len(parts),
+    )
+    if parts[0]["episodes"] is not None:
+        merged["episodes"] = _merge_episodes(parts)
+    return merged
+
+
+def _merge_episodes(parts: list[dict]) -> dict:
+    """The shards' greedy episodes as one: actions padded to the longest (lengths mark the
+    valid steps), the three best trials over all shards."""
+    longest = max(len(r["episodes"]["actions"]) for r in parts)
+    actions, lengths, candidates = [], [], []
+    offset = 0
+    for r in parts:
+        found = r["episodes"]
+        a = torch.tensor(found["actions"], dtype=torch.int64).reshape(-1, r["trials"])
+        actions.append(torch.cat([a, a.new_zeros(longest - len(a), a.shape[1])]))
+        lengths += found["lengths"]
+        for k, b in enumerate(found["best_trials"]):
+            states = [step[k] for step in found["best_states"]]
+            candidates.append((r["ept"][b], offset + b, states))
+        offset += r["trials"]
+    best = sorted(candidates, key=lambda c: -c[0])[:3]
+    steps = max(len(c[2]) for c in best)
+    padded = [c[2] + [c[2][-1]] * (steps - len(c[2])) for c in best]
+    return dict(
+        actions=torch.cat(actions, 1).tolist(),
+        lengths=lengths,
+        best_trials=[c[1] for c in best],
+        best_states=[[p[t] for p in padded] for t in range(steps)],
+    )
 
 
 def _cores() -> int:

@@ -97,9 +97,29 @@ def test_chapter6_batched_trials_equal_single_runs(problem):
     batched = build_ch6(problem, recipe, 3, seed=5, scale=0.02)
     records = batched.trainer.run(batched.problem.steps, (), batched.problem.shaping)
     assert int(records.sum()) > 0 or problem == "acrobot"
-    for b in (0, 2):
+    for b in range(3):  # b = 1 too: an odd instance of a batch sits at another alignment
         single = build_ch6(problem, recipe, 1, seed=5 + b, scale=0.02)
         alone = single.trainer.run(single.problem.steps, (), single.problem.shaping)
         assert torch.equal(alone[:, 0], records[:, b])
         w = single.trainer.critic.readout.weight[0]
         assert torch.equal(w, batched.trainer.critic.readout.weight[b])
+
+
+def test_chapter6_shards_merge_into_the_unsplit_row():
+    """A row's trials split over worker processes merge into exactly the row run whole."""
+    from experiments.chapter6 import merge_shards, run_row, shard_row
+
+    row = ("modified-mountain-car", "esn-lr", 3, 5, {}, 0.02, True)
+    whole = run_row(*row)
+    parts = shard_row(row, 2)
+    assert [(p[2], p[3]) for p in parts] == [(1, 5), (2, 6)]
+    merged = merge_shards([run_row(*p) for p in reversed(parts)])
+    for key in ("trials", "ept", "records", "mean", "best_tenth", "best", "best_episode"):
+        assert merged[key] == whole[key], key
+    assert merged["shards"] == 2
+    assert merged["episodes"]["lengths"] == whole["episodes"]["lengths"]
+    longest = max(whole["episodes"]["lengths"])
+    assert [a[: len(whole["episodes"]["actions"][0])] for a in merged["episodes"]["actions"]][
+        :longest
+    ] == whole["episodes"]["actions"][:longest]
+    assert merged["episodes"]["best_trials"][0] == whole["episodes"]["best_trials"][0]

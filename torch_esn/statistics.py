@@ -90,14 +90,19 @@ class RidgeStatistics:
 
     @classmethod
     def _batch_invariant(cls, z, y, w, bias: bool, dtype) -> RidgeStatistics:
-        """One batched product of [√w z, √w, √w y] per slice of instances gives every sum: no
-        kernel or reduction order then depends on E or strides. Rows are weighted and
+        """One symmetric product of [√w z, √w, √w y] per slice of instances gives every sum
+        (:func:`_upper_panels_product`, batched over the slice): no kernel or reduction order
+        then depends on E. Rows are weighted and
         converted to ``dtype`` a slice at a time, so neither the weighted rows nor a float64
         copy of float32 rows ever exist whole."""
         E, T, _ = z.shape
         F = z.shape[-1] + int(bias)
         width = F + y.shape[-1]
-        full = torch.empty(E, width, width, dtype=dtype, device=z.device)
+        # zero columns up to a multiple of 8: every instance's rows and products then start
+        # on a 64-byte boundary, and MKL's kernels round differently on differently aligned
+        # data (and on an odd-sized panel, with the batch's size)
+        pad = -width % _ALIGN
+        full = torch.empty(E, width + pad, width + pad, dtype=dtype, device=z.device)
         count = full.new_full((E,), float(T)) if w is None else w.to(dtype).sum(-1)
         for chunk in _instance_chunks(full):
             zc, yc = z[chunk].to(dtype), y[chunk].to(dtype)
@@ -107,12 +112,13 @@ class RidgeStatistics:
                 root = w[chunk].to(dtype).sqrt().unsqueeze(-1)
                 columns = [zc * root, root] if bias else [zc * root]
                 yc = yc * root
-            m = torch.cat([*columns, yc], -1)
-            full[chunk] = m.mT @ m
+            padding = [yc.new_zeros(*yc.shape[:-1], pad)] if pad else []
+            m = torch.cat([*columns, yc, *padding], -1)
+            _upper_panels_product(m, full[chunk])
         # cross and target_power are copied out: a packed store keeps them, and a view
         # would keep the whole product alive
-        cross = full[..., :F, F:].clone()
-        target_power = full[..., F:, F:].diagonal(dim1=-2, dim2=-1).clone()
+        cross = full[..., :F, F:width].clone()
+        target_power = full[..., F:width, F:width].diagonal(dim1=-2, dim2=-1).clone()
         return cls(full[..., :F, :F], cross, target_power, count, bias)
 
     @classmethod
@@ -309,11 +315,39 @@ def _instance_chunks(square: torch.Tensor, budget: int = 2**24):
     return [slice(start, min(E, start + step)) for start in range(0, E, step)]
 
 
+# Doubles per row of padded systems and designs: 8 makes every instance's matrix in a batch
+# start on a 64-byte boundary, like a matrix allocated alone.
+_ALIGN = 8
+
+
+def _aligned_system(gram, cross, diagonal) -> tuple[torch.Tensor, torch.Tensor]:
+    """G + diag(d) and X padded to F'' = a multiple of ``_ALIGN`` unknowns (F'' ≥ F').
+
+    LAPACK (MKL) rounds differently on differently aligned matrices, and a batch of
+    (F', F') matrices puts instance e at e·F'²·8 bytes: with F' odd, every other instance
+    of a batch would be solved differently from the same problem alone. The padding
+    unknowns are decoupled (zero off-diagonal, zero right-hand side, solution 0); their
+    diagonal is the largest |diagonal| of the instance's system, so the system's largest
+    singular value, and with it ``rcond``'s threshold, is unchanged."""
+    *batch, F, outputs = cross.shape
+    padded = -F % _ALIGN + F
+    system = gram.new_zeros(*batch, padded, padded)
+    system[..., :F, :F] = gram
+    diagonal_view = system.diagonal(dim1=-2, dim2=-1)
+    diagonal_view[..., :F].add_(diagonal)
+    if padded > F:
+        scale = diagonal_view[..., :F].abs().amax(-1, keepdim=True)
+        diagonal_view[..., F:] = torch.where(scale > 0, scale, 1.0)
+    rhs = cross.new_zeros(*batch, padded, outputs)
+    rhs[..., :F, :] = cross
+    return system, rhs
+
+
 def _solve_chunk(gram, cross, diagonal, definite: bool, rcond: float) -> torch.Tensor:
     """(G + diag(d))⁻¹ X for a slice of instances: Cholesky when the system is definite,
     minimum-norm least squares where it is not (or where Cholesky fails)."""
-    system = gram.clone()
-    system.diagonal(dim1=-2, dim2=-1).add_(diagonal)
+    F = cross.shape[-2]
+    system, cross = _aligned_system(gram, cross, diagonal)
     failed = torch.ones(system.shape[:-2], dtype=torch.bool, device=system.device)
     solution = torch.empty_like(cross)
     if definite:
@@ -329,7 +363,7 @@ def _solve_chunk(gram, cross, diagonal, definite: bool, rcond: float) -> torch.T
                 system[failed].cpu(), cross[failed].cpu(), rcond=rcond, driver="gelsd"
             ).solution.to(solution)
         solution[failed] = rescued
-    return solution
+    return solution[..., :F, :]
 
 
 def _one_thread_on_cpu(device: torch.device | str):
@@ -337,6 +371,37 @@ def _one_thread_on_cpu(device: torch.device | str):
     count, so its rounding — and every trajectory a refit steers, e.g. a value function's —
     would otherwise depend on how many threads torch uses."""
     return threads(1 if torch.device(device).type == "cpu" else None)
+
+
+# Column panels of this width: narrower panels save more of the lower triangle's work but
+# run the product less efficiently (measured on one core: 0.61–0.69 of the full product's
+# time for 400–800 columns at 64).
+PANEL_WIDTH = 64
+
+
+def _upper_panels_product(m: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+    """mᵀm per instance, (E, rows, W) → ``out`` (E, W, W), exactly symmetric.
+
+    A batched product has no ``syrk``: the full product computes both triangles. Here the
+    upper triangle is computed in column panels, each panel's rows against the columns
+    from its own on (≈ W²/2 + 32·W products per row instead of W²), and mirrored. Every
+    panel is one batched product whose shape and strides depend on W and the rows, never
+    on E, so an instance's result does not depend on the instances beside it.
+    """
+    W = m.shape[-1]
+    if W <= 2 * PANEL_WIDTH:
+        return torch.matmul(m.mT, m, out=out)
+    for start in range(0, W, PANEL_WIDTH):
+        stop = min(W, start + PANEL_WIDTH)
+        panel = m[..., start:stop].mT @ m[..., start:]  # (E, width, W − start)
+        width = stop - start
+        # the product's diagonal block need not be symmetric to the last bit: mirror its
+        # upper triangle too
+        upper = torch.triu_indices(width, width, 1, device=m.device)
+        panel[:, upper[1], upper[0]] = panel[:, upper[0], upper[1]]
+        out[:, start:stop, start:] = panel
+        out[:, stop:, start:stop] = panel[..., width:].mT
+    return out
 
 
 def _symmetric_product(a: torch.Tensor) -> torch.Tensor:

@@ -225,3 +225,34 @@ def test_a_sparse_sequence_is_the_same_alone_and_among_others(dtype):
             torch.randn(3, 20, 2, dtype=dtype), op.input_t.mT, op.bias[:, 0], op.weight, op.csr,
             op.retention, op.leak_rate, torch.zeros(3, 40, dtype=dtype),
         )  # fmt: skip
+
+
+@needs_compiler
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_the_fused_advance_is_the_blend_of_its_tanh(dtype):
+    """r h + λ tanh(a) per instance, for one and for C activations per state, and tanh(a)
+    alone without states; float64 to rounding, float32 within the kernel's tanh error."""
+    g = torch.Generator().manual_seed(0)
+    h = torch.randn(3, 2, 50, generator=g, dtype=dtype)
+    a = 4 * torch.randn(3, 2, 5, 50, generator=g, dtype=dtype)
+    r, lam = torch.rand(3, generator=g, dtype=dtype), torch.rand(3, generator=g, dtype=dtype)
+    tolerance = dict(rtol=0, atol=2e-6 if dtype == torch.float32 else 1e-15)
+    expected = r.view(3, 1, 1, 1) * h.unsqueeze(2) + lam.view(3, 1, 1, 1) * torch.tanh(a)
+    torch.testing.assert_close(_native.leaky_advance(h, a, r, lam), expected, **tolerance)
+    single = _native.leaky_advance(h, a[:, :, 0], r, lam)
+    torch.testing.assert_close(single, expected[:, :, 0], **tolerance)
+    torch.testing.assert_close(_native.leaky_advance(None, a, r, lam), torch.tanh(a), **tolerance)
+    with pytest.raises(ValueError, match="h must have shape"):
+        _native.leaky_advance(h[:, :1], a, r, lam)
+
+
+@needs_compiler
+def test_float32_candidate_steps_use_the_fused_advance_and_match_torch(monkeypatch):
+    res = Reservoir(3, 60, leak_rate=0.4, density=0.2, seed=0, instances=4)
+    h = torch.randn(4, 60) * 0.5
+    u = torch.randn(4, 5, 3)  # five candidate inputs per state
+    with torch.no_grad():
+        fused = res.candidate_steps(u, h)
+        monkeypatch.setattr(_native, "available", lambda: False)
+        reference = res.candidate_steps(u, h)
+    torch.testing.assert_close(fused, reference, rtol=0, atol=2e-6)

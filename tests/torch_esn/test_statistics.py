@@ -1,3 +1,4 @@
+import numpy as np
 import pytest
 import torch
 
@@ -130,6 +131,46 @@ def test_batch_invariant_statistics_equal_a_one_instance_call_bit_for_bit(weight
         for name in ("gram", "cross", "target_power", "count"):
             assert torch.equal(getattr(batch, name)[b], getattr(alone, name)[0]), name
             torch.testing.assert_close(getattr(batch, name), getattr(reference, name))
+
+
+@pytest.mark.parametrize("features", [138, 203, 406, 809])
+def test_wide_batch_invariant_statistics_and_solves_equal_one_instance_bit_for_bit(features):
+    """Panelled products (odd and even widths, past two panels) and Cholesky solves: an
+    instance of a batch of 5 (odd ones at another memory offset) gets exactly what it gets
+    alone, and the Gram matrix is exactly symmetric and equal to the plain product."""
+    g = torch.Generator().manual_seed(features)
+    z = torch.randn(5, 300 + features, features, generator=g, dtype=torch.float64)
+    y = torch.randn(5, 300 + features, 1, generator=g, dtype=torch.float64)
+    w = (torch.rand(5, 300 + features, generator=g) > 0.2).double()
+    batch = RidgeStatistics.from_data(z, y, w, instances=5, batch_invariant=True)
+    assert torch.equal(batch.gram, batch.gram.mT)
+    design = torch.cat([z, torch.ones_like(z[..., :1])], -1) * w.sqrt().unsqueeze(-1)
+    torch.testing.assert_close(batch.gram, design.mT @ design, rtol=1e-12, atol=1e-10)
+    solved = batch.solve(1e-6, standardize=True)
+    towards = batch.solve_towards(torch.ones_like(batch.cross), 0.5, standardize=True)
+    for b in (1, 2, 3):
+        alone = RidgeStatistics.from_data(
+            z[b : b + 1], y[b : b + 1], w[b : b + 1], batch_invariant=True
+        )
+        assert torch.equal(batch.gram[b], alone.gram[0])
+        assert torch.equal(solved[b], alone.solve(1e-6, standardize=True)[0])
+        prior = torch.ones_like(alone.cross)
+        assert torch.equal(towards[b], alone.solve_towards(prior, 0.5, standardize=True)[0])
+
+
+def test_padded_least_squares_keeps_the_minimum_norm_solution_and_rank():
+    """λ = 0 on a rank-deficient problem of an odd size (padded internally to a multiple of
+    8 unknowns): the same minimum-norm solution as numpy's lstsq on the design."""
+    g = torch.Generator().manual_seed(1)
+    base = torch.randn(2, 60, 4, generator=g, dtype=torch.float64) * 1e-3  # small scale
+    z = torch.cat([base, base[..., :2] + base[..., 2:]], -1)  # rank 4 of 6 (7 with bias)
+    y = torch.randn(2, 60, 1, generator=g, dtype=torch.float64)
+    stats = RidgeStatistics.from_data(z, y, instances=2, batch_invariant=True)
+    solution = stats.solve(0.0)
+    for b in range(2):
+        design = torch.cat([z[b], torch.ones(60, 1, dtype=torch.float64)], -1).numpy()
+        expected = np.linalg.lstsq(design, y[b].numpy(), rcond=None)[0]
+        np.testing.assert_allclose(solution[b].numpy(), expected, rtol=1e-6, atol=1e-8)
 
 
 def test_float32_rows_accumulate_exactly_as_their_float64_values():

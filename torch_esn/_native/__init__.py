@@ -3,7 +3,8 @@
 The pure-torch path (one ``baddbmm``, one ``tanh`` and one blend per time step) pays torch's
 per-operator dispatch cost, several microseconds, at every step: for small reservoirs that
 overhead, not arithmetic, bounds the throughput. This package compiles a small plain-C kernel
-(``leaky.c``) that runs the whole recurrence in one call, over dense or CSR weights. It is
+(``leaky.c``) that runs the whole recurrence in one call, over dense or CSR weights (and,
+for float32 single steps and candidate steps, the update's blend and tanh). It is
 used only where it gives the same answer as the torch path (to rounding): CPU tensors of
 float32/float64 when no gradient is required.
 
@@ -35,7 +36,14 @@ from pathlib import Path
 
 import torch
 
-__all__ = ["NativeStatus", "available", "leaky_sequence", "runs_blocks", "status"]
+__all__ = [
+    "NativeStatus",
+    "available",
+    "leaky_advance",
+    "leaky_sequence",
+    "runs_blocks",
+    "status",
+]
 
 _SOURCE = Path(__file__).with_name("leaky.c")
 BUILD_TIMEOUT_S = 120
@@ -189,8 +197,13 @@ def _plan() -> tuple[str, list[str], Path, str] | NativeStatus:
     described = f"{compiler} ({version or 'version unknown'})"
     cpu = _cpu_identity()
     # -ffp-contract=off: no fused multiply-adds, so a vectorised loop and its scalar remainder
-    # (the block and the per-element kernels) round every product alike
-    flags = ["-O3", "-fopenmp-simd", "-ffp-contract=off", "-shared", "-fPIC"]
+    # (the block and the per-element kernels) round every product alike. -fno-trapping-math:
+    # the tanh's clamps may become selects (no FP exception flags are read), without which
+    # GCC 12 leaves its loops scalar on AVX2 (17 against 9 ns a value on a Zen core, which
+    # GCC would also limit to 128-bit vectors: the width is the same arithmetic either way)
+    flags = ["-O3", "-fopenmp-simd", "-ffp-contract=off", "-fno-trapping-math"]
+    flags += ["-mprefer-vector-width=256"] if platform.machine() in ("x86_64", "AMD64") else []
+    flags += ["-shared", "-fPIC"]
     flags += ["-march=native"] if cpu else []
     identity = [_SOURCE.read_text(), compiler, version or "", *flags, platform.machine()]
     identity += [sys.platform, cpu or ""]
@@ -235,6 +248,10 @@ def _declare(library: ctypes.CDLL) -> None:
         csr.argtypes = [ctypes.c_int64] * 5 + [ctypes.c_void_p] * 11
         block_dense.argtypes = [ctypes.c_int64] * 6 + [ctypes.c_void_p] * 9 + [ctypes.c_int64]
         block_csr.argtypes = [ctypes.c_int64] * 6 + [ctypes.c_void_p] * 11 + [ctypes.c_int64]
+    for suffix in ("f32", "f64"):
+        advance = getattr(library, f"leaky_advance_{suffix}")
+        advance.restype = None
+        advance.argtypes = [ctypes.c_int64] * 4 + [ctypes.c_void_p] * 5
     library.tanh_f64_many.restype = None
     library.tanh_f64_many.argtypes = [ctypes.c_int64, ctypes.c_void_p, ctypes.c_void_p]
 
@@ -341,6 +358,41 @@ def leaky_sequence(
     ]
     for job in jobs:
         job.result()
+    return out
+
+
+def leaky_advance(
+    h: torch.Tensor | None,
+    activation: torch.Tensor,
+    retention: torch.Tensor,
+    leak_rate: torch.Tensor,
+) -> torch.Tensor:
+    """One update ``r h + λ tanh(a)`` of summed activations, with the sequence kernels' tanh.
+
+    Args:
+        h: (E, k, N) states, or None for ``tanh(a)`` alone (r = 0, λ = 1).
+        activation: (E, k, N) or (E, k, C, N): C activations per state (candidate inputs).
+        retention, leak_rate: (E,) per-instance r and λ.
+
+    Returns:
+        A tensor of ``activation``'s shape and dtype (float32 or float64, CPU).
+    """
+    library = _loader.load()
+    if library is None:
+        raise RuntimeError(f"the torch_esn native kernel is not available: {status().reason}")
+    suffix = "f32" if activation.dtype == torch.float32 else "f64"
+    E, k, N = activation.shape[0], activation.shape[1], activation.shape[-1]
+    C = activation[0, 0].numel() // N
+    act = activation.contiguous()
+    out = torch.empty_like(act)
+    pointers = [None, None, None]
+    if h is not None:
+        if h.shape != (E, k, N):
+            raise ValueError(f"h must have shape {(E, k, N)}, got {tuple(h.shape)}")
+        h, retention, leak_rate = h.contiguous(), retention.contiguous(), leak_rate.contiguous()
+        pointers = [h.data_ptr(), retention.data_ptr(), leak_rate.data_ptr()]
+    kernel = getattr(library, f"leaky_advance_{suffix}")
+    kernel(E, k, C, N, pointers[0], act.data_ptr(), *pointers[1:], out.data_ptr())
     return out
 
 

@@ -54,7 +54,8 @@ static inline double tanh_f64(double input) {
     x = x > clamp ? clamp : (x < -clamp ? -clamp : x);
     const double y = 2.0 * x;
     const double shift = 0x1.8p52; /* adding and subtracting it rounds to an integer */
-    const double n = (y * 1.4426950408889634 + shift) - shift;
+    const double shifted = y * 1.4426950408889634 + shift;
+    const double n = shifted - shift;
     const double r = (y - n * 6.93147180369123816490e-01) - n * 1.90821492927058770002e-10;
     double p = 1.0 / 6227020800.0;
     p = p * r + 1.0 / 479001600.0;
@@ -69,7 +70,11 @@ static inline double tanh_f64(double input) {
     p = p * r + 1.0 / 6.0;
     p = p * r + 0.5;
     p = p * r * r + r; /* e^r − 1 */
-    const uint64_t bits = (uint64_t)((int64_t)n + 1023) << 52; /* |n| ≤ 55: a normal 2^n */
+    /* n sits in the low bits of `shifted`: reading it there, not by a double-to-integer
+     * conversion, keeps the loop vectorisable without AVX-512 (|n| ≤ 55: a normal 2^n) */
+    uint64_t shifted_bits;
+    memcpy(&shifted_bits, &shifted, sizeof shifted_bits);
+    const uint64_t bits = (shifted_bits - UINT64_C(0x4338000000000000) + 1023) << 52;
     double scale; /* 2^n */
     memcpy(&scale, &bits, sizeof scale);
     const double em1 = scale * p + (scale - 1.0);
@@ -236,3 +241,35 @@ DEFINE_KERNELS(f32, float, tanh_f32)
 DEFINE_KERNELS(f64, double, tanh_f64)
 DEFINE_BLOCK_KERNELS(f32, float, tanh_f32)
 DEFINE_BLOCK_KERNELS(f64, double, tanh_f64)
+
+/* One leaky-integrator update of already summed activations: for each instance e, each of
+ * its k states j and each of the C activations c computed from that state,
+ * out[e, j, c, :] = r_e h[e, j, :] + g_e tanh(act[e, j, c, :]); h == NULL means r = 0, g = 1
+ * (out = tanh(act)). The per-step paths (single steps, candidate actions) use it so their
+ * tanh is the sequence kernels' own. */
+#define DEFINE_ADVANCE(SUFFIX, REAL, TANH)                                                  \
+    void leaky_advance_##SUFFIX(int64_t E, int64_t k, int64_t C, int64_t N, const REAL *h,  \
+                                const REAL *act, const REAL *retention,                     \
+                                const REAL *leak_rate, REAL *out) {                         \
+        for (int64_t e = 0; e < E; ++e) {                                                   \
+            const REAL r = h ? retention[e] : 0, g = h ? leak_rate[e] : 1;                  \
+            for (int64_t j = 0; j < k; ++j) {                                               \
+                const REAL *x = h ? h + (e * k + j) * N : 0;                                \
+                for (int64_t c = 0; c < C; ++c) {                                           \
+                    const int64_t row = ((e * k + j) * C + c) * N;                          \
+                    const REAL *a = act + row;                                              \
+                    REAL *o = out + row;                                                    \
+                    if (x) {                                                                \
+                        _Pragma("omp simd")                                                 \
+                        for (int64_t i = 0; i < N; ++i) o[i] = r * x[i] + g * TANH(a[i]);   \
+                    } else {                                                                \
+                        _Pragma("omp simd")                                                 \
+                        for (int64_t i = 0; i < N; ++i) o[i] = TANH(a[i]);                  \
+                    }                                                                       \
+                }                                                                           \
+            }                                                                               \
+        }                                                                                   \
+    }
+
+DEFINE_ADVANCE(f32, float, tanh_f32)
+DEFINE_ADVANCE(f64, double, tanh_f64)
