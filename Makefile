@@ -17,8 +17,10 @@ $(INSTALLED): $(BIN)/python pyproject.toml constraints.txt
 demo: $(INSTALLED)
 	$(BIN)/python examples/mountain_car.py
 
+# two worker processes (pytest-xdist), one torch thread each (tests/conftest.py): the suite
+# is mostly per-step loops of small operators, which two threads in one process do not share
 test: $(INSTALLED) lint
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n 2
 
 lint: $(INSTALLED)
 	$(BIN)/ruff check .

@@ -1,5 +1,12 @@
+import os
+
 import pytest
 import torch
+
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # one thread per worker process: two workers on two cores, no oversubscription (tests
+    # that are about thread counts set their own)
+    torch.set_num_threads(1)
 
 
 @pytest.fixture(autouse=True)

@@ -118,8 +118,8 @@ def test_chapter6_shards_merge_into_the_unsplit_row():
         assert merged[key] == whole[key], key
     assert merged["shards"] == 2
     assert merged["episodes"]["lengths"] == whole["episodes"]["lengths"]
-    longest = max(whole["episodes"]["lengths"])
-    assert [a[: len(whole["episodes"]["actions"][0])] for a in merged["episodes"]["actions"]][
-        :longest
-    ] == whole["episodes"]["actions"][:longest]
+    # each trial's greedy actions over its own episode (after it, a shard pads)
+    for b, length in enumerate(whole["episodes"]["lengths"]):
+        mine = [step[b] for step in merged["episodes"]["actions"][:length]]
+        assert mine == [step[b] for step in whole["episodes"]["actions"][:length]]
     assert merged["episodes"]["best_trials"][0] == whole["episodes"]["best_trials"][0]

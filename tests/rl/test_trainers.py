@@ -273,18 +273,20 @@ def test_steps_run_single_threaded_and_fits_on_torchs_threads():
             counts["fit"].add(torch.get_num_threads())
             return super()._fit(step)
 
-    before = torch.get_num_threads()
-    trainer = Watching(
-        MountainCar(2, seed=0),
-        ESNCritic(2, 20, density=0.2, seed=0),
-        Exploration(lambda s: 0.3),
-        horizon=5,
-        fit_every=100,
-        seed=0,
-    )
-    trainer.run(300)
-    assert counts == {"step": {1}, "fit": {before}}
-    assert torch.get_num_threads() == before
+    from torch_esn.threads import threads
+
+    with threads(2):  # two whatever the test runner's default, so the counts can differ
+        trainer = Watching(
+            MountainCar(2, seed=0),
+            ESNCritic(2, 20, density=0.2, seed=0),
+            Exploration(lambda s: 0.3),
+            horizon=5,
+            fit_every=100,
+            seed=0,
+        )
+        trainer.run(300)
+        assert counts == {"step": {1}, "fit": {2}}
+        assert torch.get_num_threads() == 2
 
 
 def test_shortest_goal_episode_is_the_fewest_steps_the_environment_counted():

@@ -15,6 +15,16 @@ needs_compiler = pytest.mark.skipif(
 )
 
 
+@pytest.fixture(autouse=True)
+def _two_threads():
+    """The kernels share batches out among torch's threads: test with two, whatever the test
+    runner's default (one per pytest-xdist worker)."""
+    from torch_esn.threads import threads
+
+    with threads(2):
+        yield
+
+
 @pytest.fixture
 def fresh(monkeypatch, tmp_path):
     """A loader that builds from scratch into an empty cache; the real one afterwards."""

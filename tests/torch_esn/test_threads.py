@@ -32,5 +32,6 @@ def test_closed_loops_run_single_threaded_and_give_the_same_numbers():
     u0, h0 = torch.full((2, 1), 0.1, dtype=torch.float64), torch.zeros(2, 30, dtype=torch.float64)
     one, _ = esn.generate(20, u0, h0)
     assert set(seen) == {1}
-    many, _ = esn.generate(20, u0, h0, threads=None)
+    with threads.threads(2):  # torch's own count, two whatever the test runner's default
+        many, _ = esn.generate(20, u0, h0, threads=None)
     torch.testing.assert_close(one, many, rtol=0, atol=1e-14)
