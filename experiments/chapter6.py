@@ -398,17 +398,18 @@ def run_rows(rows, workers: int):
     shards = max(1, workers // max(1, len(rows)))
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(workers, mp_context=context, max_tasks_per_child=1) as pool:
+        split = [shard_row(row, shards) for row in rows]
         futures = {
             pool.submit(run_row, *part, threads): i
-            for i, row in enumerate(rows)
-            for part in shard_row(row, shards)
+            for i, parts in enumerate(split)
+            for part in parts
         }
-        parts: dict[int, list] = {}
+        done: dict[int, list] = {}
         for future in as_completed(futures):
             i = futures[future]
-            parts.setdefault(i, []).append(future.result())
-            if len(parts[i]) == len(shard_row(rows[i], shards)):
-                yield merge_shards(parts.pop(i))
+            done.setdefault(i, []).append(future.result())
+            if len(done[i]) == len(split[i]):
+                yield merge_shards(done.pop(i))
 
 
 def shard_row(row: tuple, shards: int) -> list[tuple]:

@@ -201,23 +201,21 @@ class StepOperator:
             return None
         return self._native_sequence(u, h0, feedback, last_only=True)
 
-    def _native_advance(self, activation: torch.Tensor) -> bool:
+    def _native_usable(self, x: torch.Tensor, dtypes: tuple) -> bool:
+        """Whether the fused kernel may take ``x``: no graph, a CPU tensor of ``dtypes``."""
         return (
             not self.live
-            and activation.device.type == "cpu"
-            and activation.dtype == torch.float32
-            and not activation.requires_grad
+            and not x.requires_grad
+            and x.device.type == "cpu"
+            and x.dtype in dtypes
             and _native.available()
         )
 
+    def _native_advance(self, activation: torch.Tensor) -> bool:
+        return self._native_usable(activation, (torch.float32,))
+
     def _native_ready(self, u: torch.Tensor, steps: int) -> bool:
-        return (
-            not self.live
-            and steps >= _NATIVE_MIN_STEPS
-            and u.device.type == "cpu"
-            and u.dtype in (torch.float32, torch.float64)
-            and _native.available()
-        )
+        return steps >= _NATIVE_MIN_STEPS and self._native_usable(u, (torch.float32, torch.float64))
 
     def _native_sequence(self, u, h0, feedback, last_only: bool = False) -> torch.Tensor:
         columns, weights = [u], [self.input_t.mT]

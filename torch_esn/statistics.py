@@ -92,9 +92,8 @@ class RidgeStatistics:
     def _batch_invariant(cls, z, y, w, bias: bool, dtype) -> RidgeStatistics:
         """One symmetric product of [√w z, √w, √w y] per slice of instances gives every sum
         (:func:`_upper_panels_product`, batched over the slice): no kernel or reduction order
-        then depends on E. Rows are weighted and
-        converted to ``dtype`` a slice at a time, so neither the weighted rows nor a float64
-        copy of float32 rows ever exist whole."""
+        then depends on E. Rows are weighted and converted to ``dtype`` a slice at a time, so
+        neither the weighted rows nor a float64 copy of float32 rows ever exist whole."""
         E, T, _ = z.shape
         F = z.shape[-1] + int(bias)
         width = F + y.shape[-1]
