@@ -17,10 +17,9 @@ import argparse
 import dataclasses
 import itertools
 import json
-import multiprocessing
 import resource
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,6 +40,7 @@ from rl.schedules import (
 from rl.trainers import Exploration
 
 from .recipes import PRECONDITIONED, TRAINERS, Recipe
+from .workers import cores, worker_pool
 
 
 @dataclass(frozen=True)
@@ -394,10 +394,9 @@ def run_rows(rows, workers: int):
     into shards (:func:`shard_row`) that run side by side and are merged
     (:func:`merge_shards`): trial b seeded s runs exactly as one trial seeded s + b, so the
     merged row equals the unsplit one."""
-    threads = max(1, _cores() // workers)
+    threads = max(1, cores() // workers)
     shards = max(1, workers // max(1, len(rows)))
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=context, max_tasks_per_child=1) as pool:
+    with worker_pool(workers, max_tasks_per_child=1) as pool:
         split = [shard_row(row, shards) for row in rows]
         futures = {
             pool.submit(run_row, *part, threads): i
@@ -474,12 +473,6 @@ def _merge_episodes(parts: list[dict]) -> dict:
         best_trials=[c[1] for c in best],
         best_states=[[p[t] for p in padded] for t in range(steps)],
     )
-
-
-def _cores() -> int:
-    import os
-
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
 
 
 HEADER = (

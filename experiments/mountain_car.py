@@ -17,10 +17,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing
-import os
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 
 import torch
 from torch.utils.tensorboard import SummaryWriter
@@ -29,6 +27,7 @@ from rl.metrics import compare
 from rl.optimal import mountain_car_optimum
 
 from .recipes import RECIPES, build
+from .workers import cores, worker_pool
 
 THESIS = {  # Tables 5.1 / 5.2 at the 155k schedule, ch. 5.3.1: (mean, std, max) EPT
     "table": (49.9, 3.1, 56.5),
@@ -81,15 +80,10 @@ def run_rows(rows, workers: int, seed: int, logdir: str):
         return
     threads = max(1, cores() // workers)
     longest_first = sorted(rows, key=lambda row: -row[2] * (1 + row[1] / 60))
-    context = multiprocessing.get_context("spawn")  # a forked torch thread pool can hang
-    with ProcessPoolExecutor(workers, mp_context=context) as pool:
+    with worker_pool(workers) as pool:
         futures = [pool.submit(run_row, *row, seed, logdir, threads) for row in longest_first]
         for future in as_completed(futures):
             yield future.result()
-
-
-def cores() -> int:
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
 
 
 HEADER = (

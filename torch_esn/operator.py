@@ -31,6 +31,7 @@ from . import _native
 _DENSE_NS_IN_CACHE, _DENSE_NS_BEYOND, _CSR_NS = 0.06, 0.17, 0.75
 # Below this many time steps the fused kernel's set-up is not worth it.
 _NATIVE_MIN_STEPS = 16
+_NATIVE_DTYPES = (torch.float32, torch.float64)
 
 
 def prefer_dense(instances: int, hidden_size: int, nonzeros: int, element_size: int) -> bool:
@@ -60,6 +61,7 @@ class CSR:
     columns: torch.Tensor
     values: torch.Tensor
     block_diagonal: torch.Tensor
+    _per_instance: dict = field(default_factory=dict, repr=False, compare=False)
 
     @classmethod
     def from_dense(cls, weight: torch.Tensor) -> CSR:
@@ -84,9 +86,13 @@ class CSR:
         return cls(row_pointers, j.to(torch.int32), values, block_diagonal)
 
     def instance_row_pointers(self, hidden_size: int) -> torch.Tensor:
-        """(E, N + 1) int64: row i of instance e spans ``[p[e, i], p[e, i + 1])``."""
-        E = (self.row_pointers.numel() - 1) // hidden_size
-        return self.row_pointers.as_strided((E, hidden_size + 1), (hidden_size, 1)).contiguous()
+        """(E, N + 1) int64: row i of instance e spans ``[p[e, i], p[e, i + 1])`` (computed
+        once per N)."""
+        if hidden_size not in self._per_instance:
+            E = (self.row_pointers.numel() - 1) // hidden_size
+            pointers = self.row_pointers.as_strided((E, hidden_size + 1), (hidden_size, 1))
+            self._per_instance[hidden_size] = pointers.contiguous()
+        return self._per_instance[hidden_size]
 
 
 @dataclass(frozen=True)
@@ -143,11 +149,10 @@ class StepOperator:
         return d
 
     def advance(self, h: torch.Tensor, activation: torch.Tensor) -> torch.Tensor:
-        """r x + λ tanh(activation) for states (E, k, N) and activations (E, k, …, N). In
-        float32 outside autograd, on the CPU, one fused call with the sequence kernels' tanh
-        (:func:`torch_esn._native.leaky_advance`, 2.4× faster than torch's three operators
-        at 150 × 3 × 200 values; in float64 torch's tanh is as fast as the kernel's)."""
-        if self._native_advance(activation):
+        """r x + λ tanh(activation) for states (E, k, N) and activations (E, k, …, N). Outside
+        autograd, on the CPU, one fused call with the sequence kernels' tanh
+        (:func:`torch_esn._native.leaky_advance`)."""
+        if self._native_usable(activation, _NATIVE_DTYPES):
             return _native.leaky_advance(
                 None if self.plain else h, activation, self.retention, self.leak_rate
             )
@@ -161,13 +166,29 @@ class StepOperator:
     def step(
         self, u: torch.Tensor, h: torch.Tensor, feedback: torch.Tensor | None = None
     ) -> torch.Tensor:
-        """One update of (E, k, ·) rows: u (E, k, M), h (E, k, N) → (E, k, N)."""
+        """One update of (E, k, ·) rows: u (E, k, M), h (E, k, N) → (E, k, N). Without
+        feedback, outside autograd, on the CPU, one fused call (:meth:`candidates`)."""
+        if feedback is None and self._native_usable(u, _NATIVE_DTYPES):
+            return self.candidates(u.unsqueeze(2), h).squeeze(2)
         return self.advance(h, self.drive(u, feedback) + self.recurrent(h))
 
     def candidates(self, u: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
         """Next states for C candidate inputs per state: u (E, k, C, M), h (E, k, N) →
-        (E, k, C, N), the recurrent term W x computed once per state."""
+        (E, k, C, N), the recurrent term W x computed once per state. Outside autograd, on
+        the CPU, the whole update is one fused call
+        (:func:`torch_esn._native.leaky_candidates`; with sparse weights each candidate is
+        bit for bit the step the fused sequence kernel takes)."""
         E, k, C, M = u.shape
+        if self._native_usable(u, _NATIVE_DTYPES) and h.dtype == u.dtype:
+            return _native.leaky_candidates(
+                h,
+                u,
+                *self._native_inputs(),
+                self.weight,
+                self.csr,
+                self.retention,
+                self.leak_rate,
+            )
         recurrent = self.recurrent(h)
         drive = torch.baddbmm(self.bias, u.reshape(E, k * C, M), self.input_t)
         return self.advance(h, drive.view(E, k, C, -1) + recurrent.unsqueeze(2))
@@ -208,14 +229,21 @@ class StepOperator:
             and not x.requires_grad
             and x.device.type == "cpu"
             and x.dtype in dtypes
+            and x.dtype == self.weight.dtype
             and _native.available()
         )
 
-    def _native_advance(self, activation: torch.Tensor) -> bool:
-        return self._native_usable(activation, (torch.float32,))
-
     def _native_ready(self, u: torch.Tensor, steps: int) -> bool:
-        return steps >= _NATIVE_MIN_STEPS and self._native_usable(u, (torch.float32, torch.float64))
+        return steps >= _NATIVE_MIN_STEPS and self._native_usable(u, _NATIVE_DTYPES)
+
+    def _native_inputs(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """W_in (E, N, M) and the bias drive (E, N), contiguous, as the kernels take them."""
+        if "native_inputs" not in self._lazy:
+            self._lazy["native_inputs"] = (
+                self.input_t.mT.contiguous(),
+                self.bias[:, 0].contiguous(),
+            )
+        return self._lazy["native_inputs"]
 
     def _native_sequence(self, u, h0, feedback, last_only: bool = False) -> torch.Tensor:
         columns, weights = [u], [self.input_t.mT]

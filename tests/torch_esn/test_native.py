@@ -257,12 +257,50 @@ def test_the_fused_advance_is_the_blend_of_its_tanh(dtype):
 
 
 @needs_compiler
-def test_float32_candidate_steps_use_the_fused_advance_and_match_torch(monkeypatch):
-    res = Reservoir(3, 60, leak_rate=0.4, density=0.2, seed=0, instances=4)
-    h = torch.randn(4, 60) * 0.5
-    u = torch.randn(4, 5, 3)  # five candidate inputs per state
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("density", [0.05, 0.8])  # CSR and dense weights
+@pytest.mark.parametrize("leak_rate", [0.4, 1.0])
+def test_fused_candidate_steps_and_steps_match_torch(monkeypatch, dtype, density, leak_rate):
+    res = Reservoir(
+        3, 60, leak_rate=leak_rate, density=density, input_bias=0.2, seed=0, instances=4,
+        dtype=dtype,
+    )  # fmt: skip
+    assert (res.operator().csr is None) == (density == 0.8)
+    h = torch.randn(8, 60, dtype=dtype) * 0.5  # two states per instance
+    u = torch.randn(8, 5, 3, dtype=dtype)  # five candidate inputs per state
     with torch.no_grad():
-        fused = res.candidate_steps(u, h)
+        fused, step = res.candidate_steps(u, h), res.step(u[:, 2], h)
         monkeypatch.setattr(_native, "available", lambda: False)
-        reference = res.candidate_steps(u, h)
-    torch.testing.assert_close(fused, reference, rtol=0, atol=2e-6)
+        reference, reference_step = res.candidate_steps(u, h), res.step(u[:, 2], h)
+    tolerance = dict(rtol=0, atol=2e-6 if dtype == torch.float32 else 1e-14)
+    torch.testing.assert_close(fused, reference, **tolerance)
+    torch.testing.assert_close(step, reference_step, **tolerance)
+    assert torch.equal(step, fused[:, 2])  # a step is the candidate of its input
+
+
+@needs_compiler
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_sparse_candidates_are_the_sequence_kernels_steps_bit_for_bit(dtype):
+    # N = 403: rows taken four at a time and the three left over
+    res = Reservoir(2, 403, density=0.02, leak_rate=0.4, input_bias=0.1, seed=3, dtype=dtype)
+    assert res.operator().csr is not None
+    u = torch.randn(1, 40, 2, dtype=dtype)
+    with torch.no_grad():
+        states, _ = res(u)  # the per-element sequence kernel (one sequence)
+        h = torch.zeros(1, 403, dtype=dtype)
+        for t in range(40):
+            h = res.candidate_steps(u[:, t : t + 1], h)[:, 0]
+            assert torch.equal(h, states[:, t])
+    op = res.operator()
+    with pytest.raises(ValueError, match="h must have shape"):
+        _native.leaky_candidates(
+            h.view(1, 1, -1)[..., :-1], u[:, None, :1], *op._native_inputs(), op.weight, op.csr,
+            op.retention, op.leak_rate,
+        )  # fmt: skip
+
+
+@needs_compiler
+def test_the_fused_path_needs_the_weights_dtype():
+    res = Reservoir(3, 30, density=0.2, seed=0)  # float32 weights
+    with torch.no_grad(), pytest.raises(RuntimeError, match="dtype"):
+        res.candidate_steps(torch.randn(1, 2, 3, dtype=torch.float64), torch.zeros(1, 30))

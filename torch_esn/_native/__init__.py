@@ -252,6 +252,11 @@ def _declare(library: ctypes.CDLL) -> None:
         advance = getattr(library, f"leaky_advance_{suffix}")
         advance.restype = None
         advance.argtypes = [ctypes.c_int64] * 4 + [ctypes.c_void_p] * 5
+    for suffix in ("f32", "f64"):
+        for kind, matrices in (("csr", 3), ("dense", 1)):
+            candidates = getattr(library, f"leaky_candidates_{kind}_{suffix}")
+            candidates.restype = None
+            candidates.argtypes = [ctypes.c_int64] * 5 + [ctypes.c_void_p] * (7 + matrices)
     library.tanh_f64_many.restype = None
     library.tanh_f64_many.argtypes = [ctypes.c_int64, ctypes.c_void_p, ctypes.c_void_p]
 
@@ -393,6 +398,52 @@ def leaky_advance(
         pointers = [h.data_ptr(), retention.data_ptr(), leak_rate.data_ptr()]
     kernel = getattr(library, f"leaky_advance_{suffix}")
     kernel(E, k, C, N, pointers[0], act.data_ptr(), *pointers[1:], out.data_ptr())
+    return out
+
+
+def leaky_candidates(
+    h: torch.Tensor,
+    u: torch.Tensor,
+    input_weight: torch.Tensor,
+    bias: torch.Tensor,
+    weight: torch.Tensor,
+    csr,
+    retention: torch.Tensor,
+    leak_rate: torch.Tensor,
+) -> torch.Tensor:
+    """C candidate updates ``r h + λ tanh(bias + V u_c + W h)`` from each state, W h computed
+    once per state, in one call: the per-step paths' whole update (one step is C = 1).
+
+    Every sum runs in the order of :func:`leaky_sequence`'s per-element kernel, so with CSR
+    weights a candidate is bit for bit the step that kernel takes from the same state.
+
+    Args:
+        h: (E, k, N) states; u: (E, k, C, M) inputs, C per state.
+        input_weight: (E, N, M) input weights V; bias: (E, N) constant drive.
+        weight: (E, N, N) recurrent weights; csr: their :class:`~torch_esn.operator.CSR`
+            form, to take the sparse kernel, or None for the dense one.
+        retention, leak_rate: (E,) per-instance r and λ.
+
+    Returns:
+        (E, k, C, N) in the dtype of ``u`` (float32 or float64, CPU).
+    """
+    library = _loader.load()
+    if library is None:
+        raise RuntimeError(f"the torch_esn native kernel is not available: {status().reason}")
+    E, k, C, M = u.shape
+    N = weight.shape[-1]
+    if h.shape != (E, k, N):
+        raise ValueError(f"h must have shape {(E, k, N)}, got {tuple(h.shape)}")
+    suffix = "f32" if u.dtype == torch.float32 else "f64"
+    head = [t.contiguous() for t in (h, u, input_weight, bias)]
+    tail = [t.contiguous() for t in (retention, leak_rate)]
+    if csr is None:
+        middle = [weight.contiguous()]
+    else:
+        middle = [csr.instance_row_pointers(N), csr.columns, csr.values.contiguous()]
+    out = u.new_empty(E, k, C, N)
+    kernel = getattr(library, f"leaky_candidates_{'dense' if csr is None else 'csr'}_{suffix}")
+    kernel(E, k, C, N, M, *(t.data_ptr() for t in (*head, *middle, *tail, out)))
     return out
 
 

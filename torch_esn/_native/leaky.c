@@ -273,3 +273,96 @@ DEFINE_BLOCK_KERNELS(f64, double, tanh_f64)
 
 DEFINE_ADVANCE(f32, float, tanh_f32)
 DEFINE_ADVANCE(f64, double, tanh_f64)
+
+/* C candidate updates from each of k states per instance, the recurrent term computed once
+ * per state: out[e, j, c, i] = r_e h[e, j, i] + g_e tanh(s + d) with s = (W_e h[e, j])_i and
+ * d = bias[e, i] + sum_m w_in[e, i, m] u[e, j, c, m], every sum in the order the sequence
+ * kernels use (C = 1 is one step of the per-element sequence kernel, bit for bit). */
+#define CANDIDATES_BODY(REAL, TANH, RECURRENT)                                              \
+    for (int64_t e = 0; e < E; ++e) {                                                       \
+        const REAL r = retention[e], g = leak_rate[e];                                      \
+        for (int64_t j = 0; j < k; ++j) {                                                   \
+            const REAL *prev = h + (e * k + j) * N;                                         \
+            const REAL *uj = u + (e * k + j) * C * M;                                       \
+            REAL *o = out + (e * k + j) * C * N;                                            \
+            RECURRENT /* (W h)_i into o[i] */                                               \
+            for (int64_t i = 0; i < N; ++i) {                                               \
+                const REAL s = o[i];                                                        \
+                const REAL *v = w_in + (e * N + i) * M;                                     \
+                for (int64_t c = C - 1; c >= 0; --c) { /* row 0 last: it holds s */          \
+                    REAL d = bias[e * N + i];                                               \
+                    for (int64_t m = 0; m < M; ++m) d += v[m] * uj[c * M + m];              \
+                    o[c * N + i] = s + d;                                                   \
+                }                                                                           \
+            }                                                                               \
+            for (int64_t c = 0; c < C; ++c) {                                               \
+                REAL *oc = o + c * N;                                                       \
+                _Pragma("omp simd")                                                         \
+                for (int64_t i = 0; i < N; ++i) oc[i] = r * prev[i] + g * TANH(oc[i]);      \
+            }                                                                               \
+        }                                                                                   \
+    }
+
+
+#define RECURRENT_DENSE(REAL)                                                               \
+    for (int64_t i = 0; i < N; ++i) {                                                       \
+        const REAL *row = weight + (e * N + i) * N;                                         \
+        REAL s = 0;                                                                         \
+        _Pragma("omp simd reduction(+ : s)")                                                \
+        for (int64_t c = 0; c < N; ++c) s += row[c] * prev[c];                              \
+        o[i] = s;                                                                           \
+    }
+
+/* Four rows at a time, each summed in its own order (as the other kernels sum it): the four
+ * chains of dependent additions overlap. */
+#define RECURRENT_CSR(REAL)                                                                 \
+    {                                                                                       \
+        const int64_t *rp = row_ptr + e * (N + 1);                                          \
+        int64_t i = 0;                                                                      \
+        for (; i + 4 <= N; i += 4) {                                                        \
+            int64_t n0 = rp[i], n1 = rp[i + 1], n2 = rp[i + 2], n3 = rp[i + 3];             \
+            const int64_t l0 = n1 - n0, l1 = n2 - n1, l2 = rp[i + 3] - n2;                  \
+            const int64_t l3 = rp[i + 4] - n3;                                              \
+            int64_t common = l0 < l1 ? l0 : l1;                                             \
+            common = common < l2 ? common : l2;                                             \
+            common = common < l3 ? common : l3;                                             \
+            REAL s0 = 0, s1 = 0, s2 = 0, s3 = 0;                                            \
+            for (int64_t q = 0; q < common; ++q) {                                          \
+                s0 += val[n0 + q] * prev[col[n0 + q]];                                      \
+                s1 += val[n1 + q] * prev[col[n1 + q]];                                      \
+                s2 += val[n2 + q] * prev[col[n2 + q]];                                      \
+                s3 += val[n3 + q] * prev[col[n3 + q]];                                      \
+            }                                                                               \
+            for (int64_t q = n0 + common; q < n1; ++q) s0 += val[q] * prev[col[q]];         \
+            for (int64_t q = n1 + common; q < n2; ++q) s1 += val[q] * prev[col[q]];         \
+            for (int64_t q = n2 + common; q < n3; ++q) s2 += val[q] * prev[col[q]];         \
+            for (int64_t q = n3 + common; q < rp[i + 4]; ++q) s3 += val[q] * prev[col[q]];  \
+            o[i] = s0, o[i + 1] = s1, o[i + 2] = s2, o[i + 3] = s3;                         \
+        }                                                                                   \
+        for (; i < N; ++i) {                                                                \
+            REAL s = 0;                                                                     \
+            for (int64_t q = rp[i]; q < rp[i + 1]; ++q) s += val[q] * prev[col[q]];         \
+            o[i] = s;                                                                       \
+        }                                                                                   \
+    }
+
+#define DEFINE_CANDIDATES(SUFFIX, REAL, TANH)                                               \
+    void leaky_candidates_csr_##SUFFIX(int64_t E, int64_t k, int64_t C, int64_t N,          \
+                                       int64_t M, const REAL *h, const REAL *u,             \
+                                       const REAL *w_in, const REAL *bias,                  \
+                                       const int64_t *row_ptr, const int32_t *col,          \
+                                       const REAL *val, const REAL *retention,              \
+                                       const REAL *leak_rate, REAL *out) {                  \
+        CANDIDATES_BODY(REAL, TANH, RECURRENT_CSR(REAL))                                    \
+    }                                                                                       \
+                                                                                            \
+    void leaky_candidates_dense_##SUFFIX(int64_t E, int64_t k, int64_t C, int64_t N,        \
+                                         int64_t M, const REAL *h, const REAL *u,           \
+                                         const REAL *w_in, const REAL *bias,                \
+                                         const REAL *weight, const REAL *retention,         \
+                                         const REAL *leak_rate, REAL *out) {                \
+        CANDIDATES_BODY(REAL, TANH, RECURRENT_DENSE(REAL))                                  \
+    }
+
+DEFINE_CANDIDATES(f32, float, tanh_f32)
+DEFINE_CANDIDATES(f64, double, tanh_f64)
