@@ -10,8 +10,11 @@ Hyperparameters are the RL Zoo's ``ppo_lstm.yml``: its ``Acrobot-v1`` entry for 
 (16 envs, n_steps 256, GAE λ 0.94, γ 0.99, 4 epochs, observations normalised) and its
 ``MountainCarNoVel-v0`` entry for the Modified Mountain Car (16 envs, n_steps 16, GAE λ
 0.98, γ 0.99, 4 epochs, normalised); the Zoo has none for the Modified Mountain Car itself.
-Both train at the final goal (height 1; T_goal = 10) from the start: goal shaping is the
-thesis's device, not the RL user's. Rewards are the environments' own, −1 per step.
+By default both train at the final goal (height 1; T_goal = 10) from the start: goal
+shaping is the thesis's device, not the RL user's. ``--shaping`` gives RecurrentPPO the
+shaping ESN_lr trains with (the thesis's height or T_goal schedule, on the fraction of the
+training steps taken: a callback sets every env's goal). Rewards are the environments' own,
+−1 per step.
 
 Score: after ``--steps`` training steps (ESN_lr's whole schedule: 170k for Acrobot, 155k
 for the Modified Mountain Car), the deterministic policy runs for ``--eval-steps`` steps
@@ -29,6 +32,7 @@ import numpy as np
 import torch
 
 import rl.envs.gym  # noqa: F401  (registers the TorchESN environments)
+from rl.schedules import ACROBOT_HEIGHT, MODIFIED_MOUNTAIN_CAR_GOAL_STEPS
 
 PROBLEMS = {
     "acrobot": dict(
@@ -37,6 +41,7 @@ PROBLEMS = {
         steps=170_000,
         eval_steps=20_000,
         ppo=dict(n_steps=256, gae_lambda=0.94, gamma=0.99, n_epochs=4, ent_coef=0.0),
+        shaping=("height", ACROBOT_HEIGHT),
     ),
     "modified-mountain-car": dict(
         env_id="TorchESN/ModifiedMountainCar-v0",
@@ -44,6 +49,7 @@ PROBLEMS = {
         steps=155_000,
         eval_steps=15_000,
         ppo=dict(n_steps=16, gae_lambda=0.98, gamma=0.99, n_epochs=4, ent_coef=0.0),
+        shaping=("goal_steps", MODIFIED_MOUNTAIN_CAR_GOAL_STEPS),
     ),
 }
 N_ENVS = 16
@@ -64,16 +70,42 @@ def make_vec_env(problem: dict, seed: int):
     return VecNormalize(vec, norm_obs=True, norm_reward=True)
 
 
-def train_and_score(problem_name: str, seed: int, steps: int, eval_steps: int) -> dict:
+def shaping_callback(problem: dict, vec, steps: int):
+    """Sets every env's goal from the problem's schedule at the fraction of ``steps`` taken
+    (the schedule is in one ESN_lr trial's steps; ESN_lr's run is ``problem["steps"]``)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    name, schedule = problem["shaping"]
+    envs = [env.unwrapped.env for env in vec.envs]  # the batched environments inside
+
+    class Shaping(BaseCallback):
+        def _on_step(self) -> bool:
+            value = schedule(self.num_timesteps * problem["steps"] // steps)
+            if getattr(envs[0], name) != value:
+                for env in envs:
+                    setattr(env, name, value)
+            return True
+
+    return Shaping()
+
+
+def train_and_score(
+    problem_name: str, seed: int, steps: int, eval_steps: int, shaping: bool = False
+) -> dict:
     from sb3_contrib import RecurrentPPO
 
     torch.set_num_threads(1)
     problem = PROBLEMS[problem_name]
     env = make_vec_env(problem, seed)
     model = RecurrentPPO("MlpLstmPolicy", env, seed=seed, verbose=0, **problem["ppo"])
+    callback = shaping_callback(problem, env.venv, steps) if shaping else None
     start = time.perf_counter()
-    model.learn(total_timesteps=steps)
+    model.learn(total_timesteps=steps, callback=callback)
     train_seconds = time.perf_counter() - start
+    if shaping:  # scored at the final goal, as ESN_lr is
+        name, schedule = problem["shaping"]
+        for inner in env.venv.envs:
+            setattr(inner.unwrapped.env, name, schedule.values[-1])
 
     env.training, env.norm_reward = False, False  # frozen normalisation for evaluation
     obs = env.reset()
@@ -109,15 +141,17 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--steps", type=int, default=None)
     parser.add_argument("--eval-steps", type=int, default=None)
+    parser.add_argument("--shaping", action="store_true", help="ESN_lr's goal shaping")
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
     problem = PROBLEMS[args.problem]
     steps = args.steps or problem["steps"]
     eval_steps = args.eval_steps or problem["eval_steps"]
     results = []
-    print(f"RecurrentPPO on {problem['env_id']} {problem['env_kwargs']}: {steps} steps")
+    shaped = f", shaped by {problem['shaping'][0]}" if args.shaping else ""
+    print(f"RecurrentPPO on {problem['env_id']} {problem['env_kwargs']}: {steps} steps{shaped}")
     for seed in args.seeds:
-        r = train_and_score(args.problem, seed, steps, eval_steps)
+        r = train_and_score(args.problem, seed, steps, eval_steps, args.shaping)
         results.append(r)
         print(
             f"seed {seed}: {r['steps_per_goal']:.1f} steps per goal "

@@ -18,8 +18,10 @@ import json
 import time
 
 import gymnasium
+import numpy as np
 import torch
 from gymnasium.vector import AutoresetMode
+from gymnasium.wrappers.vector import TransformObservation
 
 from rl.critics import ESNCritic
 from rl.envs.gym import FromGymnasium
@@ -30,7 +32,22 @@ STEPS, SCORED, LIMIT = 100_000, 10_000, 500
 EPSILON = PiecewiseConstant.switched_at([0.3, 0.1, 0.03, 0.0], [20_000, 50_000, 90_000])
 
 
-def build(trials: int, seed: int, hidden_size: int = 200, horizon: int = 100):
+# the limits of CartPole-v1's episodes: |x| < 2.4, |θ| < 12° (0.2095 rad)
+LIMITS = np.array([2.4, 0.0, 0.2095, 0.0])
+
+
+def build(
+    trials: int,
+    seed: int,
+    hidden_size: int = 200,
+    horizon: int = 100,
+    *,
+    scaled: bool = False,
+    gamma: float = 1.0,
+):
+    """ESN_lr on ``trials`` CartPole-v1 elements seeded ``seed``. ``scaled`` divides x and θ
+    by their limits (Gymnasium's ``TransformObservation``), so both reach ±1 at a fall and
+    the reservoir's input scale is 1 for each; otherwise they enter raw (θ within ±0.21)."""
     vector = gymnasium.make_vec(
         "CartPole-v1",
         num_envs=trials,
@@ -38,6 +55,9 @@ def build(trials: int, seed: int, hidden_size: int = 200, horizon: int = 100):
         vector_kwargs={"autoreset_mode": AutoresetMode.DISABLED},
         max_episode_steps=10 * STEPS,  # no truncation while training (docstring)
     )
+    if scaled:
+        scale = np.where(LIMITS > 0, 1 / np.where(LIMITS > 0, LIMITS, 1), 1.0)
+        vector = TransformObservation(vector, lambda obs: obs * scale)
     env = FromGymnasium(vector, observe=[0, 2], rewards="native", seed=seed)  # (x, θ)
     critic = ESNCritic(
         trials,
@@ -53,6 +73,7 @@ def build(trials: int, seed: int, hidden_size: int = 200, horizon: int = 100):
         critic,
         Exploration(EPSILON, hold=1),
         horizon=horizon,
+        gamma=gamma,
         window=20_000,
         fit_every=1000,
         ridge=1e-6,
@@ -69,9 +90,13 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--hidden-size", type=int, default=200)
     parser.add_argument("--horizon", type=int, default=100)
+    parser.add_argument("--gamma", type=float, default=1.0)
+    parser.add_argument("--scaled", action="store_true", help="x and θ divided by their limits")
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
-    trainer = build(args.trials, args.seed, args.hidden_size, args.horizon)
+    trainer = build(
+        args.trials, args.seed, args.hidden_size, args.horizon, scaled=args.scaled, gamma=args.gamma
+    )
     start = time.perf_counter()
     records = trainer.run(STEPS)  # falls per 1000 steps, (100, trials)
     seconds = time.perf_counter() - start
@@ -79,6 +104,7 @@ def main() -> None:
     length = torch.where(falls > 0, SCORED / falls.clamp(min=1), float(LIMIT)).clamp(max=LIMIT)
     print(
         f"CartPole-v1 without velocities, ESN_lr N = {args.hidden_size}, h = {args.horizon}, "
+        f"γ = {args.gamma}, {'scaled' if args.scaled else 'raw'} (x, θ), "
         f"{args.trials} trials × {STEPS} steps in {seconds:.0f} s"
     )
     print(

@@ -164,6 +164,11 @@ RECIPES = {
         # agents of P ESN_lr critics voting on each action (ch. 4.7's proposal)
         "esn-lr-vote5": MMCP_ESN_LR.but(critic="esn-vote", critic_kwargs=dict(population=5)),
         "esn-lr-vote10": MMCP_ESN_LR.but(critic="esn-vote", critic_kwargs=dict(population=10)),
+        # ten members of half the size (N = 100, 206 features): a quarter of the statistics
+        # and refits each, for issue 16's cost target
+        "esn-lr-vote10-n100": MMCP_ESN_LR.but(
+            critic="esn-vote", critic_kwargs=dict(population=10, hidden_size=100)
+        ),
         # the same critic under the TD trainers of chapter 5 (experiments.recipes)
         "esn-lstd": MMCP_ESN_LR.with_trainer(
             "lstd", gamma=1.0, trace_decay=0.9, window=20_000, ridge=1e-6, standardize=True

@@ -87,6 +87,42 @@ void tanh_f64_many(int64_t n, const double *x, double *out) {
     for (int64_t i = 0; i < n; ++i) out[i] = tanh_f64(x[i]);
 }
 
+/* OUT[i] = (W PREV)_i for the CSR rows RP[0..N] of one instance, four rows at a time, each
+ * summed in its own order (n = RP[i] … RP[i + 1] − 1, as every kernel here sums a row): the
+ * four chains of dependent additions overlap, and the sums are bit for bit the plain loop's. */
+#define CSR_ROWS(REAL, RP, PREV, OUT)                                                       \
+    {                                                                                       \
+        const int64_t *rows_ = (RP);                                                        \
+        const REAL *in_ = (PREV);                                                           \
+        REAL *out_ = (OUT);                                                                 \
+        int64_t i_ = 0;                                                                     \
+        for (; i_ + 4 <= N; i_ += 4) {                                                      \
+            const int64_t n0 = rows_[i_], n1 = rows_[i_ + 1], n2 = rows_[i_ + 2];           \
+            const int64_t n3 = rows_[i_ + 3], n4 = rows_[i_ + 4];                           \
+            int64_t common = n1 - n0;                                                       \
+            common = common < n2 - n1 ? common : n2 - n1;                                   \
+            common = common < n3 - n2 ? common : n3 - n2;                                   \
+            common = common < n4 - n3 ? common : n4 - n3;                                   \
+            REAL s0 = 0, s1 = 0, s2 = 0, s3 = 0;                                            \
+            for (int64_t q = 0; q < common; ++q) {                                          \
+                s0 += val[n0 + q] * in_[col[n0 + q]];                                       \
+                s1 += val[n1 + q] * in_[col[n1 + q]];                                       \
+                s2 += val[n2 + q] * in_[col[n2 + q]];                                       \
+                s3 += val[n3 + q] * in_[col[n3 + q]];                                       \
+            }                                                                               \
+            for (int64_t q = n0 + common; q < n1; ++q) s0 += val[q] * in_[col[q]];         \
+            for (int64_t q = n1 + common; q < n2; ++q) s1 += val[q] * in_[col[q]];         \
+            for (int64_t q = n2 + common; q < n3; ++q) s2 += val[q] * in_[col[q]];         \
+            for (int64_t q = n3 + common; q < n4; ++q) s3 += val[q] * in_[col[q]];         \
+            out_[i_] = s0, out_[i_ + 1] = s1, out_[i_ + 2] = s2, out_[i_ + 3] = s3;         \
+        }                                                                                   \
+        for (; i_ < N; ++i_) {                                                              \
+            REAL s = 0;                                                                     \
+            for (int64_t q = rows_[i_]; q < rows_[i_ + 1]; ++q) s += val[q] * in_[col[q]];  \
+            out_[i_] = s;                                                                   \
+        }                                                                                   \
+    }
+
 #define DEFINE_KERNELS(SUFFIX, REAL, TANH)                                                  \
     void leaky_dense_##SUFFIX(int64_t b_begin, int64_t b_end, int64_t T, int64_t N,         \
                               int64_t K, const REAL *x, const int64_t *instance,            \
@@ -131,13 +167,12 @@ void tanh_f64_many(int64_t n, const double *x, double *out) {
             for (int64_t t = 0; t < T; ++t) {                                               \
                 const REAL *u = x + (b * T + t) * K;                                        \
                 REAL *cur = out + (b * T + t) * N;                                          \
+                CSR_ROWS(REAL, rp, prev, cur) /* the block kernel's sums, bit for bit */    \
                 for (int64_t i = 0; i < N; ++i) {                                           \
-                    REAL s = 0; /* in order, as the block kernel sums: the same result */ \
-                    for (int64_t k = rp[i]; k < rp[i + 1]; ++k) s += val[k] * prev[col[k]]; \
                     const REAL *v = w_in + (e * N + i) * K;                                 \
                     REAL d = bias[e * N + i];                                               \
                     for (int64_t m = 0; m < K; ++m) d += v[m] * u[m];                       \
-                    cur[i] = s + d;                                                         \
+                    cur[i] = cur[i] + d;                                                    \
                 }                                                                           \
                 _Pragma("omp simd")                                                         \
                 for (int64_t i = 0; i < N; ++i) cur[i] = r * prev[i] + g * TANH(cur[i]);    \
@@ -313,39 +348,6 @@ DEFINE_ADVANCE(f64, double, tanh_f64)
         o[i] = s;                                                                           \
     }
 
-/* Four rows at a time, each summed in its own order (as the other kernels sum it): the four
- * chains of dependent additions overlap. */
-#define RECURRENT_CSR(REAL)                                                                 \
-    {                                                                                       \
-        const int64_t *rp = row_ptr + e * (N + 1);                                          \
-        int64_t i = 0;                                                                      \
-        for (; i + 4 <= N; i += 4) {                                                        \
-            int64_t n0 = rp[i], n1 = rp[i + 1], n2 = rp[i + 2], n3 = rp[i + 3];             \
-            const int64_t l0 = n1 - n0, l1 = n2 - n1, l2 = rp[i + 3] - n2;                  \
-            const int64_t l3 = rp[i + 4] - n3;                                              \
-            int64_t common = l0 < l1 ? l0 : l1;                                             \
-            common = common < l2 ? common : l2;                                             \
-            common = common < l3 ? common : l3;                                             \
-            REAL s0 = 0, s1 = 0, s2 = 0, s3 = 0;                                            \
-            for (int64_t q = 0; q < common; ++q) {                                          \
-                s0 += val[n0 + q] * prev[col[n0 + q]];                                      \
-                s1 += val[n1 + q] * prev[col[n1 + q]];                                      \
-                s2 += val[n2 + q] * prev[col[n2 + q]];                                      \
-                s3 += val[n3 + q] * prev[col[n3 + q]];                                      \
-            }                                                                               \
-            for (int64_t q = n0 + common; q < n1; ++q) s0 += val[q] * prev[col[q]];         \
-            for (int64_t q = n1 + common; q < n2; ++q) s1 += val[q] * prev[col[q]];         \
-            for (int64_t q = n2 + common; q < n3; ++q) s2 += val[q] * prev[col[q]];         \
-            for (int64_t q = n3 + common; q < rp[i + 4]; ++q) s3 += val[q] * prev[col[q]];  \
-            o[i] = s0, o[i + 1] = s1, o[i + 2] = s2, o[i + 3] = s3;                         \
-        }                                                                                   \
-        for (; i < N; ++i) {                                                                \
-            REAL s = 0;                                                                     \
-            for (int64_t q = rp[i]; q < rp[i + 1]; ++q) s += val[q] * prev[col[q]];         \
-            o[i] = s;                                                                       \
-        }                                                                                   \
-    }
-
 #define DEFINE_CANDIDATES(SUFFIX, REAL, TANH)                                               \
     void leaky_candidates_csr_##SUFFIX(int64_t E, int64_t k, int64_t C, int64_t N,          \
                                        int64_t M, const REAL *h, const REAL *u,             \
@@ -353,7 +355,7 @@ DEFINE_ADVANCE(f64, double, tanh_f64)
                                        const int64_t *row_ptr, const int32_t *col,          \
                                        const REAL *val, const REAL *retention,              \
                                        const REAL *leak_rate, REAL *out) {                  \
-        CANDIDATES_BODY(REAL, TANH, RECURRENT_CSR(REAL))                                    \
+        CANDIDATES_BODY(REAL, TANH, CSR_ROWS(REAL, row_ptr + e * (N + 1), prev, o))         \
     }                                                                                       \
                                                                                             \
     void leaky_candidates_dense_##SUFFIX(int64_t E, int64_t k, int64_t C, int64_t N,        \
