@@ -3,8 +3,8 @@ CartPoleNoVel-v1), through ``rl.envs.gym.FromGymnasium``: 1e5 steps per trial.
 
     python -m experiments.cartpole --trials 30
 
-Each trial is one element of a Gymnasium vector env; the critic sees (x, θ) and the two
-actions one-hot; the finite-horizon return is the number of steps survived within the
+Each trial is one element of a Gymnasium vector env; the critic sees (x, θ), each divided
+by its limit (2.4, 12°; ``--raw``: unscaled), and the two actions one-hot; the finite-horizon return is the number of steps survived within the
 horizon (the environment's own +1 rewards, ``rewards="native"``). Training runs without
 the 500-step time limit (a truncation would look like a fall to a finite-horizon return);
 the score caps each trial's steps per fall at 500, the limit of CartPole-v1's episodes,
@@ -42,12 +42,14 @@ def build(
     hidden_size: int = 200,
     horizon: int = 100,
     *,
-    scaled: bool = False,
+    scaled: bool = True,
     gamma: float = 1.0,
 ):
     """ESN_lr on ``trials`` CartPole-v1 elements seeded ``seed``. ``scaled`` divides x and θ
     by their limits (Gymnasium's ``TransformObservation``), so both reach ±1 at a fall and
-    the reservoir's input scale is 1 for each; otherwise they enter raw (θ within ±0.21)."""
+    the reservoir's input scale is 1 for each; otherwise they enter raw (θ within ±0.21:
+    the pole's angle then barely moves the reservoir). Measured (30 trials, seeds 0…29):
+    scaled, a median of 500 steps per fall; raw, 175."""
     vector = gymnasium.make_vec(
         "CartPole-v1",
         num_envs=trials,
@@ -91,11 +93,16 @@ def main() -> None:
     parser.add_argument("--hidden-size", type=int, default=200)
     parser.add_argument("--horizon", type=int, default=100)
     parser.add_argument("--gamma", type=float, default=1.0)
-    parser.add_argument("--scaled", action="store_true", help="x and θ divided by their limits")
+    parser.add_argument("--raw", action="store_true", help="x and θ unscaled (the first recipe)")
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
     trainer = build(
-        args.trials, args.seed, args.hidden_size, args.horizon, scaled=args.scaled, gamma=args.gamma
+        args.trials,
+        args.seed,
+        args.hidden_size,
+        args.horizon,
+        scaled=not args.raw,
+        gamma=args.gamma,
     )
     start = time.perf_counter()
     records = trainer.run(STEPS)  # falls per 1000 steps, (100, trials)
@@ -104,7 +111,7 @@ def main() -> None:
     length = torch.where(falls > 0, SCORED / falls.clamp(min=1), float(LIMIT)).clamp(max=LIMIT)
     print(
         f"CartPole-v1 without velocities, ESN_lr N = {args.hidden_size}, h = {args.horizon}, "
-        f"γ = {args.gamma}, {'scaled' if args.scaled else 'raw'} (x, θ), "
+        f"γ = {args.gamma}, {'raw' if args.raw else 'scaled'} (x, θ), "
         f"{args.trials} trials × {STEPS} steps in {seconds:.0f} s"
     )
     print(

@@ -123,3 +123,18 @@ def test_chapter6_shards_merge_into_the_unsplit_row():
         mine = [step[b] for step in merged["episodes"]["actions"][:length]]
         assert mine == [step[b] for step in whole["episodes"]["actions"][:length]]
     assert merged["episodes"]["best_trials"][0] == whole["episodes"]["best_trials"][0]
+
+
+def test_cartpole_scaled_observations_are_the_raw_ones_over_the_limits():
+    pytest.importorskip("gymnasium")
+    from experiments import cartpole
+
+    raw = cartpole.build(2, 5, hidden_size=50, horizon=10, scaled=False)
+    scaled = cartpole.build(2, 5, hidden_size=50, horizon=10, scaled=True)
+    limits = torch.tensor([2.4, 0.2095], dtype=torch.float64)
+    torch.testing.assert_close(scaled.env.observation, raw.env.observation / limits)
+    action = torch.tensor([0, 1])
+    for _ in range(3):
+        obs, *_ = scaled.env.step(action)
+        raw_obs, *_ = raw.env.step(action)
+        torch.testing.assert_close(obs, raw_obs / limits)
