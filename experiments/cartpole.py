@@ -4,8 +4,9 @@ CartPoleNoVel-v1), through ``rl.envs.gym.FromGymnasium``: 1e5 steps per trial.
     python -m experiments.cartpole --trials 30
 
 Each trial is one element of a Gymnasium vector env; the critic sees (x, θ), each divided
-by its limit (2.4, 12°; ``--raw``: unscaled), and the two actions one-hot; the finite-horizon return is the number of steps survived within the
-horizon (the environment's own +1 rewards, ``rewards="native"``). Training runs without
+by its limit (2.4, 12°; ``--raw``: unscaled), and the two actions one-hot; the
+finite-horizon return is the number of steps survived within the horizon (the
+environment's own +1 rewards, ``rewards="native"``). Training runs without
 the 500-step time limit (a truncation would look like a fall to a finite-horizon return);
 the score caps each trial's steps per fall at 500, the limit of CartPole-v1's episodes,
 over the final ε = 0 segment. The RL Zoo's tuned RecurrentPPO reaches 500 in 1e5 steps.
