@@ -163,7 +163,9 @@ def main() -> None:
     print(f"mean {ept.mean():.2f} ± {ept.std(ddof=1) if len(ept) > 1 else 0:.2f} goals/1000 steps")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump(dict(config=vars(args), problem=problem, results=results), f, indent=1)
+            json.dump(
+                dict(config=vars(args), problem=problem, results=results), f, indent=1, default=str
+            )
 
 
 if __name__ == "__main__":
