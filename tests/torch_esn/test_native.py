@@ -304,3 +304,17 @@ def test_the_fused_path_needs_the_weights_dtype():
     res = Reservoir(3, 30, density=0.2, seed=0)  # float32 weights
     with torch.no_grad(), pytest.raises(RuntimeError, match="dtype"):
         res.candidate_steps(torch.randn(1, 2, 3, dtype=torch.float64), torch.zeros(1, 30))
+
+
+@needs_compiler
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_the_fused_paths_take_an_empty_batch(dtype):
+    # found by tests/test_properties.py: a float64 sequence of zero elements per instance
+    r, lam = torch.zeros(2, dtype=dtype), torch.ones(2, dtype=dtype)
+    empty = torch.empty(2, 0, 3, 7, dtype=dtype)
+    assert _native.leaky_advance(None, empty, r, lam).shape == (2, 0, 3, 7)
+    res = Reservoir(3, 30, instances=2, density=0.1, seed=0, dtype=dtype)
+    with torch.no_grad():
+        assert res.candidate_steps(
+            torch.empty(0, 4, 3, dtype=dtype), torch.empty(0, 30, dtype=dtype)
+        ).shape == (0, 4, 30)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import math
 import os
 import platform
 import shutil
@@ -387,9 +388,11 @@ def leaky_advance(
         raise RuntimeError(f"the torch_esn native kernel is not available: {status().reason}")
     suffix = "f32" if activation.dtype == torch.float32 else "f64"
     E, k, N = activation.shape[0], activation.shape[1], activation.shape[-1]
-    C = activation[0, 0].numel() // N
+    C = math.prod(activation.shape[2:-1])  # 1 for (E, k, N)
     act = activation.contiguous()
     out = torch.empty_like(act)
+    if out.numel() == 0:  # an empty batch: nothing to compute
+        return out
     pointers = [None, None, None]
     if h is not None:
         if h.shape != (E, k, N):
