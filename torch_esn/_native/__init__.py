@@ -294,6 +294,22 @@ def _workers(count: int) -> ThreadPoolExecutor:
         return _pool
 
 
+def _library() -> ctypes.CDLL:
+    """The loaded kernel library, or a RuntimeError saying why there is none."""
+    library = _loader.load()
+    if library is None:
+        raise RuntimeError(f"the torch_esn native kernel is not available: {status().reason}")
+    return library
+
+
+def _recurrent_arrays(weight: torch.Tensor, csr, hidden_size: int) -> list[torch.Tensor]:
+    """The recurrent weights as the kernels take them: dense (E, N, N), or CSR per-instance
+    row pointers, columns and values."""
+    if csr is None:
+        return [weight.contiguous()]
+    return [csr.instance_row_pointers(hidden_size), csr.columns, csr.values.contiguous()]
+
+
 def leaky_sequence(
     x: torch.Tensor,
     input_weight: torch.Tensor,
@@ -323,9 +339,7 @@ def leaky_sequence(
         (B, T, N) states (or (B, N) with ``last_only``), in the dtype of ``x`` (float32 or
         float64, CPU).
     """
-    library = _loader.load()
-    if library is None:
-        raise RuntimeError(f"the torch_esn native kernel is not available: {status().reason}")
+    library = _library()
     suffix = "f32" if x.dtype == torch.float32 else "f64"
     B, T, K = x.shape
     E, N, _ = weight.shape
@@ -342,10 +356,7 @@ def leaky_sequence(
             f"got {B} for {E} instances"
         )
     out = x.new_empty(B, N) if last_only else x.new_empty(B, T, N)
-    if csr is None:
-        middle = [weight.contiguous()]
-    else:
-        middle = [csr.instance_row_pointers(N), csr.columns, csr.values.contiguous()]
+    middle = _recurrent_arrays(weight, csr, N)
     workers = max(1, min(B, torch.get_num_threads()))
     if blocks:
         keep_all = 0 if last_only else 1
@@ -383,9 +394,7 @@ def leaky_advance(
     Returns:
         A tensor of ``activation``'s shape and dtype (float32 or float64, CPU).
     """
-    library = _loader.load()
-    if library is None:
-        raise RuntimeError(f"the torch_esn native kernel is not available: {status().reason}")
+    library = _library()
     suffix = "f32" if activation.dtype == torch.float32 else "f64"
     E, k, N = activation.shape[0], activation.shape[1], activation.shape[-1]
     C = math.prod(activation.shape[2:-1])  # 1 for (E, k, N)
@@ -430,9 +439,7 @@ def leaky_candidates(
     Returns:
         (E, k, C, N) in the dtype of ``u`` (float32 or float64, CPU).
     """
-    library = _loader.load()
-    if library is None:
-        raise RuntimeError(f"the torch_esn native kernel is not available: {status().reason}")
+    library = _library()
     E, k, C, M = u.shape
     N = weight.shape[-1]
     if h.shape != (E, k, N):
@@ -440,10 +447,7 @@ def leaky_candidates(
     suffix = "f32" if u.dtype == torch.float32 else "f64"
     head = [t.contiguous() for t in (h, u, input_weight, bias)]
     tail = [t.contiguous() for t in (retention, leak_rate)]
-    if csr is None:
-        middle = [weight.contiguous()]
-    else:
-        middle = [csr.instance_row_pointers(N), csr.columns, csr.values.contiguous()]
+    middle = _recurrent_arrays(weight, csr, N)
     out = u.new_empty(E, k, C, N)
     kernel = getattr(library, f"leaky_candidates_{'dense' if csr is None else 'csr'}_{suffix}")
     kernel(E, k, C, N, M, *(t.data_ptr() for t in (*head, *middle, *tail, out)))
