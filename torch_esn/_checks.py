@@ -189,12 +189,14 @@ def tensor(
 def all_finite(value: torch.Tensor) -> bool:
     """Whether every entry is finite, at the cost of one reduction for the common case.
 
-    NaN and ±inf propagate into a float64 sum; only when the sum is not finite (which huge
-    finite values could also cause) is the exact element-wise check run.
+    NaN and ±inf propagate into a sum; only when the sum is not finite (which huge finite
+    values could also cause) is the exact element-wise check run. The sum is taken in the
+    value's own dtype: a float32 sum converted to float64 on the way runs at a tenth of the
+    speed (0.33 s for an Acrobot refit's 60M float32 rows).
     """
     if not value.is_floating_point() or value.numel() == 0:
         return True
-    if bool(torch.isfinite(value.sum(dtype=torch.float64))):
+    if bool(torch.isfinite(value.sum())):
         return True
     return bool(torch.isfinite(value).all())
 

@@ -49,6 +49,7 @@ class RidgeStatistics:
         bias: bool = True,
         dtype: torch.dtype = torch.float64,
         batch_invariant: bool = False,
+        product_dtype: torch.dtype | None = None,
     ) -> RidgeStatistics:
         """Statistics of the rows of ``z`` (T, F) or (B, T, F) and ``y`` (T, O) or (B, T, O).
 
@@ -61,8 +62,20 @@ class RidgeStatistics:
         rounds differently from the batched product. ``batch_invariant=True`` uses the
         batched product for every E, so each instance's statistics are bit for bit those it
         would have in any other batch (batched trials then equal single runs).
+
+        ``product_dtype=torch.float32`` (with ``batch_invariant``) computes the products in
+        single precision, about twice as fast on a CPU, and assembles the statistics in
+        ``dtype``. The rows are centred on their (single-precision) mean first and the
+        mean's terms added back in ``dtype`` — ``Σ w q qᵀ = Σ w (q − m)(q − m)ᵀ + a mᵀ +
+        m aᵀ`` with ``a = Σ w (q − m) + (Σ w / 2) m``, exact for any m — so the
+        single-precision rounding is relative to the rows' spread, not to their mean
+        (features like u² of an angle near π have means ten times their spread).
         """
         z, y, w = _rows(z, y, sample_weight, instances)
+        if product_dtype is not None and product_dtype != dtype:
+            if not batch_invariant:
+                raise ValueError("product_dtype needs batch_invariant=True")
+            return cls._centered(z, y, w, bias, dtype, product_dtype)
         if batch_invariant:
             return cls._batch_invariant(z, y, w, bias, dtype)
         z, y = z.to(dtype), y.to(dtype)
@@ -119,6 +132,48 @@ class RidgeStatistics:
         cross = full[..., :F, F:width].clone()
         target_power = full[..., F:width, F:width].diagonal(dim1=-2, dim2=-1).clone()
         return cls(full[..., :F, :F], cross, target_power, count, bias)
+
+    @classmethod
+    def _centered(cls, z, y, w, bias: bool, dtype, product_dtype) -> RidgeStatistics:
+        """:meth:`_batch_invariant`'s product of [√w (z − m), √w, √w (y − m_y)] in
+        ``product_dtype``, corrected for the centring in ``dtype`` (see :meth:`from_data`).
+        The constant column's products give Σ w (q − m) (and Σ w for unit weights)."""
+        E, T, Fz = z.shape
+        width = Fz + 1 + y.shape[-1]  # [z, 1, y]; the constant column is index Fz
+        pad = -width % _ALIGN
+        product = torch.empty(E, width + pad, width + pad, dtype=product_dtype, device=z.device)
+        centre = torch.zeros(E, width + pad, dtype=product_dtype, device=z.device)
+        count = torch.empty(E, dtype=dtype, device=z.device)
+        for chunk in _instance_chunks(product):
+            zc, yc = z[chunk].to(product_dtype), y[chunk].to(product_dtype)
+            centre[chunk, :Fz], centre[chunk, Fz + 1 : width] = zc.mean(1), yc.mean(1)
+            ones = zc.new_ones(*zc.shape[:-1], 1)
+            padding = [zc.new_zeros(*zc.shape[:-1], pad)] if pad else []
+            m = torch.cat([zc, ones, yc, *padding], -1).sub_(centre[chunk].unsqueeze(1))
+            if w is None:
+                count[chunk] = float(T)
+            else:
+                count[chunk] = w[chunk].to(dtype).sum(-1)
+                m.mul_(w[chunk].to(product_dtype).sqrt().unsqueeze(-1))
+            _upper_panels_product(m, product[chunk])
+        full = torch.empty(E, width + pad, width + pad, dtype=dtype, device=z.device)
+        for chunk in _instance_chunks(full):
+            mean = centre[chunk].to(dtype)  # (e, W'), 0 at the constant column and padding
+            square = full[chunk]
+            square.copy_(product[chunk])
+            offset = square[:, :, Fz].clone()  # Σ w (q − m); the corner becomes Σ w
+            offset[:, Fz] = 0.0
+            a = offset + count[chunk, None] / 2 * mean
+            outer = a.unsqueeze(-1) * mean.unsqueeze(-2)
+            square.add_(outer + outer.mT)  # + a mᵀ + m aᵀ, summed first: exactly symmetric
+            square[:, Fz, :] = offset + count[chunk, None] * mean  # Σ w q
+            square[:, :, Fz] = square[:, Fz, :]
+            square[:, Fz, Fz] = count[chunk]
+        z_columns = torch.arange(Fz + int(bias), device=z.device)
+        gram = full[:, : Fz + 1, : Fz + 1] if bias else full[:, :Fz, :Fz]
+        cross = full[:, z_columns, Fz + 1 : width].clone()
+        target_power = full[:, Fz + 1 : width, Fz + 1 : width].diagonal(dim1=-2, dim2=-1).clone()
+        return cls(gram, cross, target_power, count, bias)
 
     @classmethod
     def zeros(

@@ -18,7 +18,7 @@ from ._common import (
     first_observation,
     trial_mask,
 )
-from .rest import RestStateTable, check_rest_grid
+from .rest import RestStateCache, RestStateTable, check_rest_grid
 
 
 class ESNCritic(nn.Module):
@@ -127,6 +127,7 @@ class ESNCritic(nn.Module):
         self._rest_table = None
         if self.rest_grid is not None:
             self._rest_table = RestStateTable(self.rest_grid, self._rest_action, rest_iterations)
+        self._rest_cache = RestStateCache()
 
     @property
     def num_features(self) -> int:
@@ -187,12 +188,17 @@ class ESNCritic(nn.Module):
             mask = mask & outside  # left for the exact solve
             if not bool(mask.any()):
                 return
+        cached, hit = self._rest_cache.lookup(self.reservoir, obs, self.rest_iterations)
+        self.h.copy_(torch.where((mask & hit).unsqueeze(-1), cached, self.h))
+        mask = mask & ~hit
+        if not bool(mask.any()):
+            return
         trials = mask.nonzero()[:, 0]
         first = obs[trials]
         u = torch.cat([first, self._rest_action.expand(len(first), -1)], -1)  # (s, a = 0)
-        self.h[trials] = self.reservoir.rest_state(
-            u, instances=trials, iterations=self.rest_iterations
-        )
+        rest = self.reservoir.rest_state(u, instances=trials, iterations=self.rest_iterations)
+        self.h[trials] = rest
+        self._rest_cache.store(trials, first, rest)
 
     parameter_rates = 1.0  # every parameter steps at the trainer's rate
 

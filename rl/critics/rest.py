@@ -75,3 +75,38 @@ class RestStateTable:
             self._base = torch.arange(B, device=grid.device) * (points - 1)
             self._key = key
         return self._base, self._segments
+
+
+class RestStateCache:
+    """The last rest state solved for each trial and the first observation it was solved
+    under. A reset at the same observation copies it instead of solving again: every episode
+    of a system started at one fixed state (Acrobot's dead hang) needs one solve per trial,
+    not one per episode (for Acrobot's N = 400, 30 iterations of an N² product each).
+
+    A cached state is bit for bit the fresh solve: the solve is per instance
+    (:meth:`torch_esn.Reservoir.rest_state` with ``instances``), so its result does not
+    depend on which trials reset beside it. Forgotten when the reservoir's tensors or the
+    iteration count change; never used for a reservoir with trainable weights (its rest
+    state must carry their gradient).
+    """
+
+    def __init__(self) -> None:
+        self._key: tuple | None = None
+        self._obs = self._rest = self._valid = None
+
+    def lookup(self, reservoir: Reservoir, obs: torch.Tensor, iterations: int):
+        """``(rest, hit)``: the cached states (B, N) and which of them hold for ``obs``
+        (B, M), (B,)."""
+        tensors = (*reservoir.buffers(), *reservoir.parameters())
+        key = (iterations, *((t.data_ptr(), t._version) for t in tensors))
+        if self._key != key or any(t.requires_grad for t in tensors):
+            B, N = obs.shape[0], reservoir.hidden_size
+            self._obs = torch.full_like(obs, float("nan"))  # NaN equals nothing: no hits
+            self._rest = obs.new_zeros(B, N)
+            self._key = key
+        return self._rest, (self._obs == obs).all(-1)
+
+    def store(self, trials: torch.Tensor, obs: torch.Tensor, rest: torch.Tensor) -> None:
+        """Remember the states ``rest`` (k, N) solved for ``trials`` (k,) under ``obs`` (k, M)."""
+        self._obs[trials] = obs
+        self._rest[trials] = rest

@@ -124,28 +124,51 @@ class Acrobot(BatchedEnv):
     def derivatives(self, s: torch.Tensor, torque: torch.Tensor) -> torch.Tensor:
         """ds/dt for states (B, 4) and torques (B,), Sutton & Barto's equations."""
         t1, t2, w1, w2 = s.unbind(-1)
-        m1, m2, l1, lc1, lc2, inertia = self.m1, self.m2, self.l1, self.lc1, self.lc2, self.inertia
-        g = self.gravity
-        cos2, sin2 = torch.cos(t2), torch.sin(t2)
-        d1 = m1 * lc1**2 + m2 * (l1**2 + lc2**2 + 2 * l1 * lc2 * cos2) + inertia + inertia
-        d2 = m2 * (lc2**2 + l1 * lc2 * cos2) + inertia
-        phi2 = m2 * lc2 * g * torch.cos(t1 + t2 - math.pi / 2.0)
-        phi1 = (
-            -m2 * l1 * lc2 * w2**2 * sin2
-            - 2 * m2 * l1 * lc2 * w2 * w1 * sin2
-            + (m1 * lc1 + m2 * l1) * g * torch.cos(t1 - math.pi / 2)
-            + phi2
-        )
-        a2 = (torque + d2 / d1 * phi1 - m2 * l1 * lc2 * w1**2 * sin2 - phi2) / (
-            m2 * lc2**2 + inertia - d2**2 / d1
-        )
-        a1 = -(d2 * a2 + phi1) / d1
+        a1, a2 = self.accelerations(t1, t2, w1, w2, torque)
         return torch.stack([w1, w2, a1, a2], -1)
 
-    def _bound(self, s):
-        w1 = s[:, 2].clamp(-self.max_velocity[0], self.max_velocity[0])
-        w2 = s[:, 3].clamp(-self.max_velocity[1], self.max_velocity[1])
-        return torch.stack([s[:, 0], s[:, 1], w1, w2], -1)
+    def accelerations(self, t1, t2, w1, w2, torque) -> tuple[torch.Tensor, torch.Tensor]:
+        r"""(θ̈₁, θ̈₂), each (B,), for angles, velocities and torques (B,) (Sutton & Barto):
+
+        .. math::
+            d_1 = m_1 l_{c1}^2 + m_2 (l_1^2 + l_{c2}^2 + 2 l_1 l_{c2} \cos θ_2) + I_1 + I_2,
+            \quad d_2 = m_2 (l_{c2}^2 + l_1 l_{c2} \cos θ_2) + I_2,
+
+            φ_2 = m_2 l_{c2} g \cos(θ_1 + θ_2 − π/2), \quad
+            φ_1 = −m_2 l_1 l_{c2} \sin θ_2\,(θ̇_2^2 + 2 θ̇_2 θ̇_1)
+                  + (m_1 l_{c1} + m_2 l_1) g \cos(θ_1 − π/2) + φ_2,
+
+            θ̈_2 = \frac{τ + (d_2/d_1) φ_1 − m_2 l_1 l_{c2} θ̇_1^2 \sin θ_2 − φ_2}
+                        {m_2 l_{c2}^2 + I_2 − d_2^2/d_1}, \quad
+            θ̈_1 = −(d_2 θ̈_2 + φ_1)/d_1.
+
+        Written as few tensor operations as the equations allow (most in place): at the batch
+        sizes of a trial population, each operation costs microseconds of dispatch, not
+        arithmetic.
+        """
+        m1, m2, l1, lc1, lc2, inertia = self.m1, self.m2, self.l1, self.lc1, self.lc2, self.inertia
+        g = self.gravity
+        coupling = m2 * l1 * lc2
+        cos2, sin2 = torch.cos(t2), torch.sin(t2)
+        d1 = cos2.mul(2 * coupling).add_(m1 * lc1**2 + m2 * (l1**2 + lc2**2) + 2 * inertia)
+        d2 = cos2.mul_(coupling).add_(m2 * lc2**2 + inertia)  # cos2 is not needed again
+        phi2 = torch.add(t1, t2).sub_(math.pi / 2).cos_().mul_(m2 * lc2 * g)
+        phi1 = (
+            torch.sub(t1, math.pi / 2)
+            .cos_()
+            .mul_((m1 * lc1 + m2 * l1) * g)
+            .add_(phi2)
+            .sub_(torch.add(w2, w1, alpha=2).mul_(w2).mul_(sin2), alpha=coupling)
+        )
+        ratio = d2 / d1
+        numerator = (
+            torch.addcmul(torque, ratio, phi1)
+            .sub_(torch.mul(w1, w1).mul_(sin2), alpha=coupling)
+            .sub_(phi2)
+        )
+        a2 = numerator.div_(ratio.mul_(d2).neg_().add_(m2 * lc2**2 + inertia))
+        a1 = torch.addcmul(phi1, d2, a2).div_(d1).neg_()
+        return a1, a2
 
     def _advance(self, s, torque):
         if self.integrator == "rk4":  # Gymnasium's rk4(_dsdt, s, [0, dt])
@@ -155,20 +178,27 @@ class Acrobot(BatchedEnv):
             k3 = self.derivatives(s + h / 2.0 * k2, torque)
             k4 = self.derivatives(s + h * k3, torque)
             s = s + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-            if self.wrap_angles:
-                s = torch.cat([_wrap(s[:, :2]), s[:, 2:]], -1)
-            return self._bound(s)
-        h = self.dt / self.substeps
-        for _ in range(self.substeps):
-            if self.integrator == "explicit":
-                s = self._bound(s + h * self.derivatives(s, torque))
-            else:  # velocities first, then the angles with the new velocities
-                velocities = s[:, 2:] + h * self.derivatives(s, torque)[:, 2:]
-                s = self._bound(torch.cat([s[:, :2], velocities], -1))
-                s = torch.cat([s[:, :2] + h * s[:, 2:], s[:, 2:]], -1)
+            t1, t2, w1, w2 = s.unbind(-1)
+            w1, w2 = self._bound(w1, w2)
+        else:
+            h = self.dt / self.substeps
+            t1, t2, w1, w2 = s.unbind(-1)
+            for _ in range(self.substeps):
+                a1, a2 = self.accelerations(t1, t2, w1, w2, torque)
+                if self.integrator == "explicit":  # the angles move with the old velocities
+                    t1, t2 = torch.add(t1, w1, alpha=h), torch.add(t2, w2, alpha=h)
+                w1, w2 = self._bound(torch.add(w1, a1, alpha=h), torch.add(w2, a2, alpha=h))
+                if self.integrator == "semi-implicit":  # velocities first, then the angles
+                    t1, t2 = torch.add(t1, w1, alpha=h), torch.add(t2, w2, alpha=h)
         if self.wrap_angles:
-            s = torch.cat([_wrap(s[:, :2]), s[:, 2:]], -1)
-        return s
+            t1, t2 = _wrap(t1), _wrap(t2)
+        return torch.stack([t1, t2, w1, w2], -1)
+
+    def _bound(self, w1, w2):
+        return (
+            w1.clamp(-self.max_velocity[0], self.max_velocity[0]),
+            w2.clamp(-self.max_velocity[1], self.max_velocity[1]),
+        )
 
     def render(self, index: int = 0):
         from .render import acrobot

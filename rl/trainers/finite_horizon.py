@@ -73,6 +73,12 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
     and every new block stay float64. ``row_dtype=torch.float32`` keeps the rows waiting
     for their horizon in float32 (half of 7.8 MB per Acrobot trial); their statistics are
     still accumulated in float64.
+
+    ``product_dtype=torch.float32`` computes each new block's products (the Gram of
+    ``fit_every`` rows) in float32 on rows centred on their mean, assembled in float64
+    (:meth:`torch_esn.RidgeStatistics.from_data`): about twice as fast on a CPU, and
+    rounded relative to the rows' spread. The default, None, computes in the critic's
+    dtype.
     """
 
     def __init__(
@@ -90,6 +96,7 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
         fit_random: bool = False,
         statistics: str = "exact",
         row_dtype: torch.dtype | None = None,
+        product_dtype: torch.dtype | None = None,
         seed: int = 0,
         writer=None,
         step_threads: int | None = 1,
@@ -107,6 +114,11 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
                 f"row_dtype must be None, torch.float32 or torch.float64, got {row_dtype!r}"
             )
         self.row_dtype = row_dtype or dtype
+        if product_dtype not in (None, torch.float32, torch.float64):
+            raise ValueError(
+                f"product_dtype must be None, torch.float32 or torch.float64, got {product_dtype!r}"
+            )
+        self.product_dtype, self.statistics_dtype = product_dtype or dtype, dtype
         # a population critic (rl.critics.VotingCritic) keeps P members' features per trial
         self.population = getattr(critic, "population", 1)
         z_shape = (
@@ -178,6 +190,8 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
             weight,
             instances=rows.shape[0],
             bias=self.critic.readout.bias is not None,
+            dtype=self.statistics_dtype,
+            product_dtype=self.product_dtype,
             batch_invariant=True,  # a trial's fits do not depend on how many run beside it
         )
 

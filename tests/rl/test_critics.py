@@ -195,3 +195,34 @@ def test_fnn_and_table_critics_take_any_number_of_actions(actions):
     index = table.commit(torch.tensor([C - 1, 0]))
     table.update(index, torch.tensor([-1.0, -2.0], dtype=torch.float64), 1.0)
     assert table.q_values(torch.zeros(2, 2, dtype=torch.float64))[0, C - 1] == -1.0
+
+
+def test_a_reset_at_a_seen_first_observation_reuses_its_rest_state_exactly():
+    """Every Acrobot episode starts in the dead hang: the second reset copies the first's
+    solve, which is bit for bit what a fresh solve gives; new weights or iterations (or a
+    new first observation) solve again."""
+    critic = ESNCritic(3, 20, density=0.2, episode_start="rest", seed=0)
+    hang = torch.tensor([[0.5], [0.5], [0.5]], dtype=torch.float64)
+    critic.reset(None, hang)
+    first = critic.h.clone()
+    critic.q_values(hang)
+    critic.commit(torch.tensor([0, 1, 2]))
+    critic.reset(torch.tensor([True, False, True]), hang)
+    assert torch.equal(critic.h[[0, 2]], first[[0, 2]])
+    u = torch.cat([hang, torch.zeros_like(hang)], -1)
+    assert torch.equal(first, critic.reservoir.rest_state(u, instances=torch.arange(3)))
+    moved = torch.tensor([[0.5], [0.2], [0.5]], dtype=torch.float64)
+    critic.reset(None, moved)
+    fresh = critic.reservoir.rest_state(torch.cat([moved, torch.zeros_like(moved)], -1))
+    torch.testing.assert_close(critic.h, fresh, rtol=0, atol=1e-12)
+    assert not torch.equal(critic.h[1], first[1])
+    with torch.no_grad():
+        critic.reservoir.spectral_radius.mul_(0.5)  # in place: the cached states no longer hold
+    critic.reset(None, moved)
+    assert not torch.equal(critic.h, fresh)
+    torch.testing.assert_close(
+        critic.h,
+        critic.reservoir.rest_state(torch.cat([moved, torch.zeros_like(moved)], -1)),
+        rtol=0,
+        atol=1e-12,
+    )

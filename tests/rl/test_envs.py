@@ -264,3 +264,20 @@ def test_an_observation_mask_refuses_bad_indices():
 
     with pytest.raises(ValueError, match="keep must be distinct indices into the 4"):
         ObservationMask(Acrobot(1, observe="full"), keep=[0, 4])
+
+
+def test_acrobot_accelerations_match_gymnasium_dsdt():
+    """The in-place form of Sutton & Barto's equations against Gymnasium's own ``_dsdt``."""
+    from gymnasium.envs.classic_control.acrobot import AcrobotEnv
+
+    reference = AcrobotEnv()
+    env = Acrobot(64)
+    g = torch.Generator().manual_seed(5)
+    state = torch.rand(64, 4, generator=g, dtype=torch.float64) * 8 - 4
+    torque = torch.randint(-1, 2, (64,), generator=g).double()
+    a1, a2 = env.accelerations(*state.unbind(-1), torque)
+    for b in range(64):
+        expected = reference._dsdt(np.append(state[b].numpy(), torque[b].item()))
+        np.testing.assert_allclose(
+            [a1[b].item(), a2[b].item()], expected[2:4], rtol=1e-12, atol=1e-12
+        )

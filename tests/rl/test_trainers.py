@@ -2,7 +2,7 @@ import pytest
 import torch
 
 from rl.critics import ESNCritic, FNNCritic, TableCritic
-from rl.envs import MountainCar
+from rl.envs import Acrobot, MountainCar
 from rl.schedules import PiecewiseConstant
 from rl.trainers import Exploration, FiniteHorizonTrainer, SarsaTrainer, finite_horizon_targets
 from torch_esn import Readout
@@ -339,3 +339,37 @@ def test_float32_rows_halve_the_buffer_and_barely_move_the_fit():
     assert not torch.equal(a, b) and torch.allclose(a, b, rtol=1e-6, atol=1e-6)
     with pytest.raises(ValueError, match="row_dtype must be"):
         trained(torch.int64)
+
+
+def test_single_precision_block_products_keep_the_windows_statistics_double():
+    """``product_dtype=torch.float32`` (centred float32 products, float64 statistics): over
+    one refit on Acrobot's angles seen from upright (means near π, the case centring is
+    for) the window's statistics are the float64 products' to 1e-7 of their scale. (The
+    fits themselves are not compared: with ridge 1e-6 on standardised features a relative
+    perturbation of 1e-9 of the Gram already moves their fitted values by percents.)"""
+
+    def trained(product_dtype):
+        trainer = FiniteHorizonTrainer(
+            Acrobot(3, seed=0, angle_convention="thesis", height=-1.4),  # goals at random
+            ESNCritic(3, 40, observation_size=2, episode_start="rest", seed=0),
+            Exploration(lambda s: 0.5, hold=5),
+            horizon=20,
+            window=2000,
+            fit_every=500,
+            ridge=1e-6,
+            standardize=True,
+            fit_random=True,
+            row_dtype=torch.float32,
+            product_dtype=product_dtype,
+        )
+        trainer.run(500)  # one fit, from the same trajectory
+        return trainer.window.total
+
+    double, single = trained(None), trained(torch.float32)
+    for name in ("gram", "cross", "target_power", "count"):
+        a, b = getattr(double, name), getattr(single, name)
+        assert b.dtype == torch.float64
+        assert float((a - b).abs().max() / a.abs().max()) < 3e-7, name
+    assert not torch.equal(double.gram, single.gram)
+    with pytest.raises(ValueError, match=r"product_dtype must be None, torch\.float32"):
+        trained(torch.float16)

@@ -1,3 +1,5 @@
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -184,3 +186,50 @@ def test_float32_rows_accumulate_exactly_as_their_float64_values():
     assert narrow.gram.dtype == torch.float64
     for name in ("gram", "cross", "target_power", "count"):
         assert torch.equal(getattr(narrow, name), getattr(wide, name))
+
+
+@pytest.mark.parametrize("bias", [True, False])
+@pytest.mark.parametrize("weighted", [False, True])
+def test_centred_single_precision_products_keep_double_precision_statistics(bias, weighted):
+    """Features with means far above their spread (u² of an angle near π): products of the
+    float32 rows computed in float32 lose ~4e-7 of the Gram's scale and percents of the
+    ridge solution; centred first, the statistics stay within 1e-7 of the float64 ones and
+    the solution within 1e-3 — and an instance's statistics are still its own alone."""
+    g = torch.Generator().manual_seed(11)
+    angle = (math.pi + 0.3 * torch.randn(4, 600, 40, generator=g)).float()
+    z = torch.cat([angle, angle.square()], -1)
+    y = (10 + 5 * torch.randn(4, 600, 1, generator=g)).float()
+    w = torch.rand(4, 600, generator=g) if weighted else None
+    kwargs = dict(instances=4, bias=bias, batch_invariant=True)
+    exact = RidgeStatistics.from_data(
+        z.double(), y.double(), None if w is None else w.double(), **kwargs
+    )
+    centred = RidgeStatistics.from_data(z, y, w, product_dtype=torch.float32, **kwargs)
+    plain = RidgeStatistics.from_data(z, y, w, dtype=torch.float32, **kwargs)
+    for name in ("gram", "cross", "target_power", "count"):
+        reference = getattr(exact, name)
+        assert getattr(centred, name).dtype == torch.float64
+        assert getattr(centred, name).shape == reference.shape, name
+        error = (getattr(centred, name) - reference).abs().max() / reference.abs().max()
+        assert error < 1e-7, (name, float(error))
+    assert torch.equal(centred.gram, centred.gram.mT)
+    solution = exact.solve(1e-6, standardize=True)
+
+    def distance(stats):
+        return float((stats.solve(1e-6, standardize=True) - solution).norm() / solution.norm())
+
+    plain64 = RidgeStatistics(
+        *(getattr(plain, n).double() for n in ("gram", "cross", "target_power", "count")), bias=bias
+    )
+    assert distance(centred) < 1e-3 < distance(plain64)
+    alone = RidgeStatistics.from_data(
+        z[2:3],
+        y[2:3],
+        None if w is None else w[2:3],
+        bias=bias,
+        batch_invariant=True,
+        product_dtype=torch.float32,
+    )
+    assert torch.equal(alone.gram[0], centred.gram[2])
+    with pytest.raises(ValueError, match="product_dtype needs batch_invariant=True"):
+        RidgeStatistics.from_data(z, y, instances=4, product_dtype=torch.float32)
