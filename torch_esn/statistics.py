@@ -116,16 +116,8 @@ class RidgeStatistics:
         pad = -width % _ALIGN
         full = torch.empty(E, width + pad, width + pad, dtype=dtype, device=z.device)
         count = full.new_full((E,), float(T)) if w is None else w.to(dtype).sum(-1)
-        for chunk in _instance_chunks(full):
-            zc, yc = z[chunk].to(dtype), y[chunk].to(dtype)
-            if w is None:
-                columns = [zc, zc.new_ones(*zc.shape[:-1], 1)] if bias else [zc]
-            else:
-                root = w[chunk].to(dtype).sqrt().unsqueeze(-1)
-                columns = [zc * root, root] if bias else [zc * root]
-                yc = yc * root
-            padding = [yc.new_zeros(*yc.shape[:-1], pad)] if pad else []
-            m = torch.cat([*columns, yc, *padding], -1)
+        for chunk in _design_chunks(full, T):
+            m = _design(z[chunk], y[chunk], None if w is None else w[chunk], bias, dtype, pad)
             _upper_panels_product(m, full[chunk])
         # cross and target_power are copied out: a packed store keeps them, and a view
         # would keep the whole product alive
@@ -141,32 +133,22 @@ class RidgeStatistics:
         E, T, Fz = z.shape
         width = Fz + 1 + y.shape[-1]  # [z, 1, y]; the constant column is index Fz
         pad = -width % _ALIGN
-        product = torch.empty(E, width + pad, width + pad, dtype=product_dtype, device=z.device)
-        centre = torch.zeros(E, width + pad, dtype=product_dtype, device=z.device)
-        count = torch.empty(E, dtype=dtype, device=z.device)
-        for chunk in _instance_chunks(product):
-            zc, yc = z[chunk].to(product_dtype), y[chunk].to(product_dtype)
-            centre[chunk, :Fz], centre[chunk, Fz + 1 : width] = zc.mean(1), yc.mean(1)
-            ones = zc.new_ones(*zc.shape[:-1], 1)
-            padding = [zc.new_zeros(*zc.shape[:-1], pad)] if pad else []
-            m = torch.cat([zc, ones, yc, *padding], -1).sub_(centre[chunk].unsqueeze(1))
-            if w is None:
-                count[chunk] = float(T)
-            else:
-                count[chunk] = w[chunk].to(dtype).sum(-1)
-                m.mul_(w[chunk].to(product_dtype).sqrt().unsqueeze(-1))
-            _upper_panels_product(m, product[chunk])
         full = torch.empty(E, width + pad, width + pad, dtype=dtype, device=z.device)
-        for chunk in _instance_chunks(full):
-            mean = centre[chunk].to(dtype)  # (e, W'), 0 at the constant column and padding
-            square = full[chunk]
-            square.copy_(product[chunk])
+        count = full.new_full((E,), float(T)) if w is None else w.to(dtype).sum(-1)
+        for chunk in _design_chunks(full, T):
+            zc, yc = z[chunk].to(product_dtype), y[chunk].to(product_dtype)
+            centre = zc.new_zeros(zc.shape[0], width + pad)  # 0 at the constant column
+            centre[:, :Fz], centre[:, Fz + 1 : width] = zc.mean(1), yc.mean(1)
+            wc = None if w is None else w[chunk]
+            m = _design(zc, yc, wc, True, product_dtype, pad, centre)
+            product = _upper_panels_product(m, m.new_empty(m.shape[0], m.shape[-1], m.shape[-1]))
+            mean, square, n = centre.to(dtype), full[chunk], count[chunk, None]
+            square.copy_(product)
             offset = square[:, :, Fz].clone()  # Σ w (q − m); the corner becomes Σ w
             offset[:, Fz] = 0.0
-            a = offset + count[chunk, None] / 2 * mean
-            outer = a.unsqueeze(-1) * mean.unsqueeze(-2)
+            outer = (offset + n / 2 * mean).unsqueeze(-1) * mean.unsqueeze(-2)
             square.add_(outer + outer.mT)  # + a mᵀ + m aᵀ, summed first: exactly symmetric
-            square[:, Fz, :] = offset + count[chunk, None] * mean  # Σ w q
+            square[:, Fz, :] = offset + n * mean  # Σ w q
             square[:, :, Fz] = square[:, Fz, :]
             square[:, Fz, Fz] = count[chunk]
         z_columns = torch.arange(Fz + int(bias), device=z.device)
@@ -367,6 +349,34 @@ def _instance_chunks(square: torch.Tensor, budget: int = 2**24):
     E, per = square.shape[0], max(1, square[0].numel())
     step = max(1, budget // per)
     return [slice(start, min(E, start + step)) for start in range(0, E, step)]
+
+
+def _design_chunks(square: torch.Tensor, rows: int, budget: int = 2**23):
+    """Slices of instances whose (rows, W) designs hold about ``budget`` elements each, and
+    whose (W, W) products are within :func:`_instance_chunks`'s bound."""
+    width = square.shape[-1]
+    return _instance_chunks(square, budget * width // max(rows, width, 1))
+
+
+def _design(z, y, w, bias: bool, dtype, pad: int, centre=None) -> torch.Tensor:
+    """The columns [z, 1, y, 0 …] (e, T, W') of a slice of instances in ``dtype`` (without
+    the constant column when not ``bias``), less ``centre`` (e, W') if given, then scaled
+    by √w: filled in place, so no converted copy of z or y exists beside it."""
+    e, T, Fz = z.shape
+    F = Fz + int(bias)
+    width = F + y.shape[-1]
+    m = torch.empty(e, T, width + pad, dtype=dtype, device=z.device)
+    m[..., :Fz] = z
+    if bias:
+        m[..., Fz] = 1.0
+    m[..., F:width] = y
+    if pad:
+        m[..., width:] = 0.0
+    if centre is not None:
+        m.sub_(centre.unsqueeze(1))
+    if w is not None:
+        m.mul_(w.to(dtype).sqrt().unsqueeze(-1))
+    return m
 
 
 # Doubles per row of padded systems and designs: 8 makes every instance's matrix in a batch
