@@ -1,10 +1,12 @@
 """What an RL user picks today for a partially observed task: sb3-contrib's RecurrentPPO
-(LSTM policy) on the angles-only Acrobot and the position-only Modified Mountain Car,
-given the environment steps ESN_lr gets, scored as ESN_lr is scored.
+(LSTM policy) on the angles-only Acrobot, the position-only Modified Mountain Car and
+CartPole-v1 without velocities, given the environment steps ESN_lr gets, scored as ESN_lr
+is scored.
 
     pip install -e ".[peers]"
     python benchmarks/recurrent_ppo.py acrobot --seeds 0 1 2 3 4 --json ppo.json
     python benchmarks/recurrent_ppo.py modified-mountain-car --seeds 0 1 2
+    python benchmarks/recurrent_ppo.py cartpole --seeds 0 1 2
 
 Hyperparameters are the RL Zoo's ``ppo_lstm.yml``: its ``Acrobot-v1`` entry for Acrobot
 (16 envs, n_steps 256, GAE λ 0.94, γ 0.99, 4 epochs, observations normalised) and its
@@ -51,8 +53,57 @@ PROBLEMS = {
         ppo=dict(n_steps=16, gae_lambda=0.98, gamma=0.99, n_epochs=4, ent_coef=0.0),
         shaping=("goal_steps", MODIFIED_MOUNTAIN_CAR_GOAL_STEPS),
     ),
+    # Gymnasium's own CartPole-v1 seen through (x, θ): the RL Zoo's CartPoleNoVel-v1 and its
+    # tuned ppo_lstm entry (8 envs, n_steps 32, batch 256, 20 epochs, GAE λ 0.8, γ 0.98,
+    # linearly decaying rate 1e-3 and clip 0.2, LSTM 64 for actor and critic, observations
+    # normalised, rewards not). Scored as experiments.cartpole scores ESN_lr: steps per
+    # fall (a termination, not the 500-step truncation) over the evaluation, capped at 500.
+    "cartpole": dict(
+        env_id="CartPole-v1",
+        env_kwargs={},
+        steps=100_000,
+        eval_steps=10_000,
+        envs=8,
+        norm_reward=False,
+        mask=(0, 2),
+        ppo=dict(
+            n_steps=32,
+            batch_size=256,
+            gae_lambda=0.8,
+            gamma=0.98,
+            n_epochs=20,
+            ent_coef=0.0,
+            learning_rate="lin_0.001",
+            clip_range="lin_0.2",
+            policy_kwargs=dict(
+                ortho_init=False,
+                activation="relu",
+                lstm_hidden_size=64,
+                enable_critic_lstm=True,
+                net_arch=dict(pi=[64], vf=[64]),
+            ),
+        ),
+        shaping=None,
+        cap=500,
+    ),
 }
 N_ENVS = 16
+
+
+def _ppo_kwargs(problem: dict) -> dict:
+    """The problem's RecurrentPPO settings, the Zoo's "lin_x" strings as linear schedules."""
+    kwargs = dict(problem["ppo"])
+    for name in ("learning_rate", "clip_range"):
+        value = kwargs.get(name)
+        if isinstance(value, str) and value.startswith("lin_"):
+            start = float(value[4:])
+            kwargs[name] = lambda remaining, start=start: remaining * start
+    if "policy_kwargs" in kwargs:
+        policy = dict(kwargs["policy_kwargs"])
+        if policy.pop("activation", None) == "relu":
+            policy["activation_fn"] = torch.nn.ReLU
+        kwargs["policy_kwargs"] = policy
+    return kwargs
 
 
 def make_vec_env(problem: dict, seed: int):
@@ -61,13 +112,25 @@ def make_vec_env(problem: dict, seed: int):
     def make(rank):
         def thunk():
             env = gymnasium.make(problem["env_id"], **problem["env_kwargs"])
+            if problem.get("mask") is not None:
+                env = _masked(env, list(problem["mask"]))
             env.reset(seed=seed * 1000 + rank)
             return env
 
         return thunk
 
-    vec = DummyVecEnv([make(rank) for rank in range(N_ENVS)])
-    return VecNormalize(vec, norm_obs=True, norm_reward=True)
+    vec = DummyVecEnv([make(rank) for rank in range(problem.get("envs", N_ENVS))])
+    return VecNormalize(vec, norm_obs=True, norm_reward=problem.get("norm_reward", True))
+
+
+def _masked(env, keep: list[int]):
+    """The env observed through the entries ``keep`` of its observation."""
+    from gymnasium.spaces import Box
+    from gymnasium.wrappers import TransformObservation
+
+    space = env.observation_space
+    box = Box(space.low[keep], space.high[keep], dtype=space.dtype)
+    return TransformObservation(env, lambda obs: obs[keep], box)
 
 
 def shaping_callback(problem: dict, vec, steps: int):
@@ -97,7 +160,7 @@ def train_and_score(
     torch.set_num_threads(1)
     problem = PROBLEMS[problem_name]
     env = make_vec_env(problem, seed)
-    model = RecurrentPPO("MlpLstmPolicy", env, seed=seed, verbose=0, **problem["ppo"])
+    model = RecurrentPPO("MlpLstmPolicy", env, seed=seed, verbose=0, **_ppo_kwargs(problem))
     callback = shaping_callback(problem, env.venv, steps) if shaping else None
     start = time.perf_counter()
     model.learn(total_timesteps=steps, callback=callback)
@@ -109,12 +172,13 @@ def train_and_score(
 
     env.training, env.norm_reward = False, False  # frozen normalisation for evaluation
     obs = env.reset()
-    state, starts = None, np.ones(N_ENVS, dtype=bool)
-    goals, taken, lengths, running = 0, 0, [], np.zeros(N_ENVS, dtype=int)
+    envs = env.num_envs
+    state, starts = None, np.ones(envs, dtype=bool)
+    goals, taken, lengths, running = 0, 0, [], np.zeros(envs, dtype=int)
     while taken < eval_steps:
         action, state = model.predict(obs, state=state, episode_start=starts, deterministic=True)
         obs, _, dones, infos = env.step(action)
-        taken += N_ENVS
+        taken += envs
         running += 1
         for i, (done, info) in enumerate(zip(dones, infos, strict=True)):
             if done and not info.get("TimeLimit.truncated", False):
@@ -123,6 +187,16 @@ def train_and_score(
             if done:
                 running[i] = 0
         starts = dones
+    if problem.get("cap") is not None:  # a fall is the episode's end, not its goal
+        per_fall = min(problem["cap"], taken / goals) if goals else float(problem["cap"])
+        return dict(
+            seed=seed,
+            train_steps=steps,
+            eval_steps=taken,
+            falls=goals,
+            steps_per_fall=per_fall,
+            train_seconds=train_seconds,
+        )
     return dict(
         seed=seed,
         train_steps=steps,
@@ -150,17 +224,31 @@ def main() -> None:
     results = []
     shaped = f", shaped by {problem['shaping'][0]}" if args.shaping else ""
     print(f"RecurrentPPO on {problem['env_id']} {problem['env_kwargs']}: {steps} steps{shaped}")
+    if args.shaping and problem["shaping"] is None:
+        parser.error(f"{args.problem} has no shaping")
     for seed in args.seeds:
         r = train_and_score(args.problem, seed, steps, eval_steps, args.shaping)
         results.append(r)
+        if "steps_per_fall" in r:
+            print(
+                f"seed {seed}: {r['steps_per_fall']:.1f} steps per fall ({r['falls']} falls in "
+                f"{r['eval_steps']} steps), {r['train_seconds']:.0f} s of training",
+                flush=True,
+            )
+            continue
         print(
             f"seed {seed}: {r['steps_per_goal']:.1f} steps per goal "
             f"({r['goals_per_1000_steps']:.2f} goals/1000 steps), shortest episode "
             f"{r['shortest_episode']}, {r['train_seconds']:.0f} s of training",
             flush=True,
         )
-    ept = np.array([r["goals_per_1000_steps"] for r in results])
-    print(f"mean {ept.mean():.2f} ± {ept.std(ddof=1) if len(ept) > 1 else 0:.2f} goals/1000 steps")
+    if "steps_per_fall" in results[0]:
+        per_fall = np.array([r["steps_per_fall"] for r in results])
+        print(f"steps per fall: median {np.median(per_fall):.1f}, mean {per_fall.mean():.1f}")
+    else:
+        ept = np.array([r["goals_per_1000_steps"] for r in results])
+        spread = ept.std(ddof=1) if len(ept) > 1 else 0
+        print(f"mean {ept.mean():.2f} ± {spread:.2f} goals/1000 steps")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(

@@ -92,13 +92,13 @@ class RestStateCache:
 
     def __init__(self) -> None:
         self._key: tuple | None = None
-        self._obs = self._rest = self._valid = None
+        self._obs = self._rest = None
 
     def lookup(self, reservoir: Reservoir, obs: torch.Tensor, iterations: int):
         """``(rest, hit)``: the cached states (B, N) and which of them hold for ``obs``
         (B, M), (B,)."""
         tensors = (*reservoir.buffers(), *reservoir.parameters())
-        key = (iterations, *((t.data_ptr(), t._version) for t in tensors))
+        key = (iterations, obs.shape, *((t.data_ptr(), t._version) for t in tensors))
         if self._key != key or any(t.requires_grad for t in tensors):
             B, N = obs.shape[0], reservoir.hidden_size
             self._obs = torch.full_like(obs, float("nan"))  # NaN equals nothing: no hits

@@ -211,6 +211,8 @@ def test_a_reset_at_a_seen_first_observation_reuses_its_rest_state_exactly():
     assert torch.equal(critic.h[[0, 2]], first[[0, 2]])
     u = torch.cat([hang, torch.zeros_like(hang)], -1)
     assert torch.equal(first, critic.reservoir.rest_state(u, instances=torch.arange(3)))
+    alone = critic.reservoir.rest_state(u[2:], instances=torch.tensor([2]))  # another batch
+    assert torch.equal(first[2:], alone)
     moved = torch.tensor([[0.5], [0.2], [0.5]], dtype=torch.float64)
     critic.reset(None, moved)
     fresh = critic.reservoir.rest_state(torch.cat([moved, torch.zeros_like(moved)], -1))
