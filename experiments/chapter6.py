@@ -182,6 +182,11 @@ RECIPES = {
         # trials in memory
         "esn-lr": our_esn_lr("acrobot", 400, 200).but(trainer_kwargs=PACKED),
         "esn-lr-thesis": thesis_esn_lr("acrobot", 400, 200).but(trainer_kwargs=PACKED),
+        # the same with each block's products in float32 on centred rows: 17 % faster, but
+        # it learns worse (150 trials: 5.88 against 7.18 goals per 1000 steps, p = 4e-5)
+        "esn-lr-f32": our_esn_lr("acrobot", 400, 200).but(
+            trainer_kwargs=dict(PACKED, product_dtype=torch.float32)
+        ),
         # agents of 10 voting ESN_lr critics: 15 agents are the 150 reservoirs of a 150-trial
         # esn-lr run (agent b's members are its trials 10b … 10b + 9)
         "esn-lr-vote10": our_esn_lr("acrobot", 400, 200).but(

@@ -77,8 +77,10 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
     ``product_dtype=torch.float32`` computes each new block's products (the Gram of
     ``fit_every`` rows) in float32 on rows centred on their mean, assembled in float64
     (:meth:`torch_esn.RidgeStatistics.from_data`): about twice as fast on a CPU, and
-    rounded relative to the rows' spread. The default, None, computes in the critic's
-    dtype.
+    rounded relative to the rows' spread. On Acrobot it learns measurably worse (150
+    trials: 5.88 against 7.18 goals per 1000 steps): the fits are sensitive to rounding
+    that the window carries for ``window / fit_every`` refits. The default, None, computes
+    in the critic's dtype.
     """
 
     def __init__(
