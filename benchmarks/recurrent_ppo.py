@@ -187,25 +187,16 @@ def train_and_score(
             if done:
                 running[i] = 0
         starts = dones
+    run = dict(seed=seed, train_steps=steps, eval_steps=taken, train_seconds=train_seconds)
     if problem.get("cap") is not None:  # a fall is the episode's end, not its goal
         per_fall = min(problem["cap"], taken / goals) if goals else float(problem["cap"])
-        return dict(
-            seed=seed,
-            train_steps=steps,
-            eval_steps=taken,
-            falls=goals,
-            steps_per_fall=per_fall,
-            train_seconds=train_seconds,
-        )
+        return dict(run, falls=goals, steps_per_fall=per_fall)
     return dict(
-        seed=seed,
-        train_steps=steps,
-        eval_steps=taken,
+        run,
         goals=goals,
         steps_per_goal=taken / goals if goals else float("inf"),
         goals_per_1000_steps=1000.0 * goals / taken,
         shortest_episode=min(lengths) if lengths else None,
-        train_seconds=train_seconds,
     )
 
 
