@@ -398,15 +398,18 @@ def policy_figures(problem_name: str, results, directory) -> list[Path]:
     return paths
 
 
-def run_rows(rows, workers: int):
+def run_rows(rows, workers: int, shards: int | None = None):
     """Each row in a fresh process (so that its peak memory is its own), ``workers`` at a
-    time; results as they finish. With more workers than rows, each row's trials are split
-    into shards (:func:`shard_row`) that run side by side and are merged
-    (:func:`merge_shards`): trial b seeded s runs exactly as one trial seeded s + b, so the
-    merged row equals the unsplit one."""
+    time; results as they finish. Each row's trials are split into ``shards`` (default:
+    the workers left over per row) by :func:`shard_row`, run ``workers`` at a time and
+    merged (:func:`merge_shards`): trial b seeded s runs exactly as one trial seeded s + b,
+    so the merged row equals the unsplit one. More shards than workers bound a row's
+    memory: only ``workers`` shards are resident at once."""
     threads = max(1, cores() // workers)
-    shards = max(1, workers // max(1, len(rows)))
+    if shards is None:
+        shards = max(1, workers // max(1, len(rows)))
     with worker_pool(workers, max_tasks_per_child=1) as pool:
+        start = time.perf_counter()
         split = [shard_row(row, shards) for row in rows]
         futures = {
             pool.submit(run_row, *part, threads): i
@@ -418,7 +421,7 @@ def run_rows(rows, workers: int):
             i = futures[future]
             done.setdefault(i, []).append(future.result())
             if len(done[i]) == len(split[i]):
-                yield merge_shards(done.pop(i))
+                yield merge_shards(done.pop(i), workers, time.perf_counter() - start)
 
 
 def shard_row(row: tuple, shards: int) -> list[tuple]:
@@ -431,10 +434,14 @@ def shard_row(row: tuple, shards: int) -> list[tuple]:
     ]
 
 
-def merge_shards(parts: list[dict]) -> dict:
+def merge_shards(parts: list[dict], workers: int | None = None, wall: float = 0.0) -> dict:
     """One row's result from its shards' (in any order): trials in seed order, the scores of
-    all of them, the wall time of the slowest shard (they ran side by side) and the sum of
-    their peak memories (what the machine held)."""
+    all of them, and what the machine spent. With no more shards than ``workers`` (default:
+    all side by side) the time is the slowest shard's and the memory the sum of their peaks
+    (what the machine held); with more, the time is ``wall`` (the row's, as measured by
+    :func:`run_rows`) and the memory the sum of the ``workers`` largest peaks, a bound on
+    what was held at once."""
+    concurrent = len(parts) if workers is None else min(workers, len(parts))
     if len(parts) == 1:
         return parts[0]
     parts = sorted(parts, key=lambda r: r["seed"])
@@ -450,8 +457,8 @@ def merge_shards(parts: list[dict]) -> dict:
         best_tenth=result.best_tenth,
         best=result.best,
         best_episode=min(episodes) if episodes else None,
-        seconds=max(r["seconds"] for r in parts),
-        peak_rss_gb=sum(r["peak_rss_gb"] for r in parts),
+        seconds=max(r["seconds"] for r in parts) if concurrent == len(parts) else wall,
+        peak_rss_gb=sum(sorted(r["peak_rss_gb"] for r in parts)[-concurrent:]),
         shards=len(parts),
     )
     if parts[0]["episodes"] is not None:
@@ -511,6 +518,13 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument(
+        "--shards",
+        type=int,
+        default=None,
+        help="split each row's trials into this many processes, --workers at a time "
+        "(default: the workers per row); more shards than workers bound the memory",
+    )
+    parser.add_argument(
         "--scale", type=float, default=1.0, help="schedule length as a fraction of the thesis's"
     )
     parser.add_argument(
@@ -525,6 +539,8 @@ def main() -> None:
     for name in args.recipe:
         if name not in RECIPES[args.problem]:
             parser.error(f"--recipe {name!r}: choose from {list(RECIPES[args.problem])}")
+    if args.shards is not None and args.shards < 1:
+        parser.error(f"--shards must be at least 1, got {args.shards}")
     if args.integrator is not None and args.problem != "acrobot":
         parser.error("--integrator applies to acrobot only")
     env_kwargs = {} if args.integrator is None else dict(integrator=args.integrator)
@@ -541,7 +557,7 @@ def main() -> None:
         for name in args.recipe
     ]
     results = []
-    for r in run_rows(rows, args.workers):
+    for r in run_rows(rows, args.workers, args.shards):
         print_row(r, minimum["steps"])
         results.append(r)
     results.sort(key=lambda r: args.recipe.index(r["recipe"]))

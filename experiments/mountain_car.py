@@ -42,8 +42,6 @@ THESIS = {  # Tables 5.1 / 5.2 at the 155k schedule, ch. 5.3.1: (mean, std, max)
     "esn-sarsa-lambda": ("—", "—", "—"),
     "table-sarsa-lambda": (49.9, 3.1, 56.5),
     "nn50-sarsa-lambda": (30.1, 3.2, 36.1),
-    "esn-lr-mor": ("—", "—", "—"),  # proposed in ch. 7.3, never run
-    "esn-lr-mor-q": ("—", "—", "—"),
 }
 TABLE_CRITICS = ["table", "nn25", "nn50", "nn-2frame", "esn-lr"]
 
@@ -93,7 +91,7 @@ HEADER = (
 
 
 def print_row(r: dict, optimum: float) -> None:
-    mean, best, thesis = r["mean"], r["max"], THESIS[r["critic"]]
+    mean, best, thesis = r["mean"], r["max"], THESIS.get(r["critic"], ("—", "—", "—"))
     print(
         f"{r['critic']:>13} {r['trials']:>6} {r['schedule_steps']:>7} {mean:>8.1f} ± "
         f"{r['std']:<4.1f} {best:>6.1f} {mean / optimum:>8.2f} {best / optimum:>7.2f} "

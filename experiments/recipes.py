@@ -176,6 +176,18 @@ RECIPES.update(
         # refitted every 10 fits), each shrunk towards the trial's global readout. Chosen
         # on 10 trials at seed 0, 31k steps (RESULTS.md, "Mixture-of-readouts critics").
         "esn-lr-mor": ESN_LR.but(critic="mixture", critic_kwargs=dict(components=3, shrinkage=3.0)),
+        # the same mixture gated on the delay embedding (x_t, x_{t−1}) of the position, a
+        # stand-in for (x, v), or on the echo state by a diagonal Gaussian mixture
+        "esn-lr-mor-delay": ESN_LR.but(
+            critic="mixture", critic_kwargs=dict(components=3, shrinkage=3.0, gate_input="delay")
+        ),
+        "esn-lr-mor-delay6": ESN_LR.but(
+            critic="mixture", critic_kwargs=dict(components=6, shrinkage=3.0, gate_input="delay")
+        ),
+        "esn-lr-mor-gmm": ESN_LR.but(
+            critic="mixture",
+            critic_kwargs=dict(components=3, shrinkage=3.0, gate="gaussian-mixture"),
+        ),
         "esn-lr-mor-q": ESN_LR.but(
             critic="mixture",
             critic_kwargs=dict(

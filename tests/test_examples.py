@@ -125,6 +125,32 @@ def test_chapter6_shards_merge_into_the_unsplit_row():
     assert merged["episodes"]["best_trials"][0] == whole["episodes"]["best_trials"][0]
 
 
+def test_more_shards_than_workers_report_the_row_wall_time_and_a_resident_bound():
+    """Shards run two at a time: the row's time is its wall time, not the slowest shard's,
+    and its memory the two largest peaks, not all four."""
+    from experiments.chapter6 import merge_shards
+
+    parts = [
+        dict(
+            seed=s,
+            ept=[float(s)],
+            records=[[s]],
+            seconds=10.0 + s,
+            peak_rss_gb=g,
+            best_episode=None,
+            episodes=None,
+        )
+        for s, g in zip((0, 1, 2, 3), (1.0, 4.0, 2.0, 3.0), strict=True)
+    ]
+    merged = merge_shards(parts[::-1], workers=2, wall=30.0)
+    assert merged["ept"] == [0.0, 1.0, 2.0, 3.0]
+    assert merged["seconds"] == 30.0
+    assert merged["peak_rss_gb"] == 7.0
+    side_by_side = merge_shards(parts, workers=4, wall=99.0)
+    assert side_by_side["seconds"] == 13.0
+    assert side_by_side["peak_rss_gb"] == 10.0
+
+
 def test_cartpole_scaled_observations_are_the_raw_ones_over_the_limits():
     pytest.importorskip("gymnasium")
     from experiments import cartpole

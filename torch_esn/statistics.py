@@ -417,7 +417,10 @@ def _solve_chunk(gram, cross, diagonal, definite: bool, rcond: float) -> torch.T
     if definite:
         with _one_thread_on_cpu(system.device):
             factor, info = torch.linalg.cholesky_ex(system)
-            solution = torch.cholesky_solve(cross, factor)
+            # L Lᵀ s = X as two triangular solves: the same arithmetic as ``cholesky_solve``,
+            # which runs ≈ 8× slower here for a few right-hand sides
+            half = torch.linalg.solve_triangular(factor, cross, upper=False)
+            solution = torch.linalg.solve_triangular(factor.mT, half, upper=True)
         failed = info != 0
     if bool(failed.any()):
         # Per instance, so one ill-conditioned problem does not change how the others are

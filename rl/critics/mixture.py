@@ -1,30 +1,40 @@
 """MixtureCritic: an ESN critic whose readout is a mixture of K readouts, gated on the echo
-state or on the echo state and the last Q value (thesis ch. 7.3, proposed there, built
-here)."""
+state, on the echo state and the last Q value (thesis ch. 7.3, proposed there, built
+here) or on a delay embedding of the observation."""
 
 from __future__ import annotations
 
 import torch
 
-from torch_esn import KMeansGate, Readout
+from torch_esn import GaussianMixtureGate, KMeansGate, Readout
 
 from ..streams import StreamRNG
+from ._common import first_observation, trial_mask
 from .esn import ESNCritic
 
-GATE_INPUTS = ("echo", "echo+q")
+GATE_INPUTS = ("echo", "echo+q", "delay")
+GATES = ("kmeans", "gaussian-mixture")
 
 
 class MixtureCritic(ESNCritic):
     r"""An :class:`ESNCritic` with K readouts per trial, one per region of its echo space.
 
-    A K-means gate (one per trial, :class:`torch_esn.KMeansGate`) assigns every candidate
-    next state to a component k; Q is that component's readout,
+    A gate (one per trial) assigns every candidate next state to a component k; Q is that
+    component's readout,
 
     .. math:: Q(s, a) = w_{k}^\top z + c_{k}, \qquad k = \arg\min_j \|g(z) - \mu_j\|,
 
-    with the gate vector g the standardised echo state x (``gate_input="echo"``) or x and
-    the Q of the previously chosen action (``"echo+q"``: ch. 7.3's trajectory knowledge,
-    which enters the gating without being fed back into the reservoir). Each component is
+    for the K-means gate (``gate="kmeans"``, :class:`torch_esn.KMeansGate`), or
+    k = argmax_j π_j N(g; μ_j, diag σ_j²), the most responsible component of a diagonal
+    Gaussian mixture fitted by EM from the K-means partition (``gate="gaussian-mixture"``,
+    :class:`torch_esn.GaussianMixtureGate`). The gate vector g, standardised per trial and
+    dimension, is the echo state x (``gate_input="echo"``); x and the Q of the previously
+    chosen action (``"echo+q"``: ch. 7.3's trajectory knowledge, which enters the gating
+    without being fed back into the reservoir); or the delay embedding
+    (s_t, s_{t−1}, …, s_{t−d+1}) of the observation (``"delay"``, d = ``delay``, d·M
+    values: for a position-only observation, a stand-in for the hidden state the Q function
+    is piecewise in; at an episode's start the earlier observations are its first). Each
+    component is
     fitted by its trainer on the rows its gate assigned to it
     (:class:`~rl.trainers.FiniteHorizonTrainer`: one set of window statistics per
     component). With K = 1 it is the plain critic exactly.
@@ -40,8 +50,10 @@ class MixtureCritic(ESNCritic):
     mixture (train it with the finite-horizon trainer).
 
     Args:
-        num_trials: B. hidden_size: N. components: K. gate_input: ``"echo"`` or
-            ``"echo+q"``. refit_gate_every: fits between gate refits (None: never).
+        num_trials: B. hidden_size: N. components: K. gate_input: ``"echo"``,
+            ``"echo+q"`` or ``"delay"``. delay: d ≥ 2, the embedding's length (``"delay"``).
+        gate: ``"kmeans"`` or ``"gaussian-mixture"``.
+        refit_gate_every: fits between gate refits (None: never).
         shrinkage: λ of the shrinkage towards the global readout (None: none).
         the rest: :class:`ESNCritic`'s (``seed`` also keys trial b's gate draws by seed + b).
     """
@@ -53,6 +65,8 @@ class MixtureCritic(ESNCritic):
         *,
         components: int = 2,
         gate_input: str = "echo",
+        delay: int = 2,
+        gate: str = "kmeans",
         refit_gate_every: int | None = None,
         shrinkage: float | None = None,
         **kwargs,
@@ -61,6 +75,10 @@ class MixtureCritic(ESNCritic):
             raise ValueError(f"components must be a positive integer, got {components!r}")
         if gate_input not in GATE_INPUTS:
             raise ValueError(f"gate_input must be one of {list(GATE_INPUTS)}, got {gate_input!r}")
+        if isinstance(delay, bool) or not isinstance(delay, int) or delay < 2:
+            raise ValueError(f"delay must be an integer of at least 2, got {delay!r}")
+        if gate not in GATES:
+            raise ValueError(f"gate must be one of {list(GATES)}, got {gate!r}")
         if refit_gate_every is not None and (
             isinstance(refit_gate_every, bool)
             or not isinstance(refit_gate_every, int)
@@ -78,7 +96,7 @@ class MixtureCritic(ESNCritic):
         if seed is not None and not isinstance(seed, int):
             raise ValueError(f"a MixtureCritic needs an int seed (or None), got {seed!r}")
         self.components, self.gate_input, self.shrinkage = components, gate_input, shrinkage
-        self.refit_gate_every = refit_gate_every
+        self.refit_gate_every, self.delay, self.gate_kind = refit_gate_every, delay, gate
         like = self.h
         self.readout = Readout(
             self.readout.in_features,
@@ -87,13 +105,21 @@ class MixtureCritic(ESNCritic):
             dtype=like.dtype,
             device=like.device,
         )
-        width = hidden_size + (gate_input == "echo+q")
-        self.gate = KMeansGate(
-            components, width, instances=num_trials, dtype=like.dtype, device=like.device
+        M = self.observation_size
+        width = {"echo": hidden_size, "echo+q": hidden_size + 1, "delay": delay * M}[gate_input]
+        # what a row's gate vector needs beyond its features z: the previous Q, or the
+        # d − 1 earlier observations (most recent first)
+        self.gate_extra_size = (delay - 1) * M if gate_input == "delay" else 1
+        new = dict(instances=num_trials, dtype=like.dtype, device=like.device)
+        self.gate = (
+            KMeansGate(components, width, **new)
+            if gate == "kmeans"
+            else GaussianMixtureGate(components, width, covariance="diag", **new)
         )
         self.register_buffer("gate_center", like.new_zeros(num_trials, width))
         self.register_buffer("gate_scale", like.new_ones(num_trials, width))
         self.register_buffer("last_q", like.new_zeros(num_trials))
+        self.register_buffer("history", like.new_zeros(num_trials, (delay - 1) * M))
         self.register_buffer("fits_since_gate", torch.zeros((), dtype=torch.int64))
         self.register_buffer("gate_fits", torch.zeros((), dtype=torch.int64))
         # trial b's gate draws are keyed by seed + b, as its reservoir is: batched = single;
@@ -101,29 +127,42 @@ class MixtureCritic(ESNCritic):
         gate_seed = int(torch.randint(0, 2**40, ())) if seed is None else seed
         self.register_buffer("gate_seed", torch.tensor(gate_seed, dtype=torch.int64))
         self.chosen_component = torch.zeros(num_trials, dtype=torch.int64, device=like.device)
-        self.chosen_gate_q = like.new_zeros(num_trials)
+        self.chosen_gate_extra = like.new_zeros(num_trials, self.gate_extra_size)
+        self._obs_columns = slice(0, M)  # s in z = [u, x, u², x²], u = (s, a, b)
         self._labels: torch.Tensor | None = None
         self._q: torch.Tensor | None = None
 
     # ------------------------------------------------------------------ gating
-    def gate_vectors(self, z: torch.Tensor, last_q: torch.Tensor) -> torch.Tensor:
-        """g(z) before standardisation, (B, …, D), for features z (B, …, F) and the previous
-        Q (B, …) (used with ``"echo+q"``)."""
+    def gate_extra(self) -> torch.Tensor:
+        """What the next step's gate vectors take beside z, (B, E): the previous Q (B, 1),
+        or the d − 1 earlier observations (B, (d − 1)·M) for ``"delay"``."""
+        return self.history if self.gate_input == "delay" else self.last_q.unsqueeze(-1)
+
+    def gate_vectors(self, z: torch.Tensor, extra: torch.Tensor) -> torch.Tensor:
+        """g(z) before standardisation, (B, …, D), for features z (B, …, F) and their
+        :meth:`gate_extra` (B, …, E)."""
+        if self.gate_input == "delay":
+            return torch.cat([z[..., self._obs_columns], extra.to(z)], -1)
         x = z[..., self._state_columns]
         if self.gate_input == "echo":
             return x
-        return torch.cat([x, last_q.unsqueeze(-1).to(x)], -1)
+        return torch.cat([x, extra.to(x)], -1)
 
-    def components_of(self, z: torch.Tensor, last_q: torch.Tensor) -> torch.Tensor:
-        """The component of each row, (B, …) int64, for features z (B, …, F) and previous
-        Q values (B, …); all 0 while the gate is unfitted (or K = 1)."""
+    def components_of(self, z: torch.Tensor, extra: torch.Tensor) -> torch.Tensor:
+        """The component of each row, (B, …) int64, for features z (B, …, F) and their
+        :meth:`gate_extra` (B, …, E); all 0 while the gate is unfitted (or K = 1)."""
         if self.components == 1 or not bool(self.gate.fitted):
             return torch.zeros(z.shape[:-1], dtype=torch.int64, device=z.device)
-        g = self.gate_vectors(z, last_q)
+        g = self.gate_vectors(z, extra)
         shape = g.shape[:-1]
         g = g.reshape(len(g), -1, g.shape[-1])
         g = (g - self.gate_center[:, None]) / self.gate_scale[:, None]
-        return self.gate.predict(g).reshape(shape).clamp(min=0)  # non-finite rows: 0
+        if isinstance(self.gate, KMeansGate):
+            labels = self.gate.predict(g)
+        else:  # the most responsible component; a non-finite row has NaN responsibilities
+            responsibilities = self.gate(g)
+            labels = responsibilities.nan_to_num(-1.0).argmax(-1)
+        return labels.reshape(shape).clamp(min=0)  # non-finite rows: 0
 
     def gate_due(self) -> bool:
         """Whether the next fit should (re)fit the gate: it is unfitted, or ``refit_gate_every``
@@ -137,12 +176,13 @@ class MixtureCritic(ESNCritic):
         )
 
     @torch.no_grad()
-    def fit_gate(self, z: torch.Tensor, last_q: torch.Tensor) -> None:
-        """Fit every trial's gate on rows z (B, T, F) with their previous Q (B, T): the gate
-        vectors are standardised per trial and dimension (a constant dimension is left as it
-        is), then clustered by K-means (Lloyd's iterations from K distinct rows drawn from
-        trial b's own stream, keyed by seed + b), all trials in one batched fit."""
-        g = self.gate_vectors(z, last_q)
+    def fit_gate(self, z: torch.Tensor, extra: torch.Tensor) -> None:
+        """Fit every trial's gate on rows z (B, T, F) with their :meth:`gate_extra`
+        (B, T, E): the gate vectors are standardised per trial and dimension (a constant
+        dimension is left as it is), then clustered by K-means (Lloyd's iterations from K
+        distinct rows drawn from trial b's own stream, keyed by seed + b), all trials in
+        one batched fit; the Gaussian mixture starts its EM from that partition."""
+        g = self.gate_vectors(z, extra)
         B, T, _ = g.shape
         K = self.components
         if T < K:
@@ -156,7 +196,10 @@ class MixtureCritic(ESNCritic):
         init = g.gather(1, first.unsqueeze(-1).expand(-1, -1, g.shape[-1]))
         self.gate_center.copy_(center)
         self.gate_scale.copy_(scale)
-        self.gate.fit(g, init=init)
+        if isinstance(self.gate, KMeansGate):
+            self.gate.fit(g, init=init)
+        else:
+            self.gate.fit(g, init=_partition_moments(g, self._kmeans(g, init), K))
         self.fits_since_gate.zero_()
         self.gate_fits += 1
 
@@ -193,14 +236,20 @@ class MixtureCritic(ESNCritic):
         )
         self.readout.set_coefficients(coefficients)
 
+    def _kmeans(self, g: torch.Tensor, init: torch.Tensor) -> torch.Tensor:
+        """K-means labels (B, T) of standardised gate vectors g from centres ``init``."""
+        B, _, D = g.shape
+        kmeans = KMeansGate(self.components, D, instances=B, dtype=g.dtype, device=g.device)
+        return kmeans.fit(g, init=init).predict(g)
+
     def count_fit(self) -> None:
         """Count a readout fit (for ``refit_gate_every``)."""
         self.fits_since_gate += 1
 
     def row_gate(self) -> dict:
         """What the last :meth:`commit` was gated on, for the trainer's rows: its component
-        and the previous Q that went into its gate vector, (B,) each."""
-        return {"component": self.chosen_component, "gate_q": self.chosen_gate_q}
+        (B,) and the :meth:`gate_extra` that went into its gate vector (B, E)."""
+        return {"component": self.chosen_component, "gate_extra": self.chosen_gate_extra}
 
     # ------------------------------------------------------------------ Q
     def q_of(self, z: torch.Tensor) -> torch.Tensor:
@@ -212,7 +261,8 @@ class MixtureCritic(ESNCritic):
             every = torch.bmm(z, weight.mT)
         else:
             every = torch.baddbmm(readout.bias.view(B, 1, K), z, weight.mT)  # (B, C, K)
-        labels = self.components_of(z, self.last_q[:, None].expand(z.shape[:-1]))
+        extra = self.gate_extra()
+        labels = self.components_of(z, extra[:, None].expand(*z.shape[:-1], extra.shape[-1]))
         self._labels = labels
         q = every.gather(-1, labels.unsqueeze(-1))[..., 0]
         self._q = q
@@ -220,23 +270,36 @@ class MixtureCritic(ESNCritic):
 
     def commit(self, action: torch.Tensor) -> torch.Tensor:
         """Keep the chosen action's tentative state; remembers its component
-        (``chosen_component``) and Q (the next step's previous Q)."""
+        (``chosen_component``), what its gate saw besides z (``chosen_gate_extra``), its Q
+        (the next step's previous Q) and its observation (the next step's history)."""
         if self._labels is None or self._q is None:
             raise RuntimeError("call q_values before commit")
         rows = torch.arange(len(action), device=action.device)
         self.chosen_component = self._labels[rows, action]
-        self.chosen_gate_q = self.last_q.clone()
+        self.chosen_gate_extra = self.gate_extra().clone()
         self.last_q.copy_(self._q[rows, action])
         self._labels = self._q = None
-        return super().commit(action)
+        chosen = super().commit(action)
+        if self.gate_input == "delay":
+            M = self.observation_size
+            self.history.copy_(torch.cat([chosen[:, self._obs_columns], self.history[:, :-M]], -1))
+        return chosen
 
     def reset(self, mask: torch.Tensor | None = None, obs: torch.Tensor | None = None) -> None:
-        """A new episode: the echo state as :meth:`ESNCritic.reset`; no previous Q."""
+        """A new episode: the echo state as :meth:`ESNCritic.reset`; no previous Q; the
+        earlier observations of a delay embedding are the first one, ``obs`` (B, M) (zero
+        without it)."""
         super().reset(mask, obs)
-        if mask is None:
-            self.last_q.zero_()
-        else:
-            self.last_q.masked_fill_(mask, 0.0)
+        B = len(self.h)
+        mask = torch.ones(B, dtype=torch.bool, device=self.h.device) if mask is None else mask
+        mask = trial_mask(mask, B)
+        self.last_q.masked_fill_(mask, 0.0)
+        if self.gate_input == "delay":
+            first = self.history.new_zeros(B, self.observation_size)
+            if obs is not None:
+                first = first_observation(obs, B, self.observation_size, self.h)
+            repeated = first.repeat(1, self.delay - 1)
+            self.history.copy_(torch.where(mask.unsqueeze(-1), repeated, self.history))
 
     def q_gradient(self, memory):
         raise TypeError("a MixtureCritic is fitted by FiniteHorizonTrainer, not by TD steps")
@@ -245,3 +308,21 @@ class MixtureCritic(ESNCritic):
         raise TypeError("a MixtureCritic is fitted by FiniteHorizonTrainer, not by TD steps")
 
     add_to_parameters = update
+
+
+def _partition_moments(g: torch.Tensor, labels: torch.Tensor, K: int) -> dict:
+    """Weights (B, K), means (B, K, D) and diagonal variances (B, K, D) of the rows g
+    (B, T, D) in each of K parts (``labels`` (B, T)): a diagonal Gaussian mixture's start
+    from a hard partition (scikit-learn's ``init_params="kmeans"``). An empty part keeps
+    weight 0's floor, the mean of all rows and unit variance."""
+    one_hot = torch.nn.functional.one_hot(labels, K).to(g)  # (B, T, K)
+    counts = one_hot.sum(1)  # (B, K)
+    n = counts.clamp(min=1).unsqueeze(-1)
+    means = one_hot.mT @ g / n
+    variances = one_hot.mT @ g.square() / n - means.square()
+    empty = (counts == 0).unsqueeze(-1)
+    means = torch.where(empty, g.mean(1, keepdim=True), means)
+    variances = torch.where(empty, 1.0, variances.clamp(min=0))
+    weights = counts + 10 * torch.finfo(g.dtype).eps
+    weights = weights / weights.sum(-1, keepdim=True)
+    return dict(weights=weights, means=means, covariances=variances)

@@ -145,7 +145,9 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
             "random": ((), torch.bool),
         }
         if hasattr(critic, "row_gate"):
-            fields.update(component=((), torch.int64), gate_q=((), dtype))
+            fields.update(
+                component=((), torch.int64), gate_extra=((critic.gate_extra_size,), dtype)
+            )
             self._row_gate = critic.row_gate
         self.buffer = RowBuffer(env.num_envs, fit_every + horizon, fields, device)
 
@@ -205,9 +207,9 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
         critic, K = self.critic, self.components
         stored = self.buffer.rows()
         if critic.gate_due():
-            critic.fit_gate(rows, stored["gate_q"][:ready].mT)
-            z, gate_q = stored["z"].transpose(0, 1), stored["gate_q"].mT
-            self.buffer["component"][:] = critic.components_of(z, gate_q).mT
+            critic.fit_gate(rows, stored["gate_extra"][:ready].transpose(0, 1))
+            z, extra = stored["z"].transpose(0, 1), stored["gate_extra"].transpose(0, 1)
+            self.buffer["component"][:] = critic.components_of(z, extra).mT
             self.window.clear()
         labels = self.buffer["component"][:ready].mT  # (B, ready)
         base = torch.ones_like(targets) if weight is None else weight

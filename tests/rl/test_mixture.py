@@ -38,7 +38,7 @@ def test_each_component_is_fitted_on_the_rows_its_gate_assigns():
     assert bool(critic.gate.fitted) and trainer.buffer.len == 19
     counts = trainer.window.total.count.view(2, 3)
     assert counts.sum(1).tolist() == [481.0, 481.0] and (counts > 0).all()
-    labels = critic.components_of(stored["z"].transpose(0, 1), stored["gate_q"].mT)
+    labels = critic.components_of(stored["z"].transpose(0, 1), stored["gate_extra"].transpose(0, 1))
     assert torch.equal(labels, stored["component"].mT)  # the rows left, relabelled too
     # each component's readout solves its own rows' statistics
     total = trainer.window.total
@@ -81,10 +81,79 @@ def test_echo_and_q_gating_uses_the_previous_q_and_forgets_it_at_an_episode_star
     critic.readout.bias.data.fill_(2.0)  # every Q is 2
     critic.q_values(torch.tensor([[-0.5], [-0.4]], dtype=torch.float64))
     critic.commit(torch.tensor([0, 1]))
-    assert critic.last_q.tolist() == [2.0, 2.0] and critic.chosen_gate_q.tolist() == [0.0, 0.0]
-    assert critic.gate_vectors(torch.zeros(2, critic.num_features), critic.last_q).shape == (2, 21)
+    assert critic.last_q.tolist() == [2.0, 2.0]
+    assert critic.chosen_gate_extra.tolist() == [[0.0], [0.0]]
+    extra = critic.gate_extra()
+    assert critic.gate_vectors(torch.zeros(2, critic.num_features), extra).shape == (2, 21)
     critic.reset(torch.tensor([True, False]), torch.tensor([[-0.5], [-0.4]], dtype=torch.float64))
     assert critic.last_q.tolist() == [0.0, 2.0]
+
+
+def test_delay_gate_sees_the_last_d_observations_and_the_first_one_at_a_start():
+    critic = MixtureCritic(2, 20, components=2, gate_input="delay", delay=3, seed=0, **COMMON)
+    assert critic.gate_extra_size == 2 and critic.gate.in_features == 3
+    seen = [torch.tensor([[-0.5], [-0.4]], dtype=torch.float64)]
+    critic.reset(None, seen[0])
+    assert critic.gate_extra().tolist() == [[-0.5, -0.5], [-0.4, -0.4]]
+    for t in range(1, 4):
+        critic.q_values(seen[-1])
+        z = critic.commit(torch.tensor([0, 2]))
+        assert torch.equal(critic.gate_vectors(z, critic.chosen_gate_extra)[:, 0], seen[-1][:, 0])
+        seen.append(seen[-1] + 0.01 * t)
+    # after three steps the history is s₂, s₁ (most recent first); the vector is (s₃, s₂, s₁)
+    expected = torch.cat([seen[2], seen[1]], -1)
+    assert torch.equal(critic.gate_extra(), expected)
+    z = critic.candidate_features(seen[3])
+    g = critic.gate_vectors(z, critic.gate_extra()[:, None].expand(2, 3, 2))
+    assert torch.equal(g[:, 1], torch.cat([seen[3], seen[2], seen[1]], -1))
+    critic.reset(torch.tensor([False, True]), seen[3])
+    assert torch.equal(critic.gate_extra()[1], seen[3][1].repeat(2))
+    assert torch.equal(critic.gate_extra()[0], expected[0])
+
+
+def test_gaussian_mixture_gate_labels_are_scikit_learns_for_its_parameters():
+    sklearn = pytest.importorskip("sklearn.mixture")
+    critic = MixtureCritic(
+        2, 30, components=3, gate="gaussian-mixture", gate_input="delay", seed=4, **COMMON
+    )
+    trainer, _ = trainer_for(critic, 2, 6)
+    trainer.run(499)  # one step before the first fit: 499 rows buffered, no gate yet
+    stored = trainer.buffer.rows()
+    z, extra = stored["z"].transpose(0, 1), stored["gate_extra"].transpose(0, 1)
+    critic.fit_gate(z, extra)
+    labels = critic.components_of(z, extra)
+    g = (critic.gate_vectors(z, extra) - critic.gate_center[:, None]) / critic.gate_scale[:, None]
+    torch.testing.assert_close(g.mean(1), torch.zeros(2, 2, dtype=g.dtype), rtol=0, atol=1e-12)
+    for b in range(2):
+        reference = sklearn.GaussianMixture(3, covariance_type="diag")
+        reference.weights_ = critic.gate.weights[b].numpy()
+        reference.means_ = critic.gate.means[b].numpy()
+        reference.precisions_cholesky_ = critic.gate.precisions_cholesky[b].numpy()
+        reference.covariances_ = 1 / reference.precisions_cholesky_**2
+        assert np.array_equal(reference.predict(g[b].numpy()), labels[b].numpy())
+        assert len(np.unique(labels[b].numpy())) == 3
+        # EM stopped at scikit-learn's criterion: one more step barely moves the means
+        step = sklearn.GaussianMixture(
+            3,
+            covariance_type="diag",
+            weights_init=reference.weights_,
+            means_init=reference.means_,
+            precisions_init=reference.precisions_cholesky_**2,
+            max_iter=1,
+        )
+        with pytest.warns(UserWarning):  # "did not converge" in one iteration
+            step.fit(g[b].numpy())
+        np.testing.assert_allclose(step.means_, reference.means_, atol=0.05)
+
+
+def test_delay_and_gaussian_mixture_gating_batched_equal_single_runs():
+    kwargs = dict(components=2, gate_input="delay", gate="gaussian-mixture", shrinkage=1.0)
+    batched, records = trainer_for(MixtureCritic(2, 30, seed=3, **kwargs, **COMMON), 2, 8, 2000)
+    for b in range(2):
+        single, _ = trainer_for(MixtureCritic(1, 30, seed=3 + b, **kwargs, **COMMON), 1, 8 + b)
+        assert torch.equal(single.run(2000)[:, 0], records[:, b])
+        w = batched.critic.readout.weight.view(2, 2, -1)[b]
+        torch.testing.assert_close(w, single.critic.readout.weight.view(2, -1), rtol=0, atol=0)
 
 
 def test_bad_settings_and_td_training_are_refused():
@@ -92,6 +161,10 @@ def test_bad_settings_and_td_training_are_refused():
         MixtureCritic(2, 20, components=0, density=0.2)
     with pytest.raises(ValueError, match="gate_input must be one of"):
         MixtureCritic(2, 20, gate_input="q")
+    with pytest.raises(ValueError, match="delay must be an integer of at least 2"):
+        MixtureCritic(2, 20, gate_input="delay", delay=1)
+    with pytest.raises(ValueError, match="gate must be one of"):
+        MixtureCritic(2, 20, gate="em")
     with pytest.raises(ValueError, match="shrinkage must be a positive number"):
         MixtureCritic(2, 20, shrinkage=-1.0)
     critic = MixtureCritic(2, 20, components=2, seed=0, density=0.2)
