@@ -161,6 +161,17 @@ RECIPES.update(
             ridge=1e-6,
             standardize=True,
         ),
+        # the K = 3 echo-gated mixture under LSTD: one coupled system of 3 × 207 unknowns
+        # per trial; its 50 blocks of (621²) statistics take 150 MB a trial
+        "esn-lstd-mor": ESN_LR.but(critic="mixture", critic_kwargs=dict(components=3)).with_trainer(
+            "lstd",
+            gamma=1.0,
+            trace_decay=0.9,
+            window=50_000,
+            fit_every=1000,
+            ridge=1e-6,
+            standardize=True,
+        ),
         "esn-td-precond": RECIPES["esn-td"].with_trainer("sarsa", **PRECONDITIONED),
         "esn-sarsa-lambda": RECIPES["esn-td"].with_trainer(
             "sarsa", trace_decay=0.9, **PRECONDITIONED

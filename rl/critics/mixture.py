@@ -46,8 +46,10 @@ class MixtureCritic(ESNCritic):
     statistics belong to the old partition). "echo+q" needs refits: at the first fit every
     Q is still 0, so that first gate cannot tell rows apart by Q.
 
-    Readout instance b·K + k is component k of trial b. TD updates are not defined for the
-    mixture (train it with the finite-horizon trainer).
+    Readout instance b·K + k is component k of trial b. Train the mixture with
+    :class:`~rl.trainers.FiniteHorizonTrainer` or :class:`~rl.trainers.LSTDTrainer` (one
+    coupled system of K·F' unknowns per trial; ``shrinkage`` is the finite-horizon fit's
+    only); TD steps are not defined for it.
 
     Args:
         num_trials: B. hidden_size: N. components: K. gate_input: ``"echo"``,
@@ -302,10 +304,14 @@ class MixtureCritic(ESNCritic):
             self.history.copy_(torch.where(mask.unsqueeze(-1), repeated, self.history))
 
     def q_gradient(self, memory):
-        raise TypeError("a MixtureCritic is fitted by FiniteHorizonTrainer, not by TD steps")
+        raise TypeError(
+            "a MixtureCritic is fitted by FiniteHorizonTrainer or LSTDTrainer, not by TD steps"
+        )
 
     def update(self, *args, **kwargs):
-        raise TypeError("a MixtureCritic is fitted by FiniteHorizonTrainer, not by TD steps")
+        raise TypeError(
+            "a MixtureCritic is fitted by FiniteHorizonTrainer or LSTDTrainer, not by TD steps"
+        )
 
     add_to_parameters = update
 

@@ -14,6 +14,13 @@ with z̃_{t+1} = 0 on a transition into the goal, e reset at every episode start
 (e_t = z̃_t for λ = 0), rows of time-outs and stage restarts left out (w = 0: their next
 state is not the episode's), and D the ridge's diagonal (the identity, or n·var(z̃) on
 standardised features, as for the finite-horizon regression).
+
+A mixture critic (:class:`~rl.critics.MixtureCritic`, K readouts per trial, ch. 7.3) is the
+linear critic θᵀφ of the block features φ(z̃) = e_k ⊗ z̃, z̃ placed in the block of its
+gated component k: the same statistics over K·F' columns. The K systems are coupled (a
+row's successor may belong to another component), so each trial solves one system of K·F'
+unknowns; ``standardize`` then standardises the K·F' block columns, and the K bias columns
+are not penalised.
 """
 
 from __future__ import annotations
@@ -54,10 +61,11 @@ class TDStatistics:
         return TDStatistics(*(x - y for x, y in zip(_fields(self), _fields(other), strict=True)))
 
     def solve(
-        self, ridge: float = 0.0, *, standardize: bool = False, bias: bool = True
+        self, ridge: float = 0.0, *, standardize: bool = False, bias: bool = True, blocks: int = 1
     ) -> torch.Tensor:
         """θ (E, F', 1) with (A + ρ D) θ = b. A is not symmetric: a batched LU solve, and
-        the minimum-norm least-squares solution where the system is singular."""
+        the minimum-norm least-squares solution where the system is singular. With
+        ``bias`` the last column of each of ``blocks`` equal blocks is not penalised."""
         F = self.A.shape[-1]
         if standardize:
             n = self.count.clamp(min=torch.finfo(self.A.dtype).tiny).unsqueeze(-1)
@@ -67,7 +75,7 @@ class TDStatistics:
         else:
             penalty = torch.ones(self.A.shape[0], F, dtype=self.A.dtype, device=self.A.device)
         if bias:
-            penalty[..., -1] = 0.0
+            penalty.view(*penalty.shape[:-1], blocks, -1)[..., -1] = 0.0
         system = self.A.clone()
         system.diagonal(dim1=-2, dim2=-1).add_(ridge * penalty)
         rhs = self.b.unsqueeze(-1)
@@ -162,19 +170,29 @@ class LSTDTrainer(WindowedFitTrainer):
         readout = critic.readout
         self.bias = readout.bias is not None
         dtype, device = readout.weight.dtype, readout.weight.device
-        self.buffer = RowBuffer(
-            env.num_envs,
-            fit_every + 1,
-            {
-                "z": ((critic.num_features,), dtype),
-                "reward": ((), dtype),
-                "goal": ((), torch.bool),
-                "done": ((), torch.bool),
-                "random": ((), torch.bool),
-            },
-            device,
-        )
-        F = critic.num_features + self.bias
+        if getattr(critic, "population", 1) > 1:
+            raise ValueError("LSTDTrainer fits one critic per trial, not a voting population")
+        # a mixture critic's K readouts are one linear critic on block features e_k ⊗ z̃
+        self.components = getattr(critic, "components", 1)
+        if getattr(critic, "shrinkage", None) is not None:
+            raise ValueError(
+                "a MixtureCritic's shrinkage applies to FiniteHorizonTrainer's fits; "
+                "LSTDTrainer solves the K components as one system: use shrinkage=None"
+            )
+        fields = {
+            "z": ((critic.num_features,), dtype),
+            "reward": ((), dtype),
+            "goal": ((), torch.bool),
+            "done": ((), torch.bool),
+            "random": ((), torch.bool),
+        }
+        if hasattr(critic, "row_gate"):
+            fields.update(
+                component=((), torch.int64), gate_extra=((critic.gate_extra_size,), dtype)
+            )
+            self._row_gate = critic.row_gate
+        self.buffer = RowBuffer(env.num_envs, fit_every + 1, fields, device)
+        F = self.components * (critic.num_features + self.bias)
         self.carry = torch.zeros(env.num_envs, F, dtype=torch.float64, device=device)
         self.carry_ended = torch.ones(env.num_envs, dtype=torch.bool, device=device)
 
@@ -186,6 +204,8 @@ class LSTDTrainer(WindowedFitTrainer):
         z = rows["z"].to(torch.float64)
         if self.bias:
             z = torch.cat([z, torch.ones_like(z[..., :1])], -1)
+        if self.components > 1:
+            z = self._block_features(z, rows, ready)
         goal, done = rows["goal"][:, :ready], rows["done"][:, :ready]
         next_z = torch.where(goal.unsqueeze(-1), 0.0, z[:, 1 : ready + 1])
         weights = (~(done & ~goal)).to(z.dtype)  # time-outs and restarts: no target
@@ -204,12 +224,37 @@ class LSTDTrainer(WindowedFitTrainer):
         self.carry, self.carry_ended = traces[:, -1].clone(), done[:, -1].clone()
         self.window.push(block)
         self.buffer.drop(ready)
-        solution = self.window.total.solve(self.ridge, standardize=self.standardize, bias=self.bias)
-        self.critic.readout.set_coefficients(solution)
+        solution = self.window.total.solve(
+            self.ridge, standardize=self.standardize, bias=self.bias, blocks=self.components
+        )
+        if self.components > 1:  # trial b's block k is readout instance b·K + k
+            self.critic.readout.set_coefficients(
+                solution.reshape(-1, solution.shape[1] // self.components, 1)
+            )
+            self.critic.count_fit()
+        else:
+            self.critic.readout.set_coefficients(solution)
         if self.writer is not None and step is not None:
             total = self.window.total
             residual = (total.A @ solution)[..., 0] - total.b  # the fixed-point equation's
             self.writer.add_scalar("train/td_residual", float(residual.norm(dim=-1).mean()), step)
+
+    def _block_features(self, z: torch.Tensor, rows: dict, ready: int) -> torch.Tensor:
+        """φ = e_k ⊗ z̃ for the buffered rows z̃ (B, T, F') and their components, (B, T, K·F').
+        When the critic's gate is due it is (re)fitted on the block's rows first, every
+        buffered row is relabelled, and the window and the carried trace restart (their
+        statistics belong to the old partition)."""
+        critic, K = self.critic, self.components
+        if critic.gate_due():
+            extra = rows["gate_extra"]
+            critic.fit_gate(rows["z"][:, :ready], extra[:, :ready])
+            rows["component"] = critic.components_of(rows["z"], extra)
+            self.buffer["component"][:] = rows["component"].mT
+            self.window.clear()
+            self.carry.zero_()
+            self.carry_ended.fill_(True)
+        one_hot = torch.nn.functional.one_hot(rows["component"], K).to(z)  # (B, T, K)
+        return (one_hot.unsqueeze(-1) * z.unsqueeze(-2)).flatten(-2)
 
     def _trainer_state(self) -> dict:
         return {

@@ -191,3 +191,103 @@ def test_td_statistics_add_and_subtract_and_bad_arguments():
             Exploration(lambda s: 0.1),
             trace_decay=1.5,
         )
+
+
+class Snapshot(LSTDTrainer):
+    """Keeps the buffered rows of the last fit, as labelled by the gate fitted there."""
+
+    def _block_features(self, z, rows, ready):
+        phi = super()._block_features(z, rows, ready)
+        self.seen = {k: v.clone() for k, v in rows.items()} | {"ready": ready}
+        return phi
+
+
+def mixture_lstd(critic, trials, seed, trainer=LSTDTrainer, **kwargs):
+    settings = dict(gamma=0.95, trace_decay=0.5, window=1500, fit_every=1500, ridge=1e-3)
+    return trainer(
+        MountainCar(trials, seed=seed, observe="position", x_goal=-0.2),
+        critic,
+        Exploration(lambda s: 0.3, hold=3),
+        seed=seed,
+        **{**settings, **kwargs},
+    )
+
+
+def test_lstd_of_a_one_component_mixture_is_the_plain_critic_exactly():
+    from rl.critics import MixtureCritic
+
+    common = dict(density=0.2, episode_start="rest", seed=4)
+    plain = mixture_lstd(ESNCritic(2, 30, **common), 2, 1, fit_every=500, window=1000)
+    mixed = mixture_lstd(
+        MixtureCritic(2, 30, components=1, **common), 2, 1, fit_every=500, window=1000
+    )
+    assert torch.equal(plain.run(3000), mixed.run(3000))
+    assert torch.equal(plain.critic.readout.weight, mixed.critic.readout.weight)
+    assert torch.equal(plain.critic.readout.bias, mixed.critic.readout.bias)
+
+
+def test_lstd_of_a_mixture_solves_the_block_feature_system_built_row_by_row():
+    """K = 3: θ solves (A + ρ D) θ = b for φ_t = e_{k_t} ⊗ [z_t, 1], built here with a loop
+    over the rows (traces restarted at episode starts, no successor into the goal,
+    time-outs left out); trial b's block k is its component k's readout."""
+    from rl.critics import MixtureCritic
+
+    K, gamma, lam, ridge = 3, 0.95, 0.5, 1e-3
+    critic = MixtureCritic(2, 20, components=K, density=0.2, episode_start="rest", seed=2)
+    trainer = mixture_lstd(critic, 2, 3, trainer=Snapshot)
+    trainer.run(1500)
+    seen, ready = trainer.seen, trainer.seen["ready"]
+    assert bool(critic.gate.fitted)
+    labels = critic.components_of(seen["z"], seen["gate_extra"])
+    assert torch.equal(labels, seen["component"])
+    for b in range(2):
+        z = torch.cat([seen["z"][b], torch.ones(len(seen["z"][b]), 1, dtype=torch.float64)], 1)
+        F = z.shape[1]
+        phi = torch.zeros(len(z), K * F, dtype=torch.float64)
+        for t, k in enumerate(labels[b].tolist()):
+            phi[t, k * F : (k + 1) * F] = z[t]
+        A = torch.zeros(K * F, K * F, dtype=torch.float64)
+        rhs = torch.zeros(K * F, dtype=torch.float64)
+        trace = torch.zeros(K * F, dtype=torch.float64)
+        goal, done, reward = seen["goal"][b], seen["done"][b], seen["reward"][b]
+        for t in range(ready):
+            start = t == 0 or bool(done[t - 1])
+            trace = phi[t] + (0.0 if start else gamma * lam) * trace
+            if bool(done[t]) and not bool(goal[t]):
+                continue  # a time-out: no target
+            successor = torch.zeros_like(phi[t]) if bool(goal[t]) else phi[t + 1]
+            A += torch.outer(trace, phi[t] - gamma * successor)
+            rhs += trace * reward[t]
+        D = torch.ones(K * F, dtype=torch.float64)
+        D[F - 1 :: F] = 0.0  # the K bias columns
+        expected = torch.linalg.solve(A + ridge * torch.diag(D), rhs)
+        ours = torch.cat(
+            [critic.readout.weight.view(2, K, -1)[b], critic.readout.bias.view(2, K, 1)[b]], 1
+        )
+        torch.testing.assert_close(ours.flatten(), expected, rtol=1e-7, atol=1e-7)
+    assert int(trainer.buffer.len) == 1  # the last row waits for its successor
+
+
+def test_lstd_mixture_trials_batched_equal_single_runs():
+    from rl.critics import MixtureCritic
+
+    kwargs = dict(components=2, density=0.2, episode_start="rest", refit_gate_every=2)
+    fit = dict(fit_every=500, window=1000)
+    batched = mixture_lstd(MixtureCritic(2, 20, seed=6, **kwargs), 2, 9, **fit)
+    records = batched.run(2500)
+    for b in range(2):
+        single = mixture_lstd(MixtureCritic(1, 20, seed=6 + b, **kwargs), 1, 9 + b, **fit)
+        assert torch.equal(single.run(2500)[:, 0], records[:, b])
+        w = batched.critic.readout.weight.view(2, 2, -1)[b]
+        torch.testing.assert_close(w, single.critic.readout.weight.view(2, -1), rtol=0, atol=0)
+    assert int(batched.critic.gate_fits) == 3  # fits 1, 3 and 5
+
+
+def test_lstd_refuses_a_shrunk_mixture_and_a_population():
+    from rl.critics import MixtureCritic, VotingCritic
+
+    with pytest.raises(ValueError, match="shrinkage applies to FiniteHorizonTrainer"):
+        mixture_lstd(MixtureCritic(1, 20, components=2, shrinkage=1.0, density=0.2), 1, 0)
+    voters = VotingCritic(ESNCritic(2, 20, density=0.2, seed=[0, 1]), 2)
+    with pytest.raises(ValueError, match="not a voting population"):
+        mixture_lstd(voters, 1, 0)
