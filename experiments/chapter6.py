@@ -438,9 +438,10 @@ def merge_shards(parts: list[dict], workers: int | None = None, wall: float = 0.
     """One row's result from its shards' (in any order): trials in seed order, the scores of
     all of them, and what the machine spent. With no more shards than ``workers`` (default:
     all side by side) the time is the slowest shard's and the memory the sum of their peaks
-    (what the machine held); with more, the time is ``wall`` (the row's, as measured by
-    :func:`run_rows`) and the memory the sum of the ``workers`` largest peaks, a bound on
-    what was held at once."""
+    (what the machine held); with more, the time is ``wall`` (from the start of
+    :func:`run_rows` to the row's last shard: with several rows, their shards share the
+    workers) and the memory the sum of the ``workers`` largest peaks, a bound on what was
+    held at once."""
     concurrent = len(parts) if workers is None else min(workers, len(parts))
     if len(parts) == 1:
         return parts[0]

@@ -77,28 +77,63 @@ class TileCoder:
             start += tilings * size
         self.num_tiles = start
         self.num_tilings = sum(g[3] for g in self.groups)
+        self._table = self._tiling_table()
+        self._tables: dict = {}
+
+    def _tiling_table(self) -> dict[str, torch.Tensor]:
+        """Every tiling as one row, its group's dimensions padded to the widest group's:
+        dims (n, D) the dimensions it reads, intervals and shift (n, D) in tile widths
+        (0 for a pad), bins and strides (n, D) of its tiles' mixed-radix index (1 and 0 for
+        a pad), periodic (n, D), base (n,) its first tile. One call then codes all tilings
+        at once, in the arithmetic of a group at a time."""
+        D = max(len(g[0]) for g in self.groups)
+        rows = {k: [] for k in ("dims", "intervals", "shift", "bins", "strides", "periodic")}
+        base = []
+        for dims, intervals, bins, tilings, start, size in self.groups:
+            d = len(dims)
+            k = torch.arange(tilings, dtype=torch.float64)
+            odd = 2 * torch.arange(d, dtype=torch.float64) + 1
+            shift = torch.remainder(k[:, None] * odd / tilings, 1.0)  # (K, d) in tile widths
+            strides = [math.prod(bins[j + 1 :]) for j in range(d)]
+            pad = D - d
+            for t in range(tilings):
+                rows["dims"].append(list(dims) + [0] * pad)
+                rows["intervals"].append([float(n) for n in intervals] + [0.0] * pad)
+                rows["shift"].append(shift[t].tolist() + [0.0] * pad)
+                rows["bins"].append(list(bins) + [1] * pad)
+                rows["strides"].append(strides + [0] * pad)
+                rows["periodic"].append([self.periodic[j] for j in dims] + [False] * pad)
+                base.append(start + t * size)
+        table = {
+            k: torch.tensor(v, dtype=torch.float64 if k in ("intervals", "shift") else None)
+            for k, v in rows.items()
+        }
+        table["base"] = torch.tensor(base)
+        return table
+
+    def _table_like(self, obs: torch.Tensor) -> dict[str, torch.Tensor]:
+        key = (obs.device, obs.dtype)
+        if key not in self._tables:
+            self._tables[key] = {
+                k: v.to(obs.device, obs.dtype if v.is_floating_point() else None)
+                for k, v in self._table.items()
+            } | {
+                "low": self.low.to(obs),
+                "span": (self.high - self.low).to(obs),
+            }
+        return self._tables[key]
 
     def __call__(self, obs: torch.Tensor) -> torch.Tensor:
         """The active tile of every tiling, (B, M) → (B, n) int64 in [0, num_tiles)."""
-        low, high = self.low.to(obs), self.high.to(obs)
-        unit = (obs - low) / (high - low)  # (B, M), the box as [0, 1)
-        out = []
-        for dims, intervals, bins, tilings, start, size in self.groups:
-            n = torch.tensor(intervals, dtype=obs.dtype, device=obs.device)
-            u = unit[:, list(dims)]
-            periodic = torch.tensor([self.periodic[d] for d in dims], device=obs.device)
-            u = torch.where(periodic, torch.remainder(u, 1.0), u.clamp(0.0, 1.0))
-            k = torch.arange(tilings, dtype=obs.dtype, device=obs.device)
-            odd = 2 * torch.arange(len(dims), dtype=obs.dtype, device=obs.device) + 1
-            shift = torch.remainder(k[:, None] * odd / tilings, 1.0)  # (K, D) in tile widths
-            coord = torch.floor(u[:, None, :] * n + shift).long()  # (B, K, D)
-            limit = torch.tensor(bins, device=obs.device)
-            coord = torch.where(periodic, torch.remainder(coord, limit), coord.clamp(max=limit - 1))
-            flat = torch.zeros_like(coord[..., 0])
-            for j in range(len(dims)):
-                flat = flat * bins[j] + coord[..., j]
-            out.append(start + torch.arange(tilings, device=obs.device) * size + flat)
-        return torch.cat(out, -1)
+        t = self._table_like(obs)
+        unit = (obs - t["low"]) / t["span"]  # (B, M), the box as [0, 1)
+        u = unit[:, t["dims"]]  # (B, n, D)
+        periodic = t["periodic"]
+        u = torch.where(periodic, torch.remainder(u, 1.0), u.clamp(0.0, 1.0))
+        coord = torch.floor(u * t["intervals"] + t["shift"]).long()
+        bins = t["bins"]
+        coord = torch.where(periodic, torch.remainder(coord, bins), coord.clamp(max=bins - 1))
+        return t["base"] + (coord * t["strides"]).sum(-1)
 
     @classmethod
     def sutton_acrobot(cls) -> TileCoder:

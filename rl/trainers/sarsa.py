@@ -194,10 +194,12 @@ class SarsaTrainer(TrainingLoop):
             trace.scatter_(1, index, value)
         else:
             trace.scatter_add_(1, index, value)
-        trace[~learn] = 0.0  # not learned from: cut
+        if not bool(learn.all()):  # not learned from: cut (whole-trace passes are costly)
+            trace[~learn] = 0.0
         error = target - q
         step = torch.where(learn, self.rate * self.critic.parameter_rates * error, 0.0)
         self.critic.parameters_view().addcmul_(trace, step.unsqueeze(-1))
         cut = ended | (next_random if self.cut_traces_at_random else torch.zeros_like(ended))
-        trace[cut] = 0.0
+        if bool(cut.any()):
+            trace[cut] = 0.0
         return error
