@@ -195,6 +195,10 @@ RECIPES.update(
         "esn-lr-mor-delay6": ESN_LR.but(
             critic="mixture", critic_kwargs=dict(components=6, shrinkage=3.0, gate_input="delay")
         ),
+        "esn-lr-mor-difference": ESN_LR.but(
+            critic="mixture",
+            critic_kwargs=dict(components=3, shrinkage=3.0, gate_input="difference"),
+        ),
         "esn-lr-mor-gmm": ESN_LR.but(
             critic="mixture",
             critic_kwargs=dict(components=3, shrinkage=3.0, gate="gaussian-mixture"),

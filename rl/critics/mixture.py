@@ -12,7 +12,8 @@ from ..streams import StreamRNG
 from ._common import first_observation, trial_mask
 from .esn import ESNCritic
 
-GATE_INPUTS = ("echo", "echo+q", "delay")
+GATE_INPUTS = ("echo", "echo+q", "delay", "difference")
+EMBEDDINGS = ("delay", "difference")  # gate inputs that keep earlier observations
 GATES = ("kmeans", "gaussian-mixture")
 
 
@@ -33,9 +34,11 @@ class MixtureCritic(ESNCritic):
     without being fed back into the reservoir); or the delay embedding
     (s_t, s_{t−1}, …, s_{t−d+1}) of the observation (``"delay"``, d = ``delay``, d·M
     values: for a position-only observation, a stand-in for the hidden state the Q function
-    is piecewise in; at an episode's start the earlier observations are its first). Each
-    component is
-    fitted by its trainer on the rows its gate assigned to it
+    is piecewise in; at an episode's start the earlier observations are its first); or its
+    differences (s_t, s_t − s_{t−1}, …, s_{t−d+2} − s_{t−d+1}) (``"difference"``: the same
+    information, but standardised per dimension the position and its change weigh alike,
+    where s_t and s_{t−1}, nearly equal, would make K-means split by position alone). Each
+    component is fitted by its trainer on the rows its gate assigned to it
     (:class:`~rl.trainers.FiniteHorizonTrainer`: one set of window statistics per
     component). With K = 1 it is the plain critic exactly.
 
@@ -53,7 +56,8 @@ class MixtureCritic(ESNCritic):
 
     Args:
         num_trials: B. hidden_size: N. components: K. gate_input: ``"echo"``,
-            ``"echo+q"`` or ``"delay"``. delay: d ≥ 2, the embedding's length (``"delay"``).
+            ``"echo+q"``, ``"delay"`` or ``"difference"``. delay: d ≥ 2, the embedding's
+            length (``"delay"``, ``"difference"``).
         gate: ``"kmeans"`` or ``"gaussian-mixture"``.
         refit_gate_every: fits between gate refits (None: never).
         shrinkage: λ of the shrinkage towards the global readout (None: none).
@@ -108,10 +112,12 @@ class MixtureCritic(ESNCritic):
             device=like.device,
         )
         M = self.observation_size
-        width = {"echo": hidden_size, "echo+q": hidden_size + 1, "delay": delay * M}[gate_input]
+        width = (
+            hidden_size + (gate_input == "echo+q") if gate_input not in EMBEDDINGS else delay * M
+        )
         # what a row's gate vector needs beyond its features z: the previous Q, or the
         # d − 1 earlier observations (most recent first)
-        self.gate_extra_size = (delay - 1) * M if gate_input == "delay" else 1
+        self.gate_extra_size = (delay - 1) * M if gate_input in EMBEDDINGS else 1
         new = dict(instances=num_trials, dtype=like.dtype, device=like.device)
         self.gate = (
             KMeansGate(components, width, **new)
@@ -137,14 +143,19 @@ class MixtureCritic(ESNCritic):
     # ------------------------------------------------------------------ gating
     def gate_extra(self) -> torch.Tensor:
         """What the next step's gate vectors take beside z, (B, E): the previous Q (B, 1),
-        or the d − 1 earlier observations (B, (d − 1)·M) for ``"delay"``."""
-        return self.history if self.gate_input == "delay" else self.last_q.unsqueeze(-1)
+        or the d − 1 earlier observations (B, (d − 1)·M) for ``"delay"`` and
+        ``"difference"``."""
+        return self.history if self.gate_input in EMBEDDINGS else self.last_q.unsqueeze(-1)
 
     def gate_vectors(self, z: torch.Tensor, extra: torch.Tensor) -> torch.Tensor:
         """g(z) before standardisation, (B, …, D), for features z (B, …, F) and their
         :meth:`gate_extra` (B, …, E)."""
-        if self.gate_input == "delay":
-            return torch.cat([z[..., self._obs_columns], extra.to(z)], -1)
+        if self.gate_input in EMBEDDINGS:
+            embedding = torch.cat([z[..., self._obs_columns], extra.to(z)], -1)
+            if self.gate_input == "delay":
+                return embedding
+            M = self.observation_size
+            return torch.cat([embedding[..., :M], embedding[..., :-M] - embedding[..., M:]], -1)
         x = z[..., self._state_columns]
         if self.gate_input == "echo":
             return x
@@ -282,7 +293,7 @@ class MixtureCritic(ESNCritic):
         self.last_q.copy_(self._q[rows, action])
         self._labels = self._q = None
         chosen = super().commit(action)
-        if self.gate_input == "delay":
+        if self.gate_input in EMBEDDINGS:
             M = self.observation_size
             self.history.copy_(torch.cat([chosen[:, self._obs_columns], self.history[:, :-M]], -1))
         return chosen
@@ -296,7 +307,7 @@ class MixtureCritic(ESNCritic):
         mask = torch.ones(B, dtype=torch.bool, device=self.h.device) if mask is None else mask
         mask = trial_mask(mask, B)
         self.last_q.masked_fill_(mask, 0.0)
-        if self.gate_input == "delay":
+        if self.gate_input in EMBEDDINGS:
             first = self.history.new_zeros(B, self.observation_size)
             if obs is not None:
                 first = first_observation(obs, B, self.observation_size, self.h)

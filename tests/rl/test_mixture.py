@@ -111,6 +111,24 @@ def test_delay_gate_sees_the_last_d_observations_and_the_first_one_at_a_start():
     assert torch.equal(critic.gate_extra()[0], expected[0])
 
 
+def test_difference_gate_sees_the_position_and_its_last_changes():
+    kwargs = dict(components=2, delay=3, seed=0, **COMMON)
+    delay = MixtureCritic(2, 20, gate_input="delay", **kwargs)
+    difference = MixtureCritic(2, 20, gate_input="difference", **kwargs)
+    obs = torch.tensor([[-0.5], [-0.4]], dtype=torch.float64)
+    for critic in (delay, difference):
+        critic.reset(None, obs)
+        for t in range(3):
+            critic.q_values(obs + 0.01 * t**2)
+            critic.commit(torch.tensor([0, 2]))
+    z = delay.candidate_features(obs + 0.3)
+    assert torch.equal(z, difference.candidate_features(obs + 0.3))
+    s = delay.gate_vectors(z, delay.gate_extra()[:, None].expand(2, 3, 2))  # (s₃, s₂, s₁)
+    d = difference.gate_vectors(z, difference.gate_extra()[:, None].expand(2, 3, 2))
+    expected = torch.stack([s[..., 0], s[..., 0] - s[..., 1], s[..., 1] - s[..., 2]], -1)
+    assert torch.equal(d, expected)
+
+
 def test_gaussian_mixture_gate_labels_are_scikit_learns_for_its_parameters():
     sklearn = pytest.importorskip("sklearn.mixture")
     critic = MixtureCritic(
