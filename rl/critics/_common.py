@@ -66,12 +66,15 @@ def check_episode_start(value) -> str:
     return value
 
 
-def first_observation(obs, num_trials: int, size: int, like: torch.Tensor) -> torch.Tensor:
-    """``obs`` as a (num_trials, size) tensor like ``like``; a clear error otherwise."""
+def first_observation(
+    obs, num_trials: int, size: int, like: torch.Tensor, needed_by: str = 'episode_start="rest"'
+) -> torch.Tensor:
+    """``obs`` as a (num_trials, size) tensor like ``like``; a clear error otherwise, naming
+    what needs it (``needed_by``)."""
     if not isinstance(obs, torch.Tensor) or obs.shape != (num_trials, size):
         got = tuple(obs.shape) if isinstance(obs, torch.Tensor) else type(obs).__name__
         raise ValueError(
-            f'episode_start="rest" needs the first observations: obs of shape '
+            f"{needed_by} needs the first observations: obs of shape "
             f"({num_trials}, {size}), got {got}"
         )
     return obs.to(like)

@@ -81,7 +81,9 @@ class MixtureCritic(ESNCritic):
             raise ValueError(f"components must be a positive integer, got {components!r}")
         if gate_input not in GATE_INPUTS:
             raise ValueError(f"gate_input must be one of {list(GATE_INPUTS)}, got {gate_input!r}")
-        if isinstance(delay, bool) or not isinstance(delay, int) or delay < 2:
+        if gate_input in EMBEDDINGS and (
+            isinstance(delay, bool) or not isinstance(delay, int) or delay < 2
+        ):
             raise ValueError(f"delay must be an integer of at least 2, got {delay!r}")
         if gate not in GATES:
             raise ValueError(f"gate must be one of {list(GATES)}, got {gate!r}")
@@ -127,7 +129,8 @@ class MixtureCritic(ESNCritic):
         self.register_buffer("gate_center", like.new_zeros(num_trials, width))
         self.register_buffer("gate_scale", like.new_ones(num_trials, width))
         self.register_buffer("last_q", like.new_zeros(num_trials))
-        self.register_buffer("history", like.new_zeros(num_trials, (delay - 1) * M))
+        embedded = (delay - 1) * M if gate_input in EMBEDDINGS else 0
+        self.register_buffer("history", like.new_zeros(num_trials, embedded))
         self.register_buffer("fits_since_gate", torch.zeros((), dtype=torch.int64))
         self.register_buffer("gate_fits", torch.zeros((), dtype=torch.int64))
         # trial b's gate draws are keyed by seed + b, as its reservoir is: batched = single;
@@ -212,7 +215,13 @@ class MixtureCritic(ESNCritic):
         if isinstance(self.gate, KMeansGate):
             self.gate.fit(g, init=init)
         else:
-            self.gate.fit(g, init=_partition_moments(g, self._kmeans(g, init), K))
+            start = _partition_moments(g, self._kmeans(g, init), K, self.gate.reg_covar)
+            self.gate.fit(g, init=start)
+            if not _checks_finite(self.gate.weights, self.gate.means):
+                raise RuntimeError(
+                    "the Gaussian-mixture gate's EM diverged (non-finite parameters); "
+                    "raise its reg_covar or use gate='kmeans'"
+                )
         self.fits_since_gate.zero_()
         self.gate_fits += 1
 
@@ -310,7 +319,9 @@ class MixtureCritic(ESNCritic):
         if self.gate_input in EMBEDDINGS:
             first = self.history.new_zeros(B, self.observation_size)
             if obs is not None:
-                first = first_observation(obs, B, self.observation_size, self.h)
+                first = first_observation(
+                    obs, B, self.observation_size, self.h, f"gate_input={self.gate_input!r}"
+                )
             repeated = first.repeat(1, self.delay - 1)
             self.history.copy_(torch.where(mask.unsqueeze(-1), repeated, self.history))
 
@@ -327,11 +338,17 @@ class MixtureCritic(ESNCritic):
     add_to_parameters = update
 
 
-def _partition_moments(g: torch.Tensor, labels: torch.Tensor, K: int) -> dict:
-    """Weights (B, K), means (B, K, D) and diagonal variances (B, K, D) of the rows g
-    (B, T, D) in each of K parts (``labels`` (B, T)): a diagonal Gaussian mixture's start
-    from a hard partition (scikit-learn's ``init_params="kmeans"``). An empty part keeps
-    weight 0's floor, the mean of all rows and unit variance."""
+def _checks_finite(*tensors: torch.Tensor) -> bool:
+    return all(bool(torch.isfinite(t).all()) for t in tensors)
+
+
+def _partition_moments(g: torch.Tensor, labels: torch.Tensor, K: int, reg_covar: float) -> dict:
+    """Weights (B, K), means (B, K, D) and diagonal variances + ``reg_covar`` (B, K, D) of
+    the rows g (B, T, D) in each of K parts (``labels`` (B, T)): a diagonal Gaussian
+    mixture's start from a hard partition (scikit-learn's ``init_params="kmeans"``, which
+    regularises the start's variances as EM's). A part of one row, or a dimension constant
+    within a part, has variance ``reg_covar``; an empty part keeps weight 0's floor, the mean
+    of all rows and unit variance."""
     one_hot = torch.nn.functional.one_hot(labels, K).to(g)  # (B, T, K)
     counts = one_hot.sum(1)  # (B, K)
     n = counts.clamp(min=1).unsqueeze(-1)
@@ -339,7 +356,7 @@ def _partition_moments(g: torch.Tensor, labels: torch.Tensor, K: int) -> dict:
     variances = one_hot.mT @ g.square() / n - means.square()
     empty = (counts == 0).unsqueeze(-1)
     means = torch.where(empty, g.mean(1, keepdim=True), means)
-    variances = torch.where(empty, 1.0, variances.clamp(min=0))
+    variances = torch.where(empty, 1.0, variances.clamp(min=0) + reg_covar)
     weights = counts + 10 * torch.finfo(g.dtype).eps
     weights = weights / weights.sum(-1, keepdim=True)
     return dict(weights=weights, means=means, covariances=variances)

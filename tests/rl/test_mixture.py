@@ -164,6 +164,27 @@ def test_gaussian_mixture_gate_labels_are_scikit_learns_for_its_parameters():
         np.testing.assert_allclose(step.means_, reference.means_, atol=0.05)
 
 
+def test_gaussian_mixture_gate_survives_a_constant_gate_column_and_single_row_parts():
+    """At the first fit every previous Q is 0: the echo+q gate's last column is constant, so
+    every part's variance there is 0 before regularisation (EM would divide by it)."""
+    critic = MixtureCritic(
+        2, 30, components=3, gate="gaussian-mixture", gate_input="echo+q", seed=1, **COMMON
+    )
+    trainer, _ = trainer_for(critic, 2, 4)
+    trainer.run(500)
+    assert bool(torch.isfinite(critic.gate.weights).all())
+    counts = trainer.window.total.count.view(2, 3)
+    assert (counts > 0).sum(1).tolist() == [3, 3]  # every component gets rows
+    from rl.critics.mixture import _partition_moments
+
+    g = torch.tensor([[[0.0, 1.0], [2.0, 1.0], [4.0, 1.0]]], dtype=torch.float64)
+    start = _partition_moments(g, torch.tensor([[0, 0, 1]]), 3, 1e-6)
+    assert start["covariances"][0, 1].tolist() == [1e-6, 1e-6]  # one row: reg_covar only
+    assert start["covariances"][0, 0].tolist() == [1.0 + 1e-6, 1e-6]
+    assert start["covariances"][0, 2].tolist() == [1.0, 1.0]  # empty: unit variance
+    torch.testing.assert_close(start["means"][0, 2], g[0].mean(0))
+
+
 def test_delay_and_gaussian_mixture_gating_batched_equal_single_runs():
     kwargs = dict(components=2, gate_input="delay", gate="gaussian-mixture", shrinkage=1.0)
     batched, records = trainer_for(MixtureCritic(2, 30, seed=3, **kwargs, **COMMON), 2, 8, 2000)
