@@ -150,27 +150,14 @@ RECIPES = {
 # TD learning that works on echo states (experiments.mountain_car_td has the screens): the
 # TD fixed point in closed form, and preconditioned TD steps; traces for every TD learner.
 PRECONDITIONED = dict(precondition="full", normalize=True, rate=0.3, gamma=0.99, skip_random=False)
+LSTD = dict(gamma=1.0, trace_decay=0.9, window=50_000, fit_every=1000, ridge=1e-6, standardize=True)
 RECIPES.update(
     {
-        "esn-lstd": ESN_LR.with_trainer(
-            "lstd",
-            gamma=1.0,
-            trace_decay=0.9,
-            window=50_000,
-            fit_every=1000,
-            ridge=1e-6,
-            standardize=True,
-        ),
+        "esn-lstd": ESN_LR.with_trainer("lstd", **LSTD),
         # the K = 3 echo-gated mixture under LSTD: one coupled system of 3 × 207 unknowns
         # per trial; its 50 blocks of (621²) statistics take 150 MB a trial
         "esn-lstd-mor": ESN_LR.but(critic="mixture", critic_kwargs=dict(components=3)).with_trainer(
-            "lstd",
-            gamma=1.0,
-            trace_decay=0.9,
-            window=50_000,
-            fit_every=1000,
-            ridge=1e-6,
-            standardize=True,
+            "lstd", **LSTD
         ),
         "esn-td-precond": RECIPES["esn-td"].with_trainer("sarsa", **PRECONDITIONED),
         "esn-sarsa-lambda": RECIPES["esn-td"].with_trainer(

@@ -143,12 +143,8 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
             "reward": ((), dtype),
             "done": ((), torch.bool),
             "random": ((), torch.bool),
+            **self._gate_fields(critic, dtype),
         }
-        if hasattr(critic, "row_gate"):
-            fields.update(
-                component=((), torch.int64), gate_extra=((critic.gate_extra_size,), dtype)
-            )
-            self._row_gate = critic.row_gate
         self.buffer = RowBuffer(env.num_envs, fit_every + horizon, fields, device)
 
     def _fit(self, step: int | None) -> None:
@@ -207,10 +203,9 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
         critic, K = self.critic, self.components
         stored = self.buffer.rows()
         if critic.gate_due():
-            critic.fit_gate(rows, stored["gate_extra"][:ready].transpose(0, 1))
-            z, extra = stored["z"].transpose(0, 1), stored["gate_extra"].transpose(0, 1)
-            self.buffer["component"][:] = critic.components_of(z, extra).mT
-            self.window.clear()
+            self._refit_gate(
+                stored["z"].transpose(0, 1), stored["gate_extra"].transpose(0, 1), ready
+            )
         labels = self.buffer["component"][:ready].mT  # (B, ready)
         base = torch.ones_like(targets) if weight is None else weight
         blocks = [self._statistics(rows, targets, base * (labels == k)) for k in range(K)]

@@ -257,9 +257,27 @@ class WindowedFitTrainer(TrainingLoop):
     the sliding ``self.window`` every ``fit_every`` steps and refits the readout from it:
     ESN_lr (:class:`FiniteHorizonTrainer`) and LSTD-Q(λ) (:class:`LSTDTrainer`).
     Subclasses set ``buffer``, ``window`` and ``fit_every`` and write :meth:`_fit`; a
-    subclass whose buffer keeps a mixture critic's gate fields sets ``_row_gate``."""
+    subclass keeps a mixture critic's gate fields with :meth:`_gate_fields`."""
 
     _row_gate = None  # the critic's row_gate, resolved once, if the buffer stores it
+
+    def _gate_fields(self, critic, dtype) -> dict:
+        """The row fields a mixture critic's gate needs (its component and what its gate
+        saw besides z), {} for other critics; remembers the critic's ``row_gate``."""
+        if not hasattr(critic, "row_gate"):
+            return {}
+        self._row_gate = critic.row_gate
+        return {"component": ((), torch.int64), "gate_extra": ((critic.gate_extra_size,), dtype)}
+
+    def _refit_gate(self, z: torch.Tensor, extra: torch.Tensor, ready: int) -> torch.Tensor:
+        """Refit a mixture critic's gate on the first ``ready`` buffered rows z (B, T, F)
+        with their gate extras (B, T, E), relabel every buffered row and restart the window
+        (its statistics belong to the old partition); returns the new labels (B, T)."""
+        self.critic.fit_gate(z[:, :ready], extra[:, :ready])
+        labels = self.critic.components_of(z, extra)
+        self.buffer["component"][:] = labels.mT
+        self.window.clear()
+        return labels
 
     def restart(self) -> torch.Tensor:
         # A stage repetition ends every open episode: mark the last recorded row done.

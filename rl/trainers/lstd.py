@@ -185,12 +185,8 @@ class LSTDTrainer(WindowedFitTrainer):
             "goal": ((), torch.bool),
             "done": ((), torch.bool),
             "random": ((), torch.bool),
+            **self._gate_fields(critic, dtype),
         }
-        if hasattr(critic, "row_gate"):
-            fields.update(
-                component=((), torch.int64), gate_extra=((critic.gate_extra_size,), dtype)
-            )
-            self._row_gate = critic.row_gate
         self.buffer = RowBuffer(env.num_envs, fit_every + 1, fields, device)
         F = self.components * (critic.num_features + self.bias)
         self.carry = torch.zeros(env.num_envs, F, dtype=torch.float64, device=device)
@@ -244,16 +240,11 @@ class LSTDTrainer(WindowedFitTrainer):
         When the critic's gate is due it is (re)fitted on the block's rows first, every
         buffered row is relabelled, and the window and the carried trace restart (their
         statistics belong to the old partition)."""
-        critic, K = self.critic, self.components
-        if critic.gate_due():
-            extra = rows["gate_extra"]
-            critic.fit_gate(rows["z"][:, :ready], extra[:, :ready])
-            rows["component"] = critic.components_of(rows["z"], extra)
-            self.buffer["component"][:] = rows["component"].mT
-            self.window.clear()
+        if self.critic.gate_due():
+            rows["component"] = self._refit_gate(rows["z"], rows["gate_extra"], ready)
             self.carry.zero_()
             self.carry_ended.fill_(True)
-        one_hot = torch.nn.functional.one_hot(rows["component"], K).to(z)  # (B, T, K)
+        one_hot = torch.nn.functional.one_hot(rows["component"], self.components).to(z)  # (B, T, K)
         return (one_hot.unsqueeze(-1) * z.unsqueeze(-2)).flatten(-2)
 
     def _trainer_state(self) -> dict:
