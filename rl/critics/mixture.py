@@ -46,8 +46,10 @@ class MixtureCritic(ESNCritic):
     steps, mostly exploration) and kept, so that every row in the trainer's window was
     assigned by the same gate. ``refit_gate_every=n`` refits it on the current block every
     n fits instead, and the trainer then restarts its window from that block (the older
-    statistics belong to the old partition). "echo+q" needs refits: at the first fit every
-    Q is still 0, so that first gate cannot tell rows apart by Q.
+    statistics belong to the old partition); ``gate_refits=r`` stops after r refits, so
+    that after the last one the window fills again under one gate for good. "echo+q" needs
+    refits: at the first fit every Q is still 0, so that first gate cannot tell rows apart
+    by Q.
 
     Readout instance b·K + k is component k of trial b. Train the mixture with
     :class:`~rl.trainers.FiniteHorizonTrainer` or :class:`~rl.trainers.LSTDTrainer` (one
@@ -60,6 +62,7 @@ class MixtureCritic(ESNCritic):
             length (``"delay"``, ``"difference"``).
         gate: ``"kmeans"`` or ``"gaussian-mixture"``.
         refit_gate_every: fits between gate refits (None: never).
+        gate_refits: the most refits (None: every ``refit_gate_every`` fits for good).
         shrinkage: λ of the shrinkage towards the global readout (None: none).
         the rest: :class:`ESNCritic`'s (``seed`` also keys trial b's gate draws by seed + b).
     """
@@ -74,6 +77,7 @@ class MixtureCritic(ESNCritic):
         delay: int = 2,
         gate: str = "kmeans",
         refit_gate_every: int | None = None,
+        gate_refits: int | None = None,
         shrinkage: float | None = None,
         **kwargs,
     ) -> None:
@@ -95,6 +99,12 @@ class MixtureCritic(ESNCritic):
             raise ValueError(
                 f"refit_gate_every must be a positive integer or None, got {refit_gate_every!r}"
             )
+        if gate_refits is not None and (
+            isinstance(gate_refits, bool) or not isinstance(gate_refits, int) or gate_refits < 1
+        ):
+            raise ValueError(f"gate_refits must be a positive integer or None, got {gate_refits!r}")
+        if gate_refits is not None and refit_gate_every is None:
+            raise ValueError("gate_refits needs refit_gate_every (the fits between refits)")
         if shrinkage is not None and not (
             isinstance(shrinkage, int | float) and not isinstance(shrinkage, bool) and shrinkage > 0
         ):
@@ -105,6 +115,7 @@ class MixtureCritic(ESNCritic):
             raise ValueError(f"a MixtureCritic needs an int seed (or None), got {seed!r}")
         self.components, self.gate_input, self.shrinkage = components, gate_input, shrinkage
         self.refit_gate_every, self.delay, self.gate_kind = refit_gate_every, delay, gate
+        self.gate_refits = gate_refits
         like = self.h
         self.readout = Readout(
             self.readout.in_features,
@@ -182,11 +193,13 @@ class MixtureCritic(ESNCritic):
 
     def gate_due(self) -> bool:
         """Whether the next fit should (re)fit the gate: it is unfitted, or ``refit_gate_every``
-        fits have passed since it was fitted."""
+        fits have passed since it was fitted and fewer than ``gate_refits`` refits were made."""
         if self.components == 1:
             return False
         if not bool(self.gate.fitted):
             return True
+        if self.gate_refits is not None and int(self.gate_fits) > self.gate_refits:
+            return False
         return self.refit_gate_every is not None and int(self.fits_since_gate) >= (
             self.refit_gate_every
         )

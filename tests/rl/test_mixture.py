@@ -75,6 +75,21 @@ def test_batched_trials_equal_single_runs():
     assert int(batched.critic.gate_fits) == 3  # fits 1, 3, 5 of 6: the refits of every 2
 
 
+def test_gate_refits_stop_after_the_given_number_and_the_window_then_keeps_growing():
+    kwargs = dict(components=3, gate_input="delay", refit_gate_every=2, shrinkage=1.0)
+    capped, _ = trainer_for(MixtureCritic(2, 30, seed=4, gate_refits=1, **kwargs, **COMMON), 2, 7)
+    free, _ = trainer_for(MixtureCritic(2, 30, seed=4, **kwargs, **COMMON), 2, 7)
+    capped.run(1500)  # fits 1, 2, 3: the gate fitted at 1, refitted at 3 in both
+    free.run(1500)
+    assert int(capped.critic.gate_fits) == int(free.critic.gate_fits) == 2
+    assert torch.equal(capped.critic.readout.weight, free.critic.readout.weight)
+    capped.run(3000)  # to step 3000, fits 4 … 6: the free gate refits at fit 5, the capped not
+    free.run(3000)
+    assert int(capped.critic.gate_fits) == 2 and int(free.critic.gate_fits) == 3
+    # the capped window kept every row since its refit; the free one restarted at fit 5
+    assert float(capped.window.total.count.sum()) > float(free.window.total.count.sum())
+
+
 def test_echo_and_q_gating_uses_the_previous_q_and_forgets_it_at_an_episode_start():
     critic = MixtureCritic(2, 20, components=2, gate_input="echo+q", seed=0, **COMMON)
     critic.reset(None, torch.tensor([[-0.5], [-0.4]], dtype=torch.float64))
@@ -206,6 +221,10 @@ def test_bad_settings_and_td_training_are_refused():
         MixtureCritic(2, 20, gate="em")
     with pytest.raises(ValueError, match="shrinkage must be a positive number"):
         MixtureCritic(2, 20, shrinkage=-1.0)
+    with pytest.raises(ValueError, match="gate_refits must be a positive integer"):
+        MixtureCritic(2, 20, refit_gate_every=2, gate_refits=0)
+    with pytest.raises(ValueError, match="gate_refits needs refit_gate_every"):
+        MixtureCritic(2, 20, gate_refits=1)
     critic = MixtureCritic(2, 20, components=2, seed=0, density=0.2)
     trainer = SarsaTrainer(MountainCar(2), critic, Exploration(lambda s: 0.0))
     with pytest.raises(TypeError, match="not by TD steps"):
