@@ -196,6 +196,18 @@ RECIPES.update(
                 components=3, gate_input="echo+q", refit_gate_every=10, shrinkage=1.0
             ),
         ),
+        # ch. 7.3's echo + Q gate refitted once, at the 21st fit (on a block of greedy
+        # rows whose Q the readouts have learnt), after which the window refills for good
+        "esn-lr-mor-q1": ESN_LR.but(
+            critic="mixture",
+            critic_kwargs=dict(
+                components=3,
+                gate_input="echo+q",
+                refit_gate_every=20,
+                gate_refits=1,
+                shrinkage=3.0,
+            ),
+        ),
     }
 )
 
