@@ -159,6 +159,10 @@ RECIPES.update(
         "esn-lstd-mor": ESN_LR.but(critic="mixture", critic_kwargs=dict(components=3)).with_trainer(
             "lstd", **LSTD
         ),
+        # the same gated on the delay embedding (x_t, x_{t−1}) of the position
+        "esn-lstd-mor-delay": ESN_LR.but(
+            critic="mixture", critic_kwargs=dict(components=3, gate_input="delay")
+        ).with_trainer("lstd", **LSTD),
         "esn-td-precond": RECIPES["esn-td"].with_trainer("sarsa", **PRECONDITIONED),
         "esn-sarsa-lambda": RECIPES["esn-td"].with_trainer(
             "sarsa", trace_decay=0.9, **PRECONDITIONED
