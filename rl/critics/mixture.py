@@ -7,6 +7,7 @@ from __future__ import annotations
 import torch
 
 from torch_esn import GaussianMixtureGate, KMeansGate, Readout
+from torch_esn._checks import all_finite
 
 from ..streams import StreamRNG
 from ._common import first_observation, trial_mask
@@ -230,7 +231,7 @@ class MixtureCritic(ESNCritic):
         else:
             start = _partition_moments(g, self._kmeans(g, init), K, self.gate.reg_covar)
             self.gate.fit(g, init=start)
-            if not _checks_finite(self.gate.weights, self.gate.means):
+            if not (all_finite(self.gate.weights) and all_finite(self.gate.means)):
                 raise RuntimeError(
                     "the Gaussian-mixture gate's EM diverged (non-finite parameters); "
                     "raise its reg_covar or use gate='kmeans'"
@@ -349,10 +350,6 @@ class MixtureCritic(ESNCritic):
         )
 
     add_to_parameters = update
-
-
-def _checks_finite(*tensors: torch.Tensor) -> bool:
-    return all(bool(torch.isfinite(t).all()) for t in tensors)
 
 
 def _partition_moments(g: torch.Tensor, labels: torch.Tensor, K: int, reg_covar: float) -> dict:
