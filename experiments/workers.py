@@ -9,6 +9,15 @@ fit's cost. With ``THP_MEM_ALLOC_ENABLE=1`` torch's CPU allocator asks for 2 MB 
 variable is read once, at a process's first allocation, so it is set here for the workers,
 before they start; set it to 0 to opt out. Results are bit for bit the same either way.
 Measured (one core, 75 Modified Mountain Car trials of ESN_lr): a fit 1.67 → 0.97 s.
+
+The workers' glibc malloc also gets a fixed mmap threshold of 1 MB
+(``MALLOC_MMAP_THRESHOLD_``). Left to itself, glibc raises the threshold each time a mapped
+chunk is freed (up to 32 MB); the allocations below it then come from the heap, whose freed
+chunks of ever-changing sizes fragment it and are not returned to the system. Measured
+(Acrobot, ESN_lr, 18 trials, half the schedule, one process): peak RSS 2.06 → 1.23 GB,
+the same results bit for bit and the same speed (269 against 276 s, side by side; an
+18–19-trial shard of the whole schedule had reached 3.6 GB).
+Set either variable before calling :func:`worker_pool` to override it.
 """
 
 from __future__ import annotations
@@ -18,6 +27,7 @@ import os
 from concurrent.futures import ProcessPoolExecutor
 
 HUGE_PAGES = "THP_MEM_ALLOC_ENABLE"
+MMAP_THRESHOLD = "MALLOC_MMAP_THRESHOLD_"  # bytes; setting it also stops glibc adjusting it
 
 
 def cores() -> int:
@@ -27,6 +37,8 @@ def cores() -> int:
 
 def worker_pool(workers: int, **kwargs) -> ProcessPoolExecutor:
     """``ProcessPoolExecutor(workers)`` on the spawn context (a forked torch thread pool can
-    hang), its workers on huge pages unless ``THP_MEM_ALLOC_ENABLE`` is already set."""
+    hang), its workers on huge pages and a fixed 1 MB mmap threshold unless
+    ``THP_MEM_ALLOC_ENABLE`` / ``MALLOC_MMAP_THRESHOLD_`` are already set."""
     os.environ.setdefault(HUGE_PAGES, "1")  # inherited by the spawned workers
+    os.environ.setdefault(MMAP_THRESHOLD, str(2**20))
     return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), **kwargs)
