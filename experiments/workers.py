@@ -14,9 +14,9 @@ The workers' glibc malloc also gets a fixed mmap threshold of 1 MB
 (``MALLOC_MMAP_THRESHOLD_``). Left to itself, glibc raises the threshold each time a mapped
 chunk is freed (up to 32 MB); the allocations below it then come from the heap, whose freed
 chunks of ever-changing sizes fragment it and are not returned to the system. Measured
-(Acrobot, ESN_lr, 18 trials, half the schedule, one process): peak RSS 2.06 → 1.23 GB,
-the same results bit for bit and the same speed (269 against 276 s, side by side; an
-18–19-trial shard of the whole schedule had reached 3.6 GB).
+(Acrobot, ESN_lr, 18 trials, half the schedule, one process): peak RSS 2.01 → 1.23 GB,
+the same results bit for bit and the same speed (269 against 276 s, side by side); over the
+whole schedule 18 trials peak at 1.24 GB, where shards of 18–19 had reached 3.6 GB.
 Set either variable before calling :func:`worker_pool` to override it.
 """
 
