@@ -18,6 +18,7 @@ import argparse
 
 import torch
 
+from rl.analysis import greedy_steps
 from rl.envs import MountainCar
 from rl.optimal import value_iteration
 
@@ -40,23 +41,17 @@ def audit(critic, env: MountainCar, optimal, steps: int) -> dict:
     first_hits = torch.zeros(bins, dtype=torch.float64)
     first_counts = torch.zeros(bins, dtype=torch.float64)
     x0 = env.full_state[:, 0].clone()
-    first = torch.ones(B, dtype=torch.bool)
+    first = torch.ones(B, dtype=torch.bool)  # the next action starts an episode
     agree = goals = 0.0
-    for _ in range(steps):
-        action = critic.q_values(obs).argmax(-1)
-        same = (action == optimal(env.full_state)).double()
+    for action, _, state, _, terminated, done in greedy_steps(critic, env, obs, steps):
+        same = (action == optimal(state)).double()
         agree += float(same.sum())
         where = ((x0 - env.start_low) / BIN_WIDTH).long().clamp(0, bins - 1)
         first_hits.index_add_(0, where, same * first)
         first_counts.index_add_(0, where, first.double())
-        critic.commit(action)
-        obs, _, terminated, truncated, _ = env.step(action)
         goals += float(terminated.sum())
-        first = terminated | truncated
-        if bool(first.any()):
-            obs = env.reset(first)
-            critic.reset(first, obs)
-            x0 = torch.where(first, env.full_state[:, 0], x0)
+        first = done
+        x0 = torch.where(done, env.full_state[:, 0], x0)  # finished trials: their new start
     return dict(
         ept=1000 * goals / (B * steps),
         agreement=agree / (B * steps),

@@ -518,11 +518,12 @@ class GreedyRollout:
     values: torch.Tensor | None = None
 
 
-def _greedy_steps(critic, env, obs: torch.Tensor, steps: int, echo: bool = False):
-    """Greedy steps (ties to the lowest index) from ``obs``, restarting finished episodes;
-    yields per step the action (B,), its Q (B,), the full state it was taken in (B, S), the
-    echo state after the choice (B, N) if ``echo`` (else None) and whether the episode
-    ended (B,)."""
+def greedy_steps(critic, env, obs: torch.Tensor, steps: int, echo: bool = False):
+    """Greedy steps (ties to the lowest index) from ``obs``, restarting finished episodes
+    (environment and critic); yields per step the action (B,), its Q (B,), the full state
+    it was taken in (B, S), the echo state after the choice (B, N) if ``echo`` (else None),
+    whether the step reached the goal (B,) and whether the episode ended (B,). At each
+    yield, the finished trials' ``env.full_state`` is already their next start."""
     for _ in range(steps):
         values = critic.q_values(obs)
         action = values.argmax(-1)
@@ -535,7 +536,7 @@ def _greedy_steps(critic, env, obs: torch.Tensor, steps: int, echo: bool = False
         if bool(done.any()):
             obs = env.reset(done)
             critic.reset(done, obs)
-        yield action, q, state, h, done
+        yield action, q, state, h, terminated, done
 
 
 @torch.no_grad()
@@ -549,8 +550,8 @@ def greedy_rollout(critic, env, steps: int) -> GreedyRollout:
     if isinstance(steps, bool) or not isinstance(steps, int) or steps <= 0:
         raise ValueError(f"steps must be a positive integer, got {steps!r}")
     echo, states, actions, values = [], [], [], []
-    steps = _greedy_steps(critic, env, env.observation, steps, echo=True)
-    for action, q, state, h, _ in steps:
+    steps = greedy_steps(critic, env, env.observation, steps, echo=True)
+    for action, q, state, h, _, _ in steps:
         states.append(state)
         echo.append(h)
         actions.append(action)
@@ -688,7 +689,7 @@ def greedy_episodes(critic, env, max_steps: int) -> Episodes:
     lengths = torch.full((obs.shape[0],), max_steps, device=obs.device)
     running = torch.ones(obs.shape[0], dtype=torch.bool, device=obs.device)
     actions, states = [], []
-    for t, (action, _, state, _, done) in enumerate(_greedy_steps(critic, env, obs, max_steps)):
+    for t, (action, _, state, _, _, done) in enumerate(greedy_steps(critic, env, obs, max_steps)):
         actions.append(action)
         states.append(state)
         lengths[done & running] = t + 1
