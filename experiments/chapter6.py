@@ -169,6 +169,20 @@ RECIPES = {
         "esn-lr-vote10-n100": MMCP_ESN_LR.but(
             critic="esn-vote", critic_kwargs=dict(population=10, hidden_size=100)
         ),
+        # the same agents acting on their members' mean Q, or on the majority of the k
+        # members that fit the agent's returns best: both vote worse than the plain
+        # majority (RESULTS.md, "how the members' votes are counted")
+        "esn-lr-vote10-n100-mean": MMCP_ESN_LR.but(
+            critic="esn-vote", critic_kwargs=dict(population=10, hidden_size=100, rule="mean")
+        ),
+        "esn-lr-vote10-n100-fit1": MMCP_ESN_LR.but(
+            critic="esn-vote",
+            critic_kwargs=dict(population=10, hidden_size=100, rule="fit", electors=1),
+        ),
+        "esn-lr-vote10-n100-fit5": MMCP_ESN_LR.but(
+            critic="esn-vote",
+            critic_kwargs=dict(population=10, hidden_size=100, rule="fit", electors=5),
+        ),
         # the same critic under the TD trainers of chapter 5 (experiments.recipes)
         "esn-lstd": MMCP_ESN_LR.with_trainer(
             "lstd", gamma=1.0, trace_decay=0.9, window=20_000, ridge=1e-6, standardize=True
@@ -248,9 +262,8 @@ def build(
         if recipe.critic == "esn":
             critic = ESNCritic(trials, seed=seed, **kwargs)
         else:  # P members per agent, member p of agent b seeded (seed + b)·P + p
-            P, rule = kwargs.pop("population"), kwargs.pop("rule", "majority")
-            seeds = [(seed + b) * P + p for b in range(trials) for p in range(P)]
-            critic = VotingCritic(ESNCritic(trials * P, seed=seeds, **kwargs), P, rule)
+            P = kwargs.pop("population")
+            critic = VotingCritic.of_esn_critics(trials, P, seed=seed, **kwargs)
     elif recipe.critic == "tiles":
         critic = TileCodingCritic(trials, TileCoder.sutton_acrobot(), **kwargs)
     else:

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import torch
 
-from rl.critics import ESNCritic, FNNCritic, MixtureCritic, TableCritic
+from rl.critics import ESNCritic, FNNCritic, MixtureCritic, TableCritic, VotingCritic
 from rl.envs import MountainCar
 from rl.metrics import final_five
 from rl.schedules import (
@@ -35,8 +35,9 @@ class Recipe:
     """One learner: which critic and trainer, what it observes, how it explores.
 
     Attributes:
-        critic: ``"table"``, ``"fnn"``, ``"esn"`` or ``"mixture"``; critic_kwargs: its
-            settings.
+        critic: ``"table"``, ``"fnn"``, ``"esn"``, ``"mixture"`` or ``"esn-vote"`` (agents
+            of ``population`` ESN critics voting, :class:`~rl.critics.VotingCritic`);
+            critic_kwargs: its settings.
         trainer: ``"sarsa"``, ``"finite-horizon"`` or ``"lstd"``; trainer_kwargs: its
             settings.
         observe: ``"full"`` (x, ẋ) or ``"position"`` (x).
@@ -200,6 +201,8 @@ RECIPES.update(
                 components=3, gate_input="echo+q", refit_gate_every=10, shrinkage=1.0
             ),
         ),
+        # agents of ten ESN_lr critics voting on each action (ch. 4.7's proposal)
+        "esn-lr-vote10": ESN_LR.but(critic="esn-vote", critic_kwargs=dict(population=10)),
         # ch. 7.3's echo + Q gate refitted once, at the 21st fit (on a block of greedy
         # rows whose Q the readouts have learnt), after which the window refills for good
         "esn-lr-mor-q1": ESN_LR.but(
@@ -248,14 +251,19 @@ def build(
     schedule = StagedSchedule(recipe.epsilon or ESN_EPSILON, repeats=repeats)
     env = MountainCar(trials, seed=seed, observe=recipe.observe, device=device)
     critic_kwargs = dict(recipe.critic_kwargs)
-    if recipe.critic in ("esn", "mixture"):
+    reservoir = recipe.critic in ("esn", "mixture", "esn-vote")
+    if reservoir:
         critic_kwargs.setdefault("device", device)
         if recipe.rest_grid:  # where episodes start
             critic_kwargs["rest_grid"] = (env.start_low, env.start_high, 171)
-    if recipe.critic != "table":
-        critic_kwargs.setdefault("seed", seed)
-    critic = CRITICS[recipe.critic](trials, **critic_kwargs)
-    if recipe.critic not in ("esn", "mixture"):
+    if recipe.critic == "esn-vote":  # member p of agent b seeded (seed + b)·P + p
+        P = critic_kwargs.pop("population")
+        critic = VotingCritic.of_esn_critics(trials, P, seed=seed, **critic_kwargs)
+    else:
+        if recipe.critic != "table":
+            critic_kwargs.setdefault("seed", seed)
+        critic = CRITICS[recipe.critic](trials, **critic_kwargs)
+    if not reservoir:
         critic = critic.to(device)
     epsilon = PiecewiseConstant((0.0,), ()) if recipe.epsilon is None else schedule.as_piecewise()
     trainer = TRAINERS[recipe.trainer](

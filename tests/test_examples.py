@@ -54,6 +54,22 @@ def test_the_mountain_car_example_builds_the_harness_recipe(example, recipe):
     assert schedule.total_steps == run.schedule.total_steps == 31_000
 
 
+def test_the_mountain_car_voting_recipe_splits_into_agents_exactly():
+    """Agent b of a run seeded s is the one agent of a run seeded s + b (so 150 agents run
+    as chunks), and its members are ESN_lr's critics (same settings, seeds (s + b)·P + p)."""
+    batched = build(RECIPES["esn-lr-vote10"], 2, seed=3)
+    members = batched.trainer.critic.members
+    assert batched.trainer.critic.population == 10 and members.readout.instances == 20
+    single_lr = build(RECIPES["esn-lr"], 1, seed=(3 + 1) * 10 + 7).trainer.critic
+    assert torch.equal(
+        members.reservoir.weight_hh.to_dense()[17], single_lr.reservoir.weight_hh.to_dense()[0]
+    )
+    records = batched.trainer.run(3000)
+    alone = build(RECIPES["esn-lr-vote10"], 1, seed=4)
+    assert torch.equal(alone.trainer.run(3000)[:, 0], records[:, 1])
+    assert int(records.sum()) > 0
+
+
 @pytest.mark.parametrize(
     "problem, example, extra",
     [

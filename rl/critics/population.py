@@ -11,7 +11,9 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-RULES = ("majority", "mean")
+from .esn import ESNCritic
+
+RULES = ("majority", "mean", "fit")
 
 
 class VotingCritic(nn.Module):
@@ -19,11 +21,16 @@ class VotingCritic(nn.Module):
 
     ``rule="majority"``: each member votes for its greedy action (for each of them, if its
     Q values tie); the agent takes the action with most votes, ties broken by the members'
-    summed Q. ``rule="mean"``: the
-    action of highest mean Q. :meth:`q_values` returns the agent's scores (B, C) — the vote
-    count plus a tie-break below one, or the mean Q — whose argmax is the agent's action;
-    they are not Q values, so train with a trainer that only ranks them
-    (:class:`~rl.trainers.FiniteHorizonTrainer`), not with a TD trainer.
+    summed Q. ``rule="mean"``: the action of highest mean Q. ``rule="fit"``: the majority
+    of the agent's ``electors`` members whose last readout fit left the smallest squared
+    error per row on the agent's returns (members tied with the last of them vote too, so
+    before the first fit every member does); the trainer reports each fit through
+    :meth:`record_fit`. All members of an agent regress the same targets, so their errors
+    rank how well each one's echo states predict the agent's returns. :meth:`q_values`
+    returns the agent's scores (B, C) — the vote count plus a tie-break below one, or the
+    mean Q — whose argmax is the agent's action; they are not Q values, so train with a
+    trainer that only ranks them (:class:`~rl.trainers.FiniteHorizonTrainer`), not with a
+    TD trainer.
 
     Every member learns from the agent's own trajectory: its echo state follows the
     actions the agent took, and its readout is fitted on that trajectory's returns. A
@@ -34,15 +41,30 @@ class VotingCritic(nn.Module):
     Args:
         members: a critic over B·P instances whose ``commit`` returns (B·P, F) memories
             (an :class:`~rl.critics.ESNCritic`); instance b·P + p is member p of agent b.
-        population: P. rule: ``"majority"`` or ``"mean"``.
+        population: P. rule: ``"majority"``, ``"mean"`` or ``"fit"``.
+        electors: for ``rule="fit"``, how many of the best-fitting members vote (1 … P;
+            default ⌈P/2⌉).
     """
 
-    def __init__(self, members: nn.Module, population: int, rule: str = "majority") -> None:
+    def __init__(
+        self,
+        members: nn.Module,
+        population: int,
+        rule: str = "majority",
+        electors: int | None = None,
+    ) -> None:
         super().__init__()
         if isinstance(population, bool) or not isinstance(population, int) or population < 1:
             raise ValueError(f"population must be a positive integer, got {population!r}")
         if rule not in RULES:
             raise ValueError(f"rule must be one of {list(RULES)}, got {rule!r}")
+        if electors is not None and rule != "fit":
+            raise ValueError(f"electors is for rule='fit', got rule={rule!r}")
+        electors = -(-population // 2) if electors is None else electors
+        if isinstance(electors, bool) or not isinstance(electors, int):
+            raise ValueError(f"electors must be an integer, got {electors!r}")
+        if not 1 <= electors <= population:
+            raise ValueError(f"electors must be in 1 … {population} (population), got {electors}")
         instances = members.readout.instances
         if instances % population:
             raise ValueError(
@@ -52,6 +74,32 @@ class VotingCritic(nn.Module):
         self.num_actions = members.num_actions
         self.num_features = members.num_features
         self.num_agents = instances // population
+        self.electors = electors
+        weight = members.readout.weight
+        # each member's squared error per row at its last fit; zeros before any fit
+        self.register_buffer(
+            "fit_error",
+            torch.zeros(self.num_agents, population, dtype=weight.dtype, device=weight.device),
+        )
+
+    @classmethod
+    def of_esn_critics(
+        cls,
+        agents: int,
+        population: int,
+        *,
+        seed: int = 0,
+        rule: str = "majority",
+        electors: int | None = None,
+        **esn_kwargs,
+    ) -> VotingCritic:
+        """B = ``agents`` agents of P = ``population`` :class:`~rl.critics.ESNCritic` members
+        (``esn_kwargs``), member p of agent b seeded (seed + b)·P + p: agent b of agents
+        seeded s is then the one agent seeded s + b, so a run of many agents splits into
+        chunks exactly."""
+        seeds = [(seed + b) * population + p for b in range(agents) for p in range(population)]
+        members = ESNCritic(agents * population, seed=seeds, **esn_kwargs)
+        return cls(members, population, rule, electors)
 
     @property
     def readout(self):
@@ -70,13 +118,30 @@ class VotingCritic(nn.Module):
         q = self.member_q_values(obs)
         if self.rule == "mean":
             return q.mean(1)
+        voter = q.new_ones((*q.shape[:2], 1))
+        if self.rule == "fit":
+            voter = self.voters().unsqueeze(-1).to(q.dtype)
         # a member votes for each of its greedy actions (several when its Q values tie),
         # so an agent ties exactly where all its members do
-        votes = (q == q.amax(-1, keepdim=True)).to(q.dtype).sum(1)
-        total = q.sum(1)
+        votes = ((q == q.amax(-1, keepdim=True)).to(q.dtype) * voter).sum(1)
+        total = (q * voter).sum(1)
         low, high = total.amin(-1, keepdim=True), total.amax(-1, keepdim=True)
         tie_break = 0.5 * (total - low) / (high - low).clamp(min=torch.finfo(q.dtype).tiny)
         return votes + tie_break
+
+    def voters(self) -> torch.Tensor:
+        """(B, P) which members vote under ``rule="fit"``: those whose last fit error is at
+        most the ``electors``-th smallest of their agent's."""
+        kth = self.fit_error.kthvalue(self.electors, dim=1, keepdim=True).values
+        return self.fit_error <= kth
+
+    @torch.no_grad()
+    def record_fit(self, statistics) -> None:
+        """Keep each member's squared error per row, (B, P), of its readout on the window
+        whose :class:`~torch_esn.RidgeStatistics` (B·P instances) it was just fitted on."""
+        error = statistics.residual(self.members.readout.coefficients())[..., 0]
+        error = error / statistics.count.clamp(min=1)
+        self.fit_error.copy_(error.view(self.num_agents, self.population))
 
     def commit(self, action: torch.Tensor) -> torch.Tensor:
         """Every member commits the agent's action; their memories, (B, P, F)."""

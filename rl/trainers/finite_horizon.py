@@ -176,6 +176,8 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
             self.critic.count_fit()
         else:
             self.critic.readout.fit_statistics(self.window.total, **fit)
+        if self.population > 1:  # the members' fit errors, for a vote that weighs them
+            self.critic.record_fit(self.window.total)
         if self.writer is not None and step is not None:
             total = self.window.total
             residual = total.residual(self.critic.readout.coefficients().detach())[..., 0]

@@ -5,6 +5,7 @@ from torch import nn
 from rl.critics import ESNCritic, VotingCritic
 from rl.envs import MountainCar
 from rl.trainers import Exploration, SarsaTrainer
+from torch_esn import RidgeStatistics
 
 from .problems import near_goal_trainer
 
@@ -17,6 +18,7 @@ class FixedQ(nn.Module):
         self.q, self.num_actions, self.num_features = q, q.shape[1], 2
         self.readout = nn.Module()
         self.readout.instances = len(q)
+        self.readout.weight = torch.zeros(len(q), 1, 2, dtype=q.dtype)
 
     def q_values(self, obs):
         assert obs.shape[0] == len(self.q)
@@ -96,3 +98,76 @@ def test_batched_agents_equal_single_agent_runs():
         single = run(VotingCritic(members, 3), 1, 5 + b)
         assert torch.equal(single[:, 0], batched[:, b])
     assert int(batched.sum()) > 0
+
+
+def test_the_fit_rule_by_hand():
+    """The majority of the best-fitting members: the two best of an agent's three (errors 1,
+    2) vote 2 and 0, a tie their summed Q breaks for 2; the best alone decides alone; all
+    three are the plain majority. Before any fit (all errors 0) every member votes."""
+    q = torch.tensor(
+        [[0.0, 1.0, 3.0], [4.0, 1.0, 2.0], [0.0, 4.0, 1.0]], dtype=torch.float64
+    )  # one agent of three members: greedy actions 2, 0, 1
+    fit = VotingCritic(FixedQ(q), 3, rule="fit", electors=2)
+    obs = torch.zeros(1, 1)
+    assert fit.voters().tolist() == [[True, True, True]]  # no fit yet: a three-way tie
+    assert fit.q_values(obs).floor().tolist() == [[1.0, 1.0, 1.0]]
+    fit.fit_error.copy_(torch.tensor([[1.0, 2.0, 3.0]]))
+    assert fit.voters().tolist() == [[True, True, False]]
+    scores = fit.q_values(obs)
+    assert scores.floor().tolist() == [[1.0, 0.0, 1.0]] and int(scores.argmax()) == 2
+    fit.fit_error.copy_(torch.tensor([[3.0, 1.0, 2.0]]))
+    assert int(fit.q_values(obs).argmax()) == 1  # members 1 and 2 tie 0 / 1: Q sums 4 / 5
+    best = VotingCritic(FixedQ(q), 3, rule="fit", electors=1)
+    best.fit_error.copy_(torch.tensor([[2.0, 1.0, 3.0]]))
+    assert int(best.q_values(obs).argmax()) == 0  # member 1 alone
+    everyone = VotingCritic(FixedQ(q), 3, rule="fit", electors=3)
+    everyone.fit_error.copy_(torch.tensor([[3.0, 2.0, 1.0]]))
+    assert torch.equal(everyone.q_values(obs), VotingCritic(FixedQ(q), 3).q_values(obs))
+
+
+def test_record_fit_is_each_members_mean_squared_error_on_its_rows():
+    """The error kept per member is that of its fitted readout on the rows, computed here
+    directly from the rows and the readout's predictions."""
+    members = ESNCritic(4, 5, density=0.5, seed=0, observation_size=1)
+    critic = VotingCritic(members, 2)
+    generator = torch.Generator().manual_seed(0)
+    z = torch.randn(4, 40, members.num_features, dtype=torch.float64, generator=generator)
+    y = torch.randn(2, 40, 1, dtype=torch.float64, generator=generator).repeat_interleave(2, 0)
+    statistics = RidgeStatistics.from_data(z, y, instances=4)
+    members.readout.fit_statistics(statistics, ridge=1e-3)
+    critic.record_fit(statistics)
+    with torch.no_grad():
+        c = members.readout.coefficients()
+        predicted = z @ c[:, :-1] + c[:, -1:].mT
+    expected = (y - predicted).square().mean((1, 2)).view(2, 2)
+    torch.testing.assert_close(critic.fit_error, expected)
+    assert critic.fit_error.min() > 0
+
+
+def test_the_trainer_reports_every_fit_to_the_population():
+    members = ESNCritic(6, 30, density=0.2, seed=0)
+    critic = VotingCritic(members, 3, rule="fit", electors=1)
+    run(critic, 2, 0)
+    assert critic.fit_error.shape == (2, 3) and bool((critic.fit_error > 0).all())
+    assert critic.voters().sum(1).tolist() == [1, 1]  # one elector each (no ties)
+
+
+def test_bad_electors_are_refused():
+    members = ESNCritic(6, 30, density=0.2, seed=0)
+    with pytest.raises(ValueError, match="electors is for rule='fit'"):
+        VotingCritic(members, 3, electors=2)
+    with pytest.raises(ValueError, match=r"electors must be in 1 … 3 \(population\), got 4"):
+        VotingCritic(members, 3, rule="fit", electors=4)
+    with pytest.raises(ValueError, match="electors must be an integer"):
+        VotingCritic(members, 3, rule="fit", electors=1.5)
+
+
+def test_of_esn_critics_seeds_agent_b_as_the_one_agent_seeded_s_plus_b():
+    many = VotingCritic.of_esn_critics(
+        3, 2, seed=5, hidden_size=20, density=0.2, rule="fit", electors=1
+    )
+    one = VotingCritic.of_esn_critics(1, 2, seed=7, hidden_size=20, density=0.2)
+    weights = many.members.reservoir.weight_hh.to_dense()
+    assert torch.equal(weights[4:6], one.members.reservoir.weight_hh.to_dense())
+    assert not torch.equal(weights[4], weights[5])  # two different members
+    assert (many.rule, many.electors, many.num_agents) == ("fit", 1, 3)
