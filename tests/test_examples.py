@@ -103,6 +103,27 @@ def test_the_chapter6_examples_build_the_harness_recipe(problem, example, extra)
         assert getattr(trainer.env, name, None) == getattr(run.trainer.env, name, None)
 
 
+@pytest.mark.parametrize(
+    "problem, example, extra",
+    [
+        ("modified-mountain-car", "modified_mountain_car", ()),
+        ("acrobot", "acrobot", ("semi-implicit",)),
+    ],
+)
+def test_the_chapter6_examples_vote_with_the_harness_recipes_members(problem, example, extra):
+    from experiments.chapter6 import RECIPES as CH6
+    from experiments.chapter6 import build as build_ch6
+
+    trainer, *_ = load_example(example).esn_lr(2, 0.2, 3, "cpu", *extra, None, 1, 10)
+    run = build_ch6(problem, CH6[problem]["esn-lr-vote10"], 2, seed=3, scale=0.2)
+    ours, theirs = trainer.critic, run.trainer.critic
+    assert (ours.population, ours.rule) == (theirs.population, theirs.rule) == (10, "majority")
+    assert settings(trainer) == settings(run.trainer)
+    assert torch.equal(
+        ours.members.reservoir.weight_hh.to_dense(), theirs.members.reservoir.weight_hh.to_dense()
+    )
+
+
 @pytest.mark.parametrize("problem", ["modified-mountain-car", "acrobot"])
 def test_chapter6_batched_trials_equal_single_runs(problem):
     """Trial b of a batch seeded s runs exactly as one trial seeded s + b."""

@@ -97,6 +97,8 @@ class VotingCritic(nn.Module):
         (``esn_kwargs``), member p of agent b seeded (seed + b)·P + p: agent b of agents
         seeded s is then the one agent seeded s + b, so a run of many agents splits into
         chunks exactly."""
+        if isinstance(seed, bool) or not isinstance(seed, int):
+            raise ValueError(f"seed must be an integer, got {seed!r}")
         seeds = [(seed + b) * population + p for b in range(agents) for p in range(population)]
         members = ESNCritic(agents * population, seed=seeds, **esn_kwargs)
         return cls(members, population, rule, electors)
