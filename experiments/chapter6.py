@@ -206,6 +206,12 @@ RECIPES = {
         "esn-lr-vote10": our_esn_lr("acrobot", 400, 200).but(
             critic="esn-vote", critic_kwargs=dict(population=10), trainer_kwargs=PACKED
         ),
+        # ten members of half the size (N = 200, 408 features): a quarter of the statistics
+        "esn-lr-vote10-n200": our_esn_lr("acrobot", 400, 200).but(
+            critic="esn-vote",
+            critic_kwargs=dict(population=10, hidden_size=200),
+            trainer_kwargs=PACKED,
+        ),
         "nn-2frame": nn_sarsa("position", 2),
         "nn-full": nn_sarsa("full", 4),
         # Sutton (1996): full state, 48 tilings, SARSA(λ 0.9) with replacing traces,
