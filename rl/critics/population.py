@@ -82,6 +82,11 @@ class VotingCritic(nn.Module):
             torch.zeros(self.num_agents, population, dtype=weight.dtype, device=weight.device),
         )
 
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # a state saved before the fit errors were kept has none: every member votes again
+        state_dict.setdefault(prefix + "fit_error", torch.zeros_like(self.fit_error))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
     @classmethod
     def of_esn_critics(
         cls,

@@ -171,3 +171,15 @@ def test_of_esn_critics_seeds_agent_b_as_the_one_agent_seeded_s_plus_b():
     assert torch.equal(weights[4:6], one.members.reservoir.weight_hh.to_dense())
     assert not torch.equal(weights[4], weights[5])  # two different members
     assert (many.rule, many.electors, many.num_agents) == ("fit", 1, 3)
+
+
+def test_state_dict_round_trip_keeps_the_fit_errors_and_older_states_still_load():
+    source = VotingCritic.of_esn_critics(2, 3, seed=1, hidden_size=20, density=0.2, rule="fit")
+    run(source, 2, 0)
+    copy = VotingCritic.of_esn_critics(2, 3, seed=1, hidden_size=20, density=0.2, rule="fit")
+    copy.load_state_dict(source.state_dict())
+    assert torch.equal(copy.fit_error, source.fit_error) and bool((copy.fit_error > 0).all())
+    older = {k: v for k, v in source.state_dict().items() if k != "fit_error"}
+    copy.load_state_dict(older)  # a state saved before fit_error existed
+    assert bool((copy.fit_error == 0).all())
+    assert torch.equal(copy.members.readout.weight, source.members.readout.weight)
