@@ -157,32 +157,32 @@ def nn_sarsa(observe: str, observation_size: int) -> Recipe:
 
 
 MMCP_ESN_LR = our_esn_lr("modified-mountain-car", 200, 150)
+
+
+def mmcp_vote(population: int, **critic_kwargs) -> Recipe:
+    """Agents of ``population`` MMCP ESN_lr critics voting (``critic_kwargs`` of
+    :meth:`rl.critics.VotingCritic.of_esn_critics`: members' settings, rule, electors)."""
+    return MMCP_ESN_LR.but(
+        critic="esn-vote", critic_kwargs=dict(population=population, **critic_kwargs)
+    )
+
+
 RECIPES = {
     "modified-mountain-car": {
         "esn-lr": MMCP_ESN_LR,
         "esn-lr-thesis": thesis_esn_lr("modified-mountain-car", 200, 150),
         # agents of P ESN_lr critics voting on each action (ch. 4.7's proposal)
-        "esn-lr-vote5": MMCP_ESN_LR.but(critic="esn-vote", critic_kwargs=dict(population=5)),
-        "esn-lr-vote10": MMCP_ESN_LR.but(critic="esn-vote", critic_kwargs=dict(population=10)),
+        "esn-lr-vote5": mmcp_vote(5),
+        "esn-lr-vote10": mmcp_vote(10),
         # ten members of half the size (N = 100, 206 features): a quarter of the statistics
         # and refits each, for issue 16's cost target
-        "esn-lr-vote10-n100": MMCP_ESN_LR.but(
-            critic="esn-vote", critic_kwargs=dict(population=10, hidden_size=100)
-        ),
+        "esn-lr-vote10-n100": mmcp_vote(10, hidden_size=100),
         # the same agents acting on their members' mean Q, or on the majority of the k
         # members that fit the agent's returns best: both vote worse than the plain
         # majority (RESULTS.md, "how the members' votes are counted")
-        "esn-lr-vote10-n100-mean": MMCP_ESN_LR.but(
-            critic="esn-vote", critic_kwargs=dict(population=10, hidden_size=100, rule="mean")
-        ),
-        "esn-lr-vote10-n100-fit1": MMCP_ESN_LR.but(
-            critic="esn-vote",
-            critic_kwargs=dict(population=10, hidden_size=100, rule="fit", electors=1),
-        ),
-        "esn-lr-vote10-n100-fit5": MMCP_ESN_LR.but(
-            critic="esn-vote",
-            critic_kwargs=dict(population=10, hidden_size=100, rule="fit", electors=5),
-        ),
+        "esn-lr-vote10-n100-mean": mmcp_vote(10, hidden_size=100, rule="mean"),
+        "esn-lr-vote10-n100-fit1": mmcp_vote(10, hidden_size=100, rule="fit", electors=1),
+        "esn-lr-vote10-n100-fit5": mmcp_vote(10, hidden_size=100, rule="fit", electors=5),
         # the same critic under the TD trainers of chapter 5 (experiments.recipes)
         "esn-lstd": MMCP_ESN_LR.with_trainer(
             "lstd", gamma=1.0, trace_decay=0.9, window=20_000, ridge=1e-6, standardize=True
