@@ -159,12 +159,13 @@ def nn_sarsa(observe: str, observation_size: int) -> Recipe:
 MMCP_ESN_LR = our_esn_lr("modified-mountain-car", 200, 150)
 
 
-def mmcp_vote(population: int, **critic_kwargs) -> Recipe:
-    """Agents of ``population`` MMCP ESN_lr critics voting (``critic_kwargs`` of
+ACROBOT_ESN_LR = our_esn_lr("acrobot", 400, 200).but(trainer_kwargs=PACKED)
+
+
+def vote(recipe: Recipe, population: int, **critic_kwargs) -> Recipe:
+    """Agents of ``population`` critics of ``recipe`` voting (``critic_kwargs`` of
     :meth:`rl.critics.VotingCritic.of_esn_critics`: members' settings, rule, electors)."""
-    return MMCP_ESN_LR.but(
-        critic="esn-vote", critic_kwargs=dict(population=population, **critic_kwargs)
-    )
+    return recipe.but(critic="esn-vote", critic_kwargs=dict(population=population, **critic_kwargs))
 
 
 RECIPES = {
@@ -172,17 +173,18 @@ RECIPES = {
         "esn-lr": MMCP_ESN_LR,
         "esn-lr-thesis": thesis_esn_lr("modified-mountain-car", 200, 150),
         # agents of P ESN_lr critics voting on each action (ch. 4.7's proposal)
-        "esn-lr-vote5": mmcp_vote(5),
-        "esn-lr-vote10": mmcp_vote(10),
+        "esn-lr-vote5": vote(MMCP_ESN_LR, 5),
+        "esn-lr-vote10": vote(MMCP_ESN_LR, 10),
         # ten members of half the size (N = 100, 206 features): a quarter of the statistics
         # and refits each, for issue 16's cost target
-        "esn-lr-vote10-n100": mmcp_vote(10, hidden_size=100),
+        "esn-lr-vote10-n100": vote(MMCP_ESN_LR, 10, hidden_size=100),
+        "esn-lr-vote20-n100": vote(MMCP_ESN_LR, 20, hidden_size=100),
         # the same agents acting on their members' mean Q, or on the majority of the k
         # members that fit the agent's returns best: both vote worse than the plain
         # majority (RESULTS.md, "how the members' votes are counted")
-        "esn-lr-vote10-n100-mean": mmcp_vote(10, hidden_size=100, rule="mean"),
-        "esn-lr-vote10-n100-fit1": mmcp_vote(10, hidden_size=100, rule="fit", electors=1),
-        "esn-lr-vote10-n100-fit5": mmcp_vote(10, hidden_size=100, rule="fit", electors=5),
+        "esn-lr-vote10-n100-mean": vote(MMCP_ESN_LR, 10, hidden_size=100, rule="mean"),
+        "esn-lr-vote10-n100-fit1": vote(MMCP_ESN_LR, 10, hidden_size=100, rule="fit", electors=1),
+        "esn-lr-vote10-n100-fit5": vote(MMCP_ESN_LR, 10, hidden_size=100, rule="fit", electors=5),
         # the same critic under the TD trainers of chapter 5 (experiments.recipes)
         "esn-lstd": MMCP_ESN_LR.with_trainer(
             "lstd", gamma=1.0, trace_decay=0.9, window=20_000, ridge=1e-6, standardize=True
@@ -194,7 +196,7 @@ RECIPES = {
     "acrobot": {
         # 808 features and a 20k window: float32-packed blocks and float32 rows keep 150
         # trials in memory
-        "esn-lr": our_esn_lr("acrobot", 400, 200).but(trainer_kwargs=PACKED),
+        "esn-lr": ACROBOT_ESN_LR,
         "esn-lr-thesis": thesis_esn_lr("acrobot", 400, 200).but(trainer_kwargs=PACKED),
         # the same with each block's products in float32 on centred rows: 17 % faster, but
         # it learns worse (150 trials: 5.88 against 7.18 goals per 1000 steps, p = 4e-5)
@@ -203,15 +205,12 @@ RECIPES = {
         ),
         # agents of 10 voting ESN_lr critics: 15 agents are the 150 reservoirs of a 150-trial
         # esn-lr run (agent b's members are its trials 10b … 10b + 9)
-        "esn-lr-vote10": our_esn_lr("acrobot", 400, 200).but(
-            critic="esn-vote", critic_kwargs=dict(population=10), trainer_kwargs=PACKED
-        ),
+        "esn-lr-vote10": vote(ACROBOT_ESN_LR, 10),
         # ten members of half the size (N = 200, 408 features): a quarter of the statistics
-        "esn-lr-vote10-n200": our_esn_lr("acrobot", 400, 200).but(
-            critic="esn-vote",
-            critic_kwargs=dict(population=10, hidden_size=200),
-            trainer_kwargs=PACKED,
-        ),
+        "esn-lr-vote10-n200": vote(ACROBOT_ESN_LR, 10, hidden_size=200),
+        # members of a quarter of the size (N = 100, 208 features), ten or twenty of them
+        "esn-lr-vote10-n100": vote(ACROBOT_ESN_LR, 10, hidden_size=100),
+        "esn-lr-vote20-n100": vote(ACROBOT_ESN_LR, 20, hidden_size=100),
         "nn-2frame": nn_sarsa("position", 2),
         "nn-full": nn_sarsa("full", 4),
         # Sutton (1996): full state, 48 tilings, SARSA(λ 0.9) with replacing traces,
