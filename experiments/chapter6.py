@@ -178,6 +178,7 @@ RECIPES = {
         # ten members of half the size (N = 100, 206 features): a quarter of the statistics
         # and refits each, for issue 16's cost target
         "esn-lr-vote10-n100": vote(MMCP_ESN_LR, 10, hidden_size=100),
+        # twenty such members: no better than ten (30 agents, paired, p = 0.52; RESULTS.md)
         "esn-lr-vote20-n100": vote(MMCP_ESN_LR, 20, hidden_size=100),
         # the same agents acting on their members' mean Q, or on the majority of the k
         # members that fit the agent's returns best: both vote worse than the plain
@@ -208,7 +209,9 @@ RECIPES = {
         "esn-lr-vote10": vote(ACROBOT_ESN_LR, 10),
         # ten members of half the size (N = 200, 408 features): a quarter of the statistics
         "esn-lr-vote10-n200": vote(ACROBOT_ESN_LR, 10, hidden_size=200),
-        # members of a quarter of the size (N = 100, 208 features), ten or twenty of them
+        # members of a quarter of the size (N = 100, 208 features), ten or twenty of them:
+        # 1.28x and 1.99x the cost of one critic; 150 agents of ten 121.5 steps per goal
+        # against one critic's 141.8, twenty no better than ten (RESULTS.md, round 11)
         "esn-lr-vote10-n100": vote(ACROBOT_ESN_LR, 10, hidden_size=100),
         "esn-lr-vote20-n100": vote(ACROBOT_ESN_LR, 20, hidden_size=100),
         "nn-2frame": nn_sarsa("position", 2),
