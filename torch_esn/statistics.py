@@ -61,7 +61,8 @@ class RidgeStatistics:
         One CPU problem takes BLAS ``syrk`` (half the work of a general product), which
         rounds differently from the batched product. ``batch_invariant=True`` uses the
         batched product for every E, so each instance's statistics are bit for bit those it
-        would have in any other batch (batched trials then equal single runs).
+        would have in any other batch (batched trials then equal single runs) — on one
+        thread: torch divides a batched product among its threads by the batch's size.
 
         ``product_dtype=torch.float32`` (with ``batch_invariant``) computes the products in
         single precision, about twice as fast on a CPU, and assembles the statistics in

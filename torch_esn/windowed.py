@@ -8,6 +8,7 @@ subtracts the one that leaves, so a refit costs a solve, not a pass over W rows.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections import deque
 
@@ -29,7 +30,11 @@ class WindowedStatistics:
     ``store`` decides how the blocks waiting to leave are kept: as they are (default), or
     compressed, e.g. :class:`PackedGram` — the Gram's upper triangle in float32, a quarter
     of the memory — while the running total stays exact in float64 (only the subtraction of
-    a leaving block, and the periodic re-sum, see the stored copies).
+    a leaving block, and the periodic re-sum, see the stored copies). A store has
+    ``pack(block, reuse=None)`` (``reuse``: a stored block that left, or reserved memory,
+    which it may overwrite), ``unpack(stored)``, ``add_into(total, stored, alpha)``, and
+    optionally ``resum(total, stored_blocks)`` (a faster re-sum) and ``reserve(block,
+    count)`` (memory for ``count`` blocks like ``block``, taken at the first push).
     """
 
     def __init__(self, blocks: int, kind: type = RidgeStatistics, store=None) -> None:
@@ -37,31 +42,47 @@ class WindowedStatistics:
         self.kind = kind
         self.store = store if store is not None else _Exact(kind)
         self._window: deque[dict] = deque()
+        self._spare: list[dict] = []  # reserved memory not yet holding a block
         self._total = None
         self._pushes = 0
 
     def push(self, block) -> None:
-        # The total is updated in place and leaving blocks are subtracted a slice of
-        # instances at a time, so the window needs no full-size temporaries beyond the
-        # new block itself (150 Acrobot trials hold 0.8 GB per float64 Gram).
-        self._window.append(self.store.pack(block))
+        # The total is updated in place and a packed leaving block is subtracted row by
+        # row, so the window needs no full-size temporaries beyond the new block itself
+        # (150 Acrobot trials hold 0.8 GB per float64 Gram).
+        reserve = getattr(self.store, "reserve", None)
+        if reserve is not None and not self._window and not self._spare:
+            self._spare = reserve(block, self.blocks)
+        leaving = self._window.popleft() if len(self._window) == self.blocks else None
         if self._total is None:
             self._total = _copy(block)
         else:
             _add_into(self._total, block)
-        if len(self._window) > self.blocks:
-            self.store.add_into(self._total, self._window.popleft(), alpha=-1.0)
+        if leaving is not None:
+            self.store.add_into(self._total, leaving, alpha=-1.0)
+        # A store that reserves memory keeps every block in memory it took at the first
+        # push (a leaving block's memory then stores the next): nothing a push stores is
+        # allocated between a refit's temporaries, where it would fragment the heap.
+        reuse = leaving if leaving is not None or not self._spare else self._spare.pop()
+        self._window.append(self.store.pack(block, reuse=reuse))
         self._pushes += 1
         if self._pushes % self.blocks == 0:
-            _zero(self._total)
-            for stored in self._window:
-                self.store.add_into(self._total, stored)
+            resum = getattr(self.store, "resum", None)
+            if resum is not None:  # a store may sum its blocks faster than one by one
+                resum(self._total, self._window)
+            else:
+                _zero(self._total)
+                for stored in self._window:
+                    self.store.add_into(self._total, stored)
 
     def __len__(self) -> int:
         return len(self._window)
 
     def clear(self) -> None:
-        """Forget every block (a readout whose rows are re-partitioned starts afresh)."""
+        """Forget every block (a readout whose rows are re-partitioned starts afresh); their
+        memory stores the next blocks."""
+        if getattr(self.store, "reserve", None) is not None:
+            self._spare.extend(self._window)
         self._window.clear()
         self._total = None
         self._pushes = 0
@@ -73,11 +94,14 @@ class WindowedStatistics:
             return sum(t.element_size() * t.numel() for t in values if isinstance(t, torch.Tensor))
 
         total = 0 if self._total is None else size(dataclasses.asdict(self._total).values())
-        return total + sum(size(stored.values()) for stored in self._window)
+        stored = [*self._window, *self._spare]
+        return total + sum(size(block.values()) for block in stored)
 
     def state_dict(self) -> dict:
         """The window's blocks and running total, as tensors (``torch.load(weights_only=
-        True)`` reads it back)."""
+        True)`` reads it back). Like :meth:`torch.nn.Module.state_dict`, the tensors are the
+        window's own: later pushes overwrite them (a leaving block's memory stores the next
+        one), so save or clone the state before pushing more."""
         total = None if self._total is None else dataclasses.asdict(self._total)
         return {
             "blocks": self.blocks,
@@ -91,8 +115,11 @@ class WindowedStatistics:
             raise ValueError(
                 f"the state holds a window of {state['blocks']} blocks, not {self.blocks}"
             )
-        self._window = deque(state["window"])
-        self._total = None if state["total"] is None else self.kind(**state["total"])
+        # copies: this window recycles its blocks' memory and must not share it
+        self._window = deque(_clone(stored) for stored in state["window"])
+        self._spare = []
+        total = state["total"]
+        self._total = None if total is None else self.kind(**_clone(total))
         self._pushes = int(state["pushes"])
 
     @property
@@ -108,7 +135,7 @@ class _Exact:
     def __init__(self, kind: type) -> None:
         self.kind = kind
 
-    def pack(self, block) -> dict:
+    def pack(self, block, reuse: dict | None = None) -> dict:
         return {f.name: getattr(block, f.name) for f in dataclasses.fields(block)}
 
     def unpack(self, stored: dict):
@@ -122,21 +149,49 @@ class PackedGram:
     """Keeps :class:`RidgeStatistics` blocks with the Gram matrix as its upper triangle in
     ``dtype`` (float32: a quarter of a float64 square), the rest as is. For F' features a
     block then takes F'(F' + 1)/2 · 4 bytes per instance instead of F'² · 8: 1.3 MB instead
-    of 5.2 MB for F' = 809."""
+    of 5.2 MB for F' = 809.
+
+    The triangle is stored row after row (``torch.triu_indices`` order) and moved a row at
+    a time: F' contiguous slices cost a few milliseconds where a gather or scatter with
+    index tensors over F'(F' + 1)/2 entries per instance costs a few hundred (809 features,
+    38 instances), and the leaving block is subtracted from the total row by row, without a
+    float64 square of it."""
 
     def __init__(self, dtype: torch.dtype = torch.float32) -> None:
         self.dtype = dtype
 
-    def pack(self, block: RidgeStatistics) -> dict:
-        F = block.gram.shape[-1]
-        i, j = torch.triu_indices(F, F, device=block.gram.device)
+    def pack(self, block: RidgeStatistics, reuse: dict | None = None) -> dict:
+        """The block as stored; ``reuse`` (a stored block that left the window, or memory
+        from :meth:`reserve`) lends its triangle's memory when it has the right size."""
+        gram = block.gram
+        shape = self._packed_shape(gram)
+        upper = None if reuse is None else reuse["gram_upper"]
+        if upper is None or (upper.shape, upper.dtype, upper.device) != (
+            shape,
+            self.dtype,
+            gram.device,
+        ):
+            upper = gram.new_empty(shape, dtype=self.dtype)
+        for row, segment in _triangle_rows(gram.shape[-1]):
+            upper[..., segment] = gram[..., row, row:]
         return {
-            "gram_upper": block.gram[..., i, j].to(self.dtype),
+            "gram_upper": upper,
             "cross": block.cross,
             "target_power": block.target_power,
             "count": block.count,
             "bias": block.bias,
         }
+
+    def reserve(self, block: RidgeStatistics, count: int) -> list[dict]:
+        """Memory for ``count`` packed triangles of ``block``'s size, for :meth:`pack` to
+        reuse: the whole window's, taken at once."""
+        shape = self._packed_shape(block.gram)
+        return [{"gram_upper": block.gram.new_empty(shape, dtype=self.dtype)} for _ in range(count)]
+
+    @staticmethod
+    def _packed_shape(gram: torch.Tensor) -> tuple[int, ...]:
+        F = gram.shape[-1]
+        return (*gram.shape[:-2], F * (F + 1) // 2)
 
     def unpack(self, stored: dict) -> RidgeStatistics:
         return RidgeStatistics(
@@ -148,22 +203,58 @@ class PackedGram:
         )
 
     def add_into(self, total: RidgeStatistics, stored: dict, alpha: float = 1.0) -> None:
-        """total += alpha · stored, the Gram unpacked a slice of instances at a time."""
-        upper = stored["gram_upper"]
-        for chunk in _instance_chunks(total.gram):
-            total.gram[chunk].add_(self._square(upper[chunk], total.gram.dtype), alpha=alpha)
+        """total += alpha · stored, the Gram's two triangles from the packed rows."""
+        _add_triangle_into(total.gram, stored["gram_upper"], alpha)
         total.cross.add_(stored["cross"], alpha=alpha)
         total.target_power.add_(stored["target_power"], alpha=alpha)
         total.count.add_(stored["count"], alpha=alpha)
 
+    def resum(self, total: RidgeStatistics, window) -> None:
+        """total = the sum of the stored blocks, in their order. The triangles are summed
+        packed, in ``total``'s dtype, and unpacked once: the same additions, in the same
+        order, as adding each block's square to a zeroed total."""
+        _zero(total)
+        for chunk in _instance_chunks(total.gram):
+            uppers = [stored["gram_upper"][chunk] for stored in window]
+            summed = uppers[0].new_zeros(uppers[0].shape, dtype=total.gram.dtype)
+            for upper in uppers:
+                summed.add_(upper)
+            _add_triangle_into(total.gram[chunk], summed)
+        for stored in window:
+            total.cross.add_(stored["cross"])
+            total.target_power.add_(stored["target_power"])
+            total.count.add_(stored["count"])
+
     @staticmethod
     def _square(upper: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
         F = round((math.isqrt(8 * upper.shape[-1] + 1) - 1) / 2)
-        i, j = torch.triu_indices(F, F, device=upper.device)
         gram = upper.new_zeros(*upper.shape[:-1], F, F, dtype=dtype)
-        gram[..., i, j] = upper.to(dtype)
-        gram[..., j, i] = upper.to(dtype)
+        _add_triangle_into(gram, upper)
         return gram
+
+
+@functools.lru_cache(maxsize=16)
+def _triangle_rows(F: int) -> tuple[tuple[int, slice], ...]:
+    """For each row r of an F × F upper triangle stored row after row, (r, the slice of the
+    packed vector holding its entries r … F − 1)."""
+    rows, start = [], 0
+    for row in range(F):
+        rows.append((row, slice(start, start + F - row)))
+        start += F - row
+    return tuple(rows)
+
+
+def _add_triangle_into(square: torch.Tensor, upper: torch.Tensor, alpha: float = 1.0) -> None:
+    """square += alpha · (the symmetric matrix whose upper triangle is ``upper``), both
+    triangles, in place: (…, F, F) and (…, F(F + 1)/2)."""
+    for row, segment in _triangle_rows(square.shape[-1]):
+        values = upper[..., segment]
+        square[..., row, row:].add_(values, alpha=alpha)
+        square[..., row + 1 :, row].add_(values[..., 1:], alpha=alpha)
+
+
+def _clone(fields: dict) -> dict:
+    return {k: v.clone() if isinstance(v, torch.Tensor) else v for k, v in fields.items()}
 
 
 def _tensor_fields(stats):

@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from torch_esn import Readout, RidgeStatistics, WindowedStatistics
+from torch_esn.threads import threads
 
 
 def design(rows=200, features=6, outputs=2, seed=0, dtype=torch.float64):
@@ -108,6 +109,69 @@ def test_a_packed_window_keeps_a_quarter_of_the_memory_and_nearly_the_same_fit()
     assert torch.equal(again.total.gram, packed.total.gram)
 
 
+def test_a_packed_block_is_its_upper_triangle_and_the_window_adds_and_resums_it_exactly():
+    """The packed store moves the triangle a row at a time; against gathers and squares
+    built with ``torch.triu_indices``, every value must be the same bit for bit: packing is
+    float32 rounding and nothing else, subtracting a leaving block and the periodic re-sum
+    are the float64 sums of the rounded squares in push order."""
+    from torch_esn import PackedGram
+
+    g = torch.Generator().manual_seed(5)
+    E, F = 3, 37
+    i, j = torch.triu_indices(F + 1, F + 1)
+    store, window = PackedGram(), WindowedStatistics(3, store=PackedGram())
+    squares, expected = [], None  # the blocks' Grams as the store keeps them (float64)
+    for push in range(1, 8):  # pushes 3 and 6 re-sum, pushes 4–7 subtract a leaving block
+        z = torch.randn(E, 50, F, generator=g, dtype=torch.float64) * 3 + 1
+        y = torch.randn(E, 50, 1, generator=g, dtype=torch.float64)
+        block = RidgeStatistics.from_data(z, y, instances=E, batch_invariant=True)
+        packed = store.pack(block)
+        assert torch.equal(packed["gram_upper"], block.gram[..., i, j].to(torch.float32))
+        rounded = block.gram.to(torch.float32).to(torch.float64)
+        assert torch.equal(store.unpack(packed).gram, rounded)
+        window.push(block)
+        squares.append(rounded)
+        if push % 3 == 0:  # re-summed: zero plus the kept blocks, in order
+            expected = torch.zeros_like(rounded)
+            for square in squares[-3:]:
+                expected = expected + square
+        elif push > 3:  # the new block added, the leaving one subtracted
+            expected = (expected + block.gram) - squares[-4]
+        else:
+            expected = block.gram if expected is None else expected + block.gram
+        assert torch.equal(window.total.gram, expected)
+
+
+def test_a_full_packed_window_stores_new_blocks_in_the_leaving_ones_memory_not_a_loaded_copy():
+    from torch_esn import PackedGram
+
+    z, y = design(rows=1400, features=12)
+    window = WindowedStatistics(2, store=PackedGram())
+    blocks = [
+        RidgeStatistics.from_data(z[i : i + 200], y[i : i + 200]) for i in range(0, 1400, 200)
+    ]
+    window.push(blocks[0])
+    window.push(blocks[1])
+    memory = {stored["gram_upper"].data_ptr() for stored in window.state_dict()["window"]}
+    loaded = WindowedStatistics(2, store=PackedGram())
+    loaded.load_state_dict(window.state_dict())
+    kept = [stored["gram_upper"].clone() for stored in loaded.state_dict()["window"]]
+    for block in blocks[2:]:
+        window.push(block)
+        now = {stored["gram_upper"].data_ptr() for stored in window.state_dict()["window"]}
+        assert now == memory  # the two triangles' memory, recycled
+    for stored, before in zip(loaded.state_dict()["window"], kept, strict=True):
+        assert torch.equal(stored["gram_upper"], before)  # the loaded window owns its copy
+    fresh = WindowedStatistics(2, store=PackedGram())  # the same blocks, never recycled
+    for block in blocks[-2:]:
+        fresh.push(block)
+    last = [stored["gram_upper"] for stored in window.state_dict()["window"]]
+    assert all(
+        torch.equal(a, b["gram_upper"])
+        for a, b in zip(last, fresh.state_dict()["window"], strict=True)
+    )
+
+
 @pytest.mark.parametrize("weighted", [False, True])
 def test_batch_invariant_statistics_equal_a_one_instance_call_bit_for_bit(weighted):
     """Rows stored time-major (T, B, F) and read through a transposed view, as the RL
@@ -139,7 +203,13 @@ def test_batch_invariant_statistics_equal_a_one_instance_call_bit_for_bit(weight
 def test_wide_batch_invariant_statistics_and_solves_equal_one_instance_bit_for_bit(features):
     """Panelled products (odd and even widths, past two panels) and Cholesky solves: an
     instance of a batch of 5 (odd ones at another memory offset) gets exactly what it gets
-    alone, and the Gram matrix is exactly symmetric and equal to the plain product."""
+    alone, and the Gram matrix is exactly symmetric and equal to the plain product. On one
+    thread, as the learners fit (torch splits a batched product among threads by batch)."""
+    with threads(1):
+        _check_wide_batch_invariance(features)
+
+
+def _check_wide_batch_invariance(features):
     g = torch.Generator().manual_seed(features)
     z = torch.randn(5, 300 + features, features, generator=g, dtype=torch.float64)
     y = torch.randn(5, 300 + features, 1, generator=g, dtype=torch.float64)
