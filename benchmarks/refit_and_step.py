@@ -1,12 +1,14 @@
 """Where a chapter-6 trainer's time goes: the median wall time of a refit and of the 999
 steps between refits, in one process on one thread, from a given step of the schedule on.
 
-    THP_MEM_ALLOC_ENABLE=1 python -m benchmarks.refit_and_step modified-mountain-car --trials 75
-    python -m benchmarks.refit_and_step acrobot --trials 75 --at 20000 --refits 3
+    MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=17179869184 \
+        python -m benchmarks.refit_and_step acrobot --trials 38 --at 21000 --refits 3
+    python -m benchmarks.refit_and_step modified-mountain-car --trials 75
 
-Run it once with and once without ``THP_MEM_ALLOC_ENABLE=1`` (torch reads it at the first
-allocation, so it must be set before Python starts) to see what huge pages save, or before
-and after a change, in the same hour: only ratios between such runs compare.
+The first line runs with the allocator settings the harnesses' workers use
+(:mod:`experiments.workers`; glibc reads them when the process starts), the second with the
+system's. Compare settings, or the code before and after a change, in the same hour: only
+ratios between such runs compare.
 """
 
 from __future__ import annotations
@@ -44,10 +46,15 @@ def main() -> None:
         t = time.perf_counter()
         trainer.run(start + (i + 2) * every - 1, (), shaping)
         steps.append(time.perf_counter() - t)
-    huge = os.environ.get("THP_MEM_ALLOC_ENABLE", "0")
+    allocator = " ".join(
+        f"{name}={os.environ[name]}"
+        for name in ("MALLOC_MMAP_MAX_", "MALLOC_TRIM_THRESHOLD_", "THP_MEM_ALLOC_ENABLE")
+        if name in os.environ
+    )
     print(
         f"{args.problem}, {args.recipe}, {args.trials} trials from step {start}, "
-        f"THP_MEM_ALLOC_ENABLE={huge}: refit median {statistics.median(refits):.3f} s "
+        f"allocator: {allocator or 'the system default'}: "
+        f"refit median {statistics.median(refits):.3f} s "
         f"(min {min(refits):.3f}); {every - 1} steps median {statistics.median(steps):.3f} s "
         f"(min {min(steps):.3f})"
     )

@@ -1,23 +1,27 @@
-"""Worker processes for the harnesses: a spawn-context pool whose workers allocate large
-tensors on transparent huge pages.
+"""Worker processes for the harnesses: a spawn-context pool whose workers keep the memory
+they free for their next allocations.
 
 A refit every 1000 steps allocates a few fresh 100–250 MB tensors (the block's products,
-the padded systems). Above glibc's mmap threshold (32 MB at most) every such allocation is
-new memory, so each 4 KB page faults on first touch; on a virtual machine that is most of a
-fit's cost. With ``THP_MEM_ALLOC_ENABLE=1`` torch's CPU allocator asks for 2 MB pages
-(``madvise(MADV_HUGEPAGE)``) for allocations of 2 MB and more: 512 times fewer faults. The
-variable is read once, at a process's first allocation, so it is set here for the workers,
-before they start; set it to 0 to opt out. Results are bit for bit the same either way.
-Measured (one core, 75 Modified Mountain Car trials of ESN_lr): a fit 1.67 → 0.97 s.
+the padded systems). glibc serves any allocation above its mmap threshold (32 MB at most)
+with new memory, whose 4 KB pages fault on first touch and are returned when freed: every
+refit faults its temporaries in again, and on a virtual machine that costs about as much
+as the arithmetic. The workers start with glibc's mmap off (``MALLOC_MMAP_MAX_=0``) and a
+trim threshold of 16 GB (``MALLOC_TRIM_THRESHOLD_``): every allocation comes from the heap,
+and freed memory stays there for the next refit's temporaries of the same sizes. Measured
+(one core, 38 Acrobot trials of ESN_lr at step 21k, ``benchmarks.refit_and_step``): a refit
+1.57 s with a fixed 1 MB mmap threshold, **1.21 s** with the heap (12 → 2 s of system time
+over the benchmark); 150 Acrobot trials in four shards 1123 s, peak 4.52 GB for the two
+largest. A heap fragments where long-lived allocations land between a refit's temporaries,
+so a packed window (:class:`torch_esn.PackedGram`) reserves its blocks' memory at its
+first push: without that, one 38-trial Acrobot shard peaked at
+5.6 GB instead of 2.2 GB. Results are bit for bit the same either way (the allocator
+decides where values live, not what they are).
 
-The workers' glibc malloc also gets a fixed mmap threshold of 1 MB
-(``MALLOC_MMAP_THRESHOLD_``). Left to itself, glibc raises the threshold each time a mapped
-chunk is freed (up to 32 MB); the allocations below it then come from the heap, whose freed
-chunks of ever-changing sizes fragment it and are not returned to the system. Measured
-(Acrobot, ESN_lr, 18 trials, half the schedule, one process): peak RSS 2.01 → 1.23 GB,
-the same results bit for bit and the same speed (269 against 276 s, side by side); over the
-whole schedule 18 trials peak at 1.24 GB, where shards of 18–19 had reached 3.6 GB.
-Set either variable before calling :func:`worker_pool` to override it.
+Earlier rounds used torch's huge pages (``THP_MEM_ALLOC_ENABLE=1``: 2 MB pages, 512 times
+fewer faults) with a fixed 1 MB mmap threshold: on the machine of this measurement huge
+pages make the same refit slower (2.20 s; the kernel compacts memory to find them), and
+with the heap there are hardly any faults left to save. Set any of these variables before
+calling :func:`worker_pool` to override the defaults.
 """
 
 from __future__ import annotations
@@ -26,8 +30,10 @@ import multiprocessing
 import os
 from concurrent.futures import ProcessPoolExecutor
 
-HUGE_PAGES = "THP_MEM_ALLOC_ENABLE"
-MMAP_THRESHOLD = "MALLOC_MMAP_THRESHOLD_"  # bytes; setting it also stops glibc adjusting it
+# glibc's tunables as environment variables (read when a process starts)
+MMAP_MAX = "MALLOC_MMAP_MAX_"  # how many allocations may be mmap'ed at once; 0: none
+TRIM_THRESHOLD = "MALLOC_TRIM_THRESHOLD_"  # free memory kept at the heap's top, bytes
+HEAP_SETTINGS = {MMAP_MAX: "0", TRIM_THRESHOLD: str(2**34)}
 
 
 def cores() -> int:
@@ -37,8 +43,8 @@ def cores() -> int:
 
 def worker_pool(workers: int, **kwargs) -> ProcessPoolExecutor:
     """``ProcessPoolExecutor(workers)`` on the spawn context (a forked torch thread pool can
-    hang), its workers on huge pages and a fixed 1 MB mmap threshold unless
-    ``THP_MEM_ALLOC_ENABLE`` / ``MALLOC_MMAP_THRESHOLD_`` are already set."""
-    os.environ.setdefault(HUGE_PAGES, "1")  # inherited by the spawned workers
-    os.environ.setdefault(MMAP_THRESHOLD, str(2**20))
+    hang), its workers allocating from the heap only (:data:`HEAP_SETTINGS`, unless the
+    caller set those variables)."""
+    for name, value in HEAP_SETTINGS.items():
+        os.environ.setdefault(name, value)  # inherited by the spawned workers
     return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), **kwargs)

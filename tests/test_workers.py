@@ -2,25 +2,26 @@
 
 import os
 
-from experiments.workers import HUGE_PAGES, MMAP_THRESHOLD, worker_pool
+from experiments.workers import HEAP_SETTINGS, MMAP_MAX, TRIM_THRESHOLD, worker_pool
 
 
 def _environment(names):
     return [os.environ.get(name) for name in names]
 
 
-def test_workers_start_on_huge_pages_with_a_fixed_mmap_threshold(monkeypatch):
-    for name in (HUGE_PAGES, MMAP_THRESHOLD):  # absent, and restored afterwards
+def test_workers_allocate_from_the_heap_and_keep_what_they_free(monkeypatch):
+    names = list(HEAP_SETTINGS)
+    for name in names:  # absent, and restored afterwards
         monkeypatch.setenv(name, "")
         monkeypatch.delenv(name)
     with worker_pool(1) as pool:
-        seen = pool.submit(_environment, [HUGE_PAGES, MMAP_THRESHOLD]).result()
-    assert seen == ["1", str(2**20)]
+        seen = pool.submit(_environment, names).result()
+    assert dict(zip(names, seen, strict=True)) == {MMAP_MAX: "0", TRIM_THRESHOLD: str(2**34)}
 
 
 def test_a_setting_of_the_callers_own_is_kept(monkeypatch):
-    monkeypatch.setenv(HUGE_PAGES, "0")
-    monkeypatch.setenv(MMAP_THRESHOLD, "65536")
+    monkeypatch.setenv(MMAP_MAX, "65536")
+    monkeypatch.setenv(TRIM_THRESHOLD, "131072")
     with worker_pool(1) as pool:
-        seen = pool.submit(_environment, [HUGE_PAGES, MMAP_THRESHOLD]).result()
-    assert seen == ["0", "65536"]
+        seen = pool.submit(_environment, [MMAP_MAX, TRIM_THRESHOLD]).result()
+    assert seen == ["65536", "131072"]

@@ -100,7 +100,8 @@ class TrainingLoop:
             shorter = terminated & ((best == 0) | (self.episode_steps < best))
             self.shortest_goal_episode = torch.where(shorter, self.episode_steps, best)
         if bool(done.any()):
-            self.episode_lengths.append(self.episode_steps[done].cpu())
+            if self.writer is not None:  # kept for the next log line only
+                self.episode_lengths.append(self.episode_steps[done].cpu())
             self.episode_steps = torch.where(done, 0, self.episode_steps)
         record = self.recorder.update(terminated)
         if record is not None and self.writer is not None:
