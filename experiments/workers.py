@@ -10,11 +10,11 @@ trim threshold of 16 GB (``MALLOC_TRIM_THRESHOLD_``): every allocation comes fro
 and freed memory stays there for the next refit's temporaries of the same sizes. Measured
 (one core, 38 Acrobot trials of ESN_lr at step 21k, ``benchmarks.refit_and_step``): a refit
 1.57 s with a fixed 1 MB mmap threshold, **1.21 s** with the heap (12 → 2 s of system time
-over the benchmark); 150 Acrobot trials in four shards 1123 s, peak 4.52 GB for the two
-largest. A heap fragments where long-lived allocations land between a refit's temporaries,
-so a packed window (:class:`torch_esn.PackedGram`) reserves its blocks' memory at its
-first push: without that, one 38-trial Acrobot shard peaked at
-5.6 GB instead of 2.2 GB. Results are bit for bit the same either way (the allocator
+over the benchmark); 150 Acrobot trials 1123 s as four shards (4.52 GB for the two largest),
+940 s as two (6.88 GB). A heap fragments where long-lived allocations land between a
+refit's temporaries, so a packed window (:class:`torch_esn.PackedGram`) reserves its
+blocks' memory at its first push: without that, one 38-trial Acrobot shard peaked at 5.6 GB
+instead of 2.2 GB. Results are bit for bit the same either way (the allocator
 decides where values live, not what they are).
 
 Earlier rounds used torch's huge pages (``THP_MEM_ALLOC_ENABLE=1``: 2 MB pages, 512 times

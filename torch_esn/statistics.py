@@ -103,6 +103,31 @@ class RidgeStatistics:
         return cls(gram, cross, target_power, count, bias)
 
     @classmethod
+    def parts_from_data(
+        cls,
+        z: torch.Tensor,
+        y: torch.Tensor,
+        sample_weight: torch.Tensor | None = None,
+        *,
+        bias: bool = True,
+        dtype: torch.dtype = torch.float64,
+        budget: int = 2**22,
+    ):
+        """:meth:`from_data` with ``instances = B`` and ``batch_invariant=True``, as
+        consecutive slices of instances: yields ``(slice, statistics of those instances)``,
+        each computed when asked for, so that no (B, F', F') block exists at once (a slice
+        holds about ``budget`` elements of Gram). Every instance's statistics are bit for
+        bit those of the whole call. z (B, T, F), y (B, T, O), sample_weight (B, T)."""
+        z = _checks.tensor("z", z, ndim=3)
+        z, y, w = _rows(z, y, sample_weight, z.shape[0])
+        F = z.shape[-1] + int(bias) + y.shape[-1]
+        step = max(1, budget // (F + -F % _ALIGN) ** 2)
+        for start in range(0, z.shape[0], step):
+            part = slice(start, min(z.shape[0], start + step))
+            weight = None if w is None else w[part]
+            yield part, cls._batch_invariant(z[part], y[part], weight, bias, dtype)
+
+    @classmethod
     def _batch_invariant(cls, z, y, w, bias: bool, dtype) -> RidgeStatistics:
         """One symmetric product of [√w z, √w, √w y] per slice of instances gives every sum
         (:func:`_upper_panels_product`, batched over the slice): no kernel or reduction order
@@ -264,7 +289,7 @@ class RidgeStatistics:
         for lam in values:  # a handful of λ at most; each solve is batched over instances
             solution = torch.empty_like(self.cross)
             # slices of instances bound the solver's temporaries (two F'² per instance)
-            for chunk in _instance_chunks(self.gram):
+            for chunk in _instance_chunks(self.gram, _SOLVE_BUDGET):
                 solution[chunk] = _solve_chunk(
                     self.gram[chunk], self.cross[chunk], lam * penalty[chunk], lam > 0, rcond
                 )
@@ -316,7 +341,7 @@ class RidgeStatistics:
         target = self.cross + lam * penalty.unsqueeze(-1) * prior
         rcond = 1000 * self.gram.shape[-1] * torch.finfo(self.gram.dtype).eps
         solution = torch.empty_like(self.cross)
-        for chunk in _instance_chunks(self.gram):
+        for chunk in _instance_chunks(self.gram, _SOLVE_BUDGET):
             solution[chunk] = _solve_chunk(
                 self.gram[chunk], target[chunk], lam * penalty[chunk], True, rcond
             )
@@ -342,6 +367,11 @@ class RidgeStatistics:
         c = coefficients.to(self.gram.dtype)
         fitted = (c * (self.gram @ c)).sum(-2)
         return self.target_power - 2 * (c * self.cross).sum(-2) + fitted
+
+
+# Elements per slice of the solves' padded systems and factors (32 MB in float64): each
+# instance is factored alone either way, so the slices bound memory, not results.
+_SOLVE_BUDGET = 2**22
 
 
 def _instance_chunks(square: torch.Tensor, budget: int = 2**24):

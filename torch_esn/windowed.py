@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import itertools
 import math
 from collections import deque
 
@@ -31,10 +32,12 @@ class WindowedStatistics:
     compressed, e.g. :class:`PackedGram` — the Gram's upper triangle in float32, a quarter
     of the memory — while the running total stays exact in float64 (only the subtraction of
     a leaving block, and the periodic re-sum, see the stored copies). A store has
-    ``pack(block, reuse=None)`` (``reuse``: a stored block that left, or reserved memory,
-    which it may overwrite), ``unpack(stored)``, ``add_into(total, stored, alpha)``, and
-    optionally ``resum(total, stored_blocks)`` (a faster re-sum) and ``reserve(block,
-    count)`` (memory for ``count`` blocks like ``block``, taken at the first push).
+    ``pack(block)``, ``unpack(stored)`` and ``add_into(total, stored, alpha)``; optionally
+    ``resum(total, stored_blocks)`` (a faster re-sum than block by block), and
+    ``reserve(block, count, instances)`` with ``pack_part(block, part, into)``:
+    then the window takes memory for all its blocks at the first push, stores each block
+    in a leaving one's memory, and accepts blocks a slice of instances at a time
+    (:meth:`push_parts`).
     """
 
     def __init__(self, blocks: int, kind: type = RidgeStatistics, store=None) -> None:
@@ -47,12 +50,12 @@ class WindowedStatistics:
         self._pushes = 0
 
     def push(self, block) -> None:
-        # The total is updated in place and a packed leaving block is subtracted row by
-        # row, so the window needs no full-size temporaries beyond the new block itself
-        # (150 Acrobot trials hold 0.8 GB per float64 Gram).
-        reserve = getattr(self.store, "reserve", None)
-        if reserve is not None and not self._window and not self._spare:
-            self._spare = reserve(block, self.blocks)
+        """Add the newest block; the oldest leaves once the window holds ``blocks``."""
+        if getattr(self.store, "pack_part", None) is not None:
+            self.push_parts([(slice(0, block.count.shape[0]), block)], block.count.shape[0])
+            return
+        # The total is updated in place, so the window needs no full-size temporaries
+        # beyond the new block itself (150 Acrobot trials hold 0.8 GB per float64 Gram).
         leaving = self._window.popleft() if len(self._window) == self.blocks else None
         if self._total is None:
             self._total = _copy(block)
@@ -60,11 +63,10 @@ class WindowedStatistics:
             _add_into(self._total, block)
         if leaving is not None:
             self.store.add_into(self._total, leaving, alpha=-1.0)
-        # A store that reserves memory keeps every block in memory it took at the first
-        # push (a leaving block's memory then stores the next): nothing a push stores is
-        # allocated between a refit's temporaries, where it would fragment the heap.
-        reuse = leaving if leaving is not None or not self._spare else self._spare.pop()
-        self._window.append(self.store.pack(block, reuse=reuse))
+        self._window.append(self.store.pack(block))
+        self._after_push()
+
+    def _after_push(self) -> None:
         self._pushes += 1
         if self._pushes % self.blocks == 0:
             resum = getattr(self.store, "resum", None)
@@ -75,13 +77,52 @@ class WindowedStatistics:
                 for stored in self._window:
                     self.store.add_into(self._total, stored)
 
+    def push_parts(self, parts, instances: int) -> None:
+        """:meth:`push` of a block of ``instances`` instances given as consecutive slices:
+        ``parts`` yields ``(slice, block of those instances)`` (e.g.
+        :meth:`RidgeStatistics.parts_from_data`), so that no whole float64 block need exist
+        at once. Every value is bit for bit what :meth:`push` of the assembled block gives.
+        Needs a store that packs slices (``pack_part``, as :class:`PackedGram` does); with
+        another store the parts are assembled and pushed."""
+        pack_part = getattr(self.store, "pack_part", None)
+        if pack_part is None:
+            self.push(_assemble(list(parts), instances))
+            return
+        parts = iter(parts)
+        first = next(parts)
+        # Every block lives in memory reserved at the first push (a leaving block's memory
+        # stores the next): nothing a push stores is allocated between a refit's
+        # temporaries, where it would fragment the heap.
+        if not self._window and not self._spare:
+            self._spare = self.store.reserve(first[1], self.blocks, instances)
+        leaving = self._window.popleft() if len(self._window) == self.blocks else None
+        stored = leaving if leaving is not None or not self._spare else self._spare.pop()
+        if stored is None:  # past the memory reserved before a clear()
+            stored = self.store.reserve(first[1], 1, instances)[0]
+        if self._total is None:
+            self._total = _empty_like(first[1], instances)
+            fresh = True
+        else:
+            fresh = False
+        for part, block in itertools.chain([first], parts):
+            total = _instances(self._total, part)
+            if fresh:
+                _copy_into(total, block)
+            else:
+                _add_into(total, block)
+            if leaving is not None:  # its slice is consumed before the new block takes it
+                self.store.add_into(total, _stored_instances(leaving, part), alpha=-1.0)
+            stored = pack_part(block, part, stored)
+        self._window.append(stored)
+        self._after_push()
+
     def __len__(self) -> int:
         return len(self._window)
 
     def clear(self) -> None:
         """Forget every block (a readout whose rows are re-partitioned starts afresh); their
         memory stores the next blocks."""
-        if getattr(self.store, "reserve", None) is not None:
+        if getattr(self.store, "pack_part", None) is not None:
             self._spare.extend(self._window)
         self._window.clear()
         self._total = None
@@ -135,7 +176,7 @@ class _Exact:
     def __init__(self, kind: type) -> None:
         self.kind = kind
 
-    def pack(self, block, reuse: dict | None = None) -> dict:
+    def pack(self, block) -> dict:
         return {f.name: getattr(block, f.name) for f in dataclasses.fields(block)}
 
     def unpack(self, stored: dict):
@@ -160,33 +201,38 @@ class PackedGram:
     def __init__(self, dtype: torch.dtype = torch.float32) -> None:
         self.dtype = dtype
 
-    def pack(self, block: RidgeStatistics, reuse: dict | None = None) -> dict:
-        """The block as stored; ``reuse`` (a stored block that left the window, or memory
-        from :meth:`reserve`) lends its triangle's memory when it has the right size."""
-        gram = block.gram
-        shape = self._packed_shape(gram)
-        upper = None if reuse is None else reuse["gram_upper"]
-        if upper is None or (upper.shape, upper.dtype, upper.device) != (
-            shape,
-            self.dtype,
-            gram.device,
-        ):
-            upper = gram.new_empty(shape, dtype=self.dtype)
-        for row, segment in _triangle_rows(gram.shape[-1]):
-            upper[..., segment] = gram[..., row, row:]
-        return {
-            "gram_upper": upper,
-            "cross": block.cross,
-            "target_power": block.target_power,
-            "count": block.count,
-            "bias": block.bias,
-        }
+    def pack(self, block: RidgeStatistics) -> dict:
+        """The block as stored (in new memory; a window stores its blocks with
+        :meth:`pack_part`, in memory from :meth:`reserve`)."""
+        (stored,) = self.reserve(block, 1)
+        return self.pack_part(block, slice(None), stored)
 
-    def reserve(self, block: RidgeStatistics, count: int) -> list[dict]:
-        """Memory for ``count`` packed triangles of ``block``'s size, for :meth:`pack` to
-        reuse: the whole window's, taken at once."""
-        shape = self._packed_shape(block.gram)
-        return [{"gram_upper": block.gram.new_empty(shape, dtype=self.dtype)} for _ in range(count)]
+    def reserve(self, block: RidgeStatistics, count: int, instances: int | None = None):
+        """Memory for ``count`` stored blocks like ``block`` (of ``instances`` instances if
+        given, else of ``block``'s), for :meth:`pack_part` to fill: the whole window's, taken at
+        once."""
+        E = block.gram.shape[0] if instances is None else instances
+        shape = (E, *self._packed_shape(block.gram)[1:])
+        return [
+            {
+                "gram_upper": block.gram.new_empty(shape, dtype=self.dtype),
+                "cross": block.cross.new_empty(E, *block.cross.shape[1:]),
+                "target_power": block.target_power.new_empty(E, *block.target_power.shape[1:]),
+                "count": block.count.new_empty(E),
+                "bias": block.bias,
+            }
+            for _ in range(count)
+        ]
+
+    def pack_part(self, block: RidgeStatistics, part: slice, into: dict) -> dict:
+        """Store ``block``, the statistics of instances ``part``, into the stored block
+        ``into`` (from :meth:`reserve`, or one that left the window); returns ``into``."""
+        upper = into["gram_upper"][part]
+        for row, segment in _triangle_rows(block.gram.shape[-1]):
+            upper[..., segment] = block.gram[..., row, row:]
+        for name in ("cross", "target_power", "count"):
+            into[name][part] = getattr(block, name)
+        return into
 
     @staticmethod
     def _packed_shape(gram: torch.Tensor) -> tuple[int, ...]:
@@ -251,6 +297,33 @@ def _add_triangle_into(square: torch.Tensor, upper: torch.Tensor, alpha: float =
         values = upper[..., segment]
         square[..., row, row:].add_(values, alpha=alpha)
         square[..., row + 1 :, row].add_(values[..., 1:], alpha=alpha)
+
+
+def _instances(stats: RidgeStatistics, part: slice) -> RidgeStatistics:
+    """A view of instances ``part`` of ``stats``."""
+    return dataclasses.replace(stats, **{n: t[part] for n, t in _tensor_fields(stats)})
+
+
+def _stored_instances(stored: dict, part: slice) -> dict:
+    return {k: v[part] if isinstance(v, torch.Tensor) else v for k, v in stored.items()}
+
+
+def _empty_like(block: RidgeStatistics, instances: int) -> RidgeStatistics:
+    return dataclasses.replace(
+        block, **{n: t.new_empty(instances, *t.shape[1:]) for n, t in _tensor_fields(block)}
+    )
+
+
+def _copy_into(total, block) -> None:
+    for name, tensor in _tensor_fields(total):
+        tensor.copy_(getattr(block, name))
+
+
+def _assemble(parts: list, instances: int) -> RidgeStatistics:
+    total = _empty_like(parts[0][1], instances)
+    for part, block in parts:
+        _copy_into(_instances(total, part), block)
+    return total
 
 
 def _clone(fields: dict) -> dict:

@@ -69,10 +69,13 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
     Memory: each trial keeps ``window / fit_every`` blocks of F'² statistics (F' = F + 1):
     105 MB for the Acrobot critic's 808 features and a 20k window, 16 GB for 150 trials.
     ``statistics="packed"`` keeps the blocks waiting to leave the window as float32 upper
-    triangles (:class:`torch_esn.PackedGram`, 26 MB per Acrobot trial); the running total
-    and every new block stay float64. ``row_dtype=torch.float32`` keeps the rows waiting
-    for their horizon in float32 (half of 7.8 MB per Acrobot trial); their statistics are
-    still accumulated in float64.
+    triangles (:class:`torch_esn.PackedGram`, 26 MB per Acrobot trial, reserved at the
+    first fit); the running total stays float64, and each new block is computed in float64
+    a few trials at a time straight into the window
+    (:meth:`torch_esn.WindowedStatistics.push_parts`), so no float64 block of all trials
+    exists beside it (5.3 MB per Acrobot trial). ``row_dtype=torch.float32`` keeps the rows
+    waiting for their horizon in float32 (half of 7.8 MB per Acrobot trial); their
+    statistics are still accumulated in float64.
 
     ``product_dtype=torch.float32`` computes each new block's products (the Gram of
     ``fit_every`` rows) in float32 on rows centred on their mean, assembled in float64
@@ -108,6 +111,7 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
         self.standardize, self.fit_random = standardize, fit_random
         if statistics not in ("exact", "packed"):
             raise ValueError(f"statistics must be 'exact' or 'packed', got {statistics!r}")
+        self.statistics = statistics
         store = PackedGram() if statistics == "packed" else None
         self.window = WindowedStatistics(max(1, window // fit_every), store=store)
         dtype, device = critic.readout.weight.dtype, critic.readout.weight.device
@@ -165,10 +169,20 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
             targets = targets.repeat_interleave(P, 0)
             weight = None if weight is None else weight.repeat_interleave(P, 0)
         if self.components > 1:
-            block = self._component_statistics(rows, targets, weight, ready)
+            self.window.push(self._component_statistics(rows, targets, weight, ready))
+        elif self.statistics == "packed" and self.product_dtype == self.statistics_dtype:
+            # a slice of trials at a time, straight into the packed window: no float64
+            # block of all trials (400 MB for 75 Acrobot trials) exists beside it
+            parts = RidgeStatistics.parts_from_data(
+                rows,
+                targets.unsqueeze(-1),
+                weight,
+                bias=self.critic.readout.bias is not None,
+                dtype=self.statistics_dtype,
+            )
+            self.window.push_parts(parts, rows.shape[0])
         else:
-            block = self._statistics(rows, targets, weight)
-        self.window.push(block)
+            self.window.push(self._statistics(rows, targets, weight))
         self.buffer.drop(ready)
         fit = dict(ridge=self.ridge, standardize=self.standardize)
         if self.components > 1:

@@ -172,6 +172,36 @@ def test_a_full_packed_window_stores_new_blocks_in_the_leaving_ones_memory_not_a
     )
 
 
+@pytest.mark.parametrize("packed", [True, False])
+def test_a_block_pushed_a_slice_of_instances_at_a_time_equals_the_whole_push(packed):
+    """Statistics of 7 instances computed 2 at a time (the last slice 1) and pushed slice by
+    slice: the window's total and stored blocks are bit for bit those of pushing the whole
+    block, through leaving blocks and re-sums, and after a clear()."""
+    from torch_esn import PackedGram
+
+    g = torch.Generator().manual_seed(11)
+    E, F, T = 7, 29, 80
+    store = PackedGram if packed else lambda: None
+    whole, sliced = WindowedStatistics(3, store=store()), WindowedStatistics(3, store=store())
+    for push in range(9):
+        z = torch.randn(E, T, F, generator=g, dtype=torch.float64) * 2 + 1
+        y = torch.randn(E, T, 1, generator=g, dtype=torch.float64)
+        w = (torch.rand(E, T, generator=g) > 0.3).double()
+        block = RidgeStatistics.from_data(z, y, w, instances=E, batch_invariant=True)
+        budget = 2 * 32**2  # two instances a slice: 29 features, bias, target, padding
+        parts = RidgeStatistics.parts_from_data(z, y, w, budget=budget)
+        whole.push(block)
+        sliced.push_parts(parts, E)
+        for name in ("gram", "cross", "target_power", "count"):
+            assert torch.equal(getattr(sliced.total, name), getattr(whole.total, name)), name
+        for a, b in zip(sliced.state_dict()["window"], whole.state_dict()["window"], strict=True):
+            for key in a:
+                assert torch.equal(torch.as_tensor(a[key]), torch.as_tensor(b[key])), key
+        if push == 4:
+            whole.clear()
+            sliced.clear()
+
+
 @pytest.mark.parametrize("weighted", [False, True])
 def test_batch_invariant_statistics_equal_a_one_instance_call_bit_for_bit(weighted):
     """Rows stored time-major (T, B, F) and read through a transposed view, as the RL
