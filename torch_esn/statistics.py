@@ -119,13 +119,18 @@ class RidgeStatistics:
         holds about ``budget`` elements of Gram). Every instance's statistics are bit for
         bit those of the whole call. z (B, T, F), y (B, T, O), sample_weight (B, T)."""
         z = _checks.tensor("z", z, ndim=3)
-        z, y, w = _rows(z, y, sample_weight, z.shape[0])
+        z, y, w = _rows(z, y, sample_weight, z.shape[0])  # checked now, not when iterated
+        budget = _checks.positive_int("budget", budget)
         F = z.shape[-1] + int(bias) + y.shape[-1]
         step = max(1, budget // (F + -F % _ALIGN) ** 2)
-        for start in range(0, z.shape[0], step):
-            part = slice(start, min(z.shape[0], start + step))
-            weight = None if w is None else w[part]
-            yield part, cls._batch_invariant(z[part], y[part], weight, bias, dtype)
+
+        def parts():
+            for start in range(0, z.shape[0], step):
+                part = slice(start, min(z.shape[0], start + step))
+                weight = None if w is None else w[part]
+                yield part, cls._batch_invariant(z[part], y[part], weight, bias, dtype)
+
+        return parts()
 
     @classmethod
     def _batch_invariant(cls, z, y, w, bias: bool, dtype) -> RidgeStatistics:

@@ -86,9 +86,9 @@ class WindowedStatistics:
         another store the parts are assembled and pushed."""
         pack_part = getattr(self.store, "pack_part", None)
         if pack_part is None:
-            self.push(_assemble(list(parts), instances))
+            self.push(_assemble(list(_consecutive(parts, instances)), instances))
             return
-        parts = iter(parts)
+        parts = _consecutive(parts, instances)
         first = next(parts)
         # Every block lives in memory reserved at the first push (a leaving block's memory
         # stores the next): nothing a push stores is allocated between a refit's
@@ -104,15 +104,19 @@ class WindowedStatistics:
             fresh = True
         else:
             fresh = False
-        for part, block in itertools.chain([first], parts):
-            total = _instances(self._total, part)
-            if fresh:
-                _copy_into(total, block)
-            else:
-                _add_into(total, block)
-            if leaving is not None:  # its slice is consumed before the new block takes it
-                self.store.add_into(total, _stored_instances(leaving, part), alpha=-1.0)
-            stored = pack_part(block, part, stored)
+        try:
+            for part, block in itertools.chain([first], parts):
+                total = _instances(self._total, part)
+                if fresh:
+                    _copy_into(total, block)
+                else:
+                    _add_into(total, block)
+                if leaving is not None:  # its slice is consumed before the new block takes it
+                    self.store.add_into(total, _stored_instances(leaving, part), alpha=-1.0)
+                stored = pack_part(block, part, stored)
+        except ValueError:  # parts that do not cover the instances: the total is partial
+            self.clear()
+            raise
         self._window.append(stored)
         self._after_push()
 
@@ -297,6 +301,26 @@ def _add_triangle_into(square: torch.Tensor, upper: torch.Tensor, alpha: float =
         values = upper[..., segment]
         square[..., row, row:].add_(values, alpha=alpha)
         square[..., row + 1 :, row].add_(values[..., 1:], alpha=alpha)
+
+
+def _consecutive(parts, instances: int):
+    """The ``(slice, block)`` pairs of ``parts``, checked to cover instances 0 … E − 1 in
+    order, each block of its slice's size (reserved memory is uninitialised: a gap would
+    be a silent wrong total)."""
+    instances = _checks.positive_int("instances", instances)
+    expected = 0
+    for part, block in parts:
+        start, stop, step = part.indices(instances)
+        if start != expected or step != 1 or stop <= start or block.count.shape[0] != stop - start:
+            raise ValueError(
+                f"parts must be consecutive slices of instances 0 … {instances - 1} with blocks "
+                f"of their size: got slice({part.start}, {part.stop}) with "
+                f"{block.count.shape[0]} instances after instance {expected - 1}"
+            )
+        expected = stop
+        yield part, block
+    if expected != instances:
+        raise ValueError(f"parts cover instances 0 … {expected - 1}, not 0 … {instances - 1}")
 
 
 def _instances(stats: RidgeStatistics, part: slice) -> RidgeStatistics:

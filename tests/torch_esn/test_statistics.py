@@ -200,6 +200,23 @@ def test_a_block_pushed_a_slice_of_instances_at_a_time_equals_the_whole_push(pac
         if push == 4:
             whole.clear()
             sliced.clear()
+    if packed:  # parts that leave an instance out: an error, and the window starts afresh
+
+        def rows(part):
+            return RidgeStatistics(
+                block.gram[part], block.cross[part], block.target_power[part], block.count[part]
+            )
+
+        with pytest.raises(ValueError, match="consecutive slices"):  # caught before any change
+            sliced.push_parts([(slice(0, 2), block)], E)
+        assert len(sliced) == 3
+        with pytest.raises(ValueError, match="consecutive slices"):
+            sliced.push_parts(
+                [(slice(0, 2), rows(slice(0, 2))), (slice(3, E), rows(slice(3, E)))], E
+            )
+        assert len(sliced) == 0
+        with pytest.raises(ValueError, match="cover instances"):
+            sliced.push_parts([], E)
 
 
 @pytest.mark.parametrize("weighted", [False, True])
