@@ -111,6 +111,7 @@ class RidgeStatistics:
         *,
         bias: bool = True,
         dtype: torch.dtype = torch.float64,
+        product_dtype: torch.dtype | None = None,
         budget: int = 2**22,
     ):
         """:meth:`from_data` with ``instances = B`` and ``batch_invariant=True``, as
@@ -121,16 +122,17 @@ class RidgeStatistics:
         z = _checks.tensor("z", z, ndim=3)
         z, y, w = _rows(z, y, sample_weight, z.shape[0])  # checked now, not when iterated
         budget = _checks.positive_int("budget", budget)
-        F = z.shape[-1] + int(bias) + y.shape[-1]
-        step = max(1, budget // (F + -F % _ALIGN) ** 2)
+        centred = product_dtype is not None and product_dtype != dtype
+        width = z.shape[-1] + int(bias or centred) + y.shape[-1]  # the products' columns
+        parts = _slices(z.shape[0], (width + -width % _ALIGN) ** 2, budget)
 
-        def parts():
-            for start in range(0, z.shape[0], step):
-                part = slice(start, min(z.shape[0], start + step))
-                weight = None if w is None else w[part]
-                yield part, cls._batch_invariant(z[part], y[part], weight, bias, dtype)
+        def statistics(part: slice) -> RidgeStatistics:
+            weight = None if w is None else w[part]
+            if centred:
+                return cls._centered(z[part], y[part], weight, bias, dtype, product_dtype)
+            return cls._batch_invariant(z[part], y[part], weight, bias, dtype)
 
-        return parts()
+        return ((part, statistics(part)) for part in parts)
 
     @classmethod
     def _batch_invariant(cls, z, y, w, bias: bool, dtype) -> RidgeStatistics:
@@ -382,9 +384,14 @@ _SOLVE_BUDGET = 2**22
 def _instance_chunks(square: torch.Tensor, budget: int = 2**24):
     """Slices of the leading (instance) dimension of an (E, F, F) tensor holding about
     ``budget`` elements each (128 MB in float64)."""
-    E, per = square.shape[0], max(1, square[0].numel())
-    step = max(1, budget // per)
-    return [slice(start, min(E, start + step)) for start in range(0, E, step)]
+    return _slices(square.shape[0], square[0].numel(), budget)
+
+
+def _slices(instances: int, per_instance: int, budget: int) -> list[slice]:
+    """Consecutive slices of ``instances`` holding about ``budget`` elements each, at
+    ``per_instance`` elements an instance (at least one instance a slice)."""
+    step = max(1, budget // max(1, per_instance))
+    return [slice(start, min(instances, start + step)) for start in range(0, instances, step)]
 
 
 def _design_chunks(square: torch.Tensor, rows: int, budget: int = 2**23):

@@ -99,11 +99,9 @@ class WindowedStatistics:
         stored = leaving if leaving is not None or not self._spare else self._spare.pop()
         if stored is None:  # past the memory reserved before a clear()
             stored = self.store.reserve(first[1], 1, instances)[0]
-        if self._total is None:
+        fresh = self._total is None
+        if fresh:
             self._total = _empty_like(first[1], instances)
-            fresh = True
-        else:
-            fresh = False
         try:
             for part, block in itertools.chain([first], parts):
                 total = _instances(self._total, part)
@@ -325,10 +323,11 @@ def _consecutive(parts, instances: int):
 
 def _instances(stats: RidgeStatistics, part: slice) -> RidgeStatistics:
     """A view of instances ``part`` of ``stats``."""
-    return dataclasses.replace(stats, **{n: t[part] for n, t in _tensor_fields(stats)})
+    return dataclasses.replace(stats, **_stored_instances(dict(_tensor_fields(stats)), part))
 
 
 def _stored_instances(stored: dict, part: slice) -> dict:
+    """Views of instances ``part`` of every tensor in ``stored``."""
     return {k: v[part] if isinstance(v, torch.Tensor) else v for k, v in stored.items()}
 
 

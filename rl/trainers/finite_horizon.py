@@ -170,7 +170,7 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
             weight = None if weight is None else weight.repeat_interleave(P, 0)
         if self.components > 1:
             self.window.push(self._component_statistics(rows, targets, weight, ready))
-        elif self.statistics == "packed" and self.product_dtype == self.statistics_dtype:
+        elif self.statistics == "packed":
             # a slice of trials at a time, straight into the packed window: no float64
             # block of all trials (400 MB for 75 Acrobot trials) exists beside it
             parts = RidgeStatistics.parts_from_data(
@@ -179,6 +179,7 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
                 weight,
                 bias=self.critic.readout.bias is not None,
                 dtype=self.statistics_dtype,
+                product_dtype=self.product_dtype,
             )
             self.window.push_parts(parts, rows.shape[0])
         else:

@@ -219,6 +219,23 @@ def test_a_block_pushed_a_slice_of_instances_at_a_time_equals_the_whole_push(pac
             sliced.push_parts([], E)
 
 
+@pytest.mark.parametrize("product_dtype", [None, torch.float32])
+def test_statistics_in_slices_of_instances_equal_the_whole_call(product_dtype):
+    g = torch.Generator().manual_seed(12)
+    z = torch.randn(5, 90, 21, generator=g, dtype=torch.float64) + 3
+    y = torch.randn(5, 90, 1, generator=g, dtype=torch.float64)
+    w = (torch.rand(5, 90, generator=g) > 0.4).double()
+    kw = dict(product_dtype=product_dtype)
+    whole = RidgeStatistics.from_data(z, y, w, instances=5, batch_invariant=True, **kw)
+    parts = list(RidgeStatistics.parts_from_data(z, y, w, budget=2 * 24**2, **kw))
+    assert [part for part, _ in parts] == [slice(0, 2), slice(2, 4), slice(4, 5)]
+    for part, block in parts:
+        for name in ("gram", "cross", "target_power", "count"):
+            assert torch.equal(getattr(block, name), getattr(whole, name)[part]), name
+    with pytest.raises(ValueError, match="budget"):
+        RidgeStatistics.parts_from_data(z, y, w, budget=0)
+
+
 @pytest.mark.parametrize("weighted", [False, True])
 def test_batch_invariant_statistics_equal_a_one_instance_call_bit_for_bit(weighted):
     """Rows stored time-major (T, B, F) and read through a transposed view, as the RL
