@@ -53,6 +53,21 @@ class EmbellishedState(nn.Module):
         start = input_size if self.input else 0
         return slice(start, start + hidden_size)
 
+    def columns(self, input_size: int, hidden_size: int, output_size: int = 0) -> dict:
+        """Where each part sits in z: ``{"u", "x", "u2", "x2", "y_prev"}`` → slice, for the
+        parts present, in :meth:`forward`'s order (to write z's parts in place)."""
+        sizes = {"u": input_size if self.input else 0, "x": hidden_size}
+        if self.squares:
+            sizes.update(u2=sizes["u"], x2=hidden_size)
+        if self.previous_output:
+            sizes["y_prev"] = output_size
+        columns, start = {}, 0
+        for part, size in sizes.items():
+            if size or part == "x":
+                columns[part] = slice(start, start + size)
+            start += size
+        return columns
+
     def forward(
         self, u: torch.Tensor, x: torch.Tensor, y_prev: torch.Tensor | None = None
     ) -> torch.Tensor:

@@ -94,6 +94,47 @@ class CSR:
             self._per_instance[hidden_size] = pointers.contiguous()
         return self._per_instance[hidden_size]
 
+    def sliced(self, hidden_size: int, slice_rows: int = 8) -> tuple[torch.Tensor, ...]:
+        """The rows in sliced ELLPACK form, as the candidate kernel takes them (computed once
+        per N): each instance's rows in slices of ``slice_rows``, slice s holding
+        ``width[e, s]`` slots per row (its longest row's entries) with slot q of its row r
+        at ``base[e, s] + q · slice_rows + r`` of ``columns`` and ``values`` (zeros where
+        the row is shorter: ``lengths[e, i]`` says how many are its own).
+
+        Returns:
+            ``(lengths, base, width, columns, values)``: (E, S·slice_rows) int32,
+            (E, S) int64, (E, S) int32, (total,) int32 and (total,) in the weights' dtype,
+            S = ⌈N / slice_rows⌉.
+        """
+        key = ("sliced", hidden_size, slice_rows)
+        if key not in self._per_instance:
+            pointers = self.instance_row_pointers(hidden_size)  # (E, N + 1)
+            E, N = pointers.shape[0], hidden_size
+            S = -(-N // slice_rows)
+            lengths = pointers.new_zeros(E, S * slice_rows)
+            lengths[:, :N] = pointers.diff(dim=1)
+            width = lengths.view(E, S, slice_rows).amax(-1)  # (E, S)
+            sizes = (width * slice_rows).flatten()
+            base = torch.cat([sizes.new_zeros(1), sizes.cumsum(0)[:-1]]).view(E, S)
+            # each nonzero's row (e, i), its slot q within the row, and its place
+            counts = lengths[:, :N].flatten()
+            row = torch.repeat_interleave(torch.arange(E * N, device=counts.device), counts)
+            e, i = row // N, row % N
+            q = torch.arange(len(row), device=row.device) - self.row_pointers[row]
+            place = base[e, i // slice_rows] + q * slice_rows + i % slice_rows
+            total = int(sizes.sum())
+            columns = self.columns.new_zeros(total)
+            values = self.values.new_zeros(total)
+            columns[place], values[place] = self.columns, self.values
+            self._per_instance[key] = (
+                lengths.to(torch.int32),
+                base,
+                width.to(torch.int32),
+                columns,
+                values,
+            )
+        return self._per_instance[key]
+
 
 @dataclass(frozen=True)
 class StepOperator:
@@ -172,26 +213,40 @@ class StepOperator:
             return self.candidates(u.unsqueeze(2), h).squeeze(2)
         return self.advance(h, self.drive(u, feedback) + self.recurrent(h))
 
-    def candidates(self, u: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+    def candidates(
+        self,
+        u: torch.Tensor,
+        h: torch.Tensor,
+        out: torch.Tensor | None = None,
+        squares: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """Next states for C candidate inputs per state: u (E, k, C, M), h (E, k, N) →
         (E, k, C, N), the recurrent term W x computed once per state. Outside autograd, on
         the CPU, the whole update is one fused call
         (:func:`torch_esn._native.leaky_candidates`; with sparse weights each candidate is
-        bit for bit the step the fused sequence kernel takes)."""
+        bit for bit the step the fused sequence kernel takes). ``out`` (E, k, C, N), if
+        given, receives the states (and is returned), ``squares`` their squares."""
         E, k, C, M = u.shape
         if self._native_usable(u, _NATIVE_DTYPES) and h.dtype == u.dtype:
             return _native.leaky_candidates(
                 h,
                 u,
-                *self._native_inputs(),
+                *self._native_candidate_inputs(),
                 self.weight,
                 self.csr,
                 self.retention,
                 self.leak_rate,
+                out=out,
+                squares=squares,
             )
         recurrent = self.recurrent(h)
         drive = torch.baddbmm(self.bias, u.reshape(E, k * C, M), self.input_t)
-        return self.advance(h, drive.view(E, k, C, -1) + recurrent.unsqueeze(2))
+        new = self.advance(h, drive.view(E, k, C, -1) + recurrent.unsqueeze(2))
+        if out is not None:
+            new = out.copy_(new)
+        if squares is not None:
+            torch.mul(new, new, out=squares)
+        return new
 
     def sequence(
         self, u: torch.Tensor, h0: torch.Tensor, feedback: torch.Tensor | None = None
@@ -244,6 +299,16 @@ class StepOperator:
                 self.bias[:, 0].contiguous(),
             )
         return self._lazy["native_inputs"]
+
+    def _native_candidate_inputs(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """W_inᵀ (E, M, N) and the bias drive (E, N), contiguous, as the candidate kernel
+        takes them."""
+        if "native_candidate_inputs" not in self._lazy:
+            self._lazy["native_candidate_inputs"] = (
+                self.input_t.contiguous(),
+                self.bias[:, 0].contiguous(),
+            )
+        return self._lazy["native_candidate_inputs"]
 
     def _native_sequence(self, u, h0, feedback, last_only: bool = False) -> torch.Tensor:
         columns, weights = [u], [self.input_t.mT]

@@ -253,18 +253,37 @@ class Reservoir(nn.Module):
         new = operator.step(u.reshape(E, -1, u.shape[-1]), h.reshape(E, -1, self.hidden_size), fb)
         return new.reshape(h.shape)
 
-    def candidate_steps(self, u: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+    def candidate_steps(
+        self,
+        u: torch.Tensor,
+        h: torch.Tensor,
+        *,
+        out: torch.Tensor | None = None,
+        squares: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """Next states for C candidate inputs from one state each (no argument checks).
 
         ``u`` (B, C, M) and ``h`` (B, N) → (B, C, N): candidate c of element b is
         ``step(u[b, c], h[b])``, with the recurrent term W x computed once per element, not
         once per candidate (e.g. to evaluate every action of a control problem, whose
-        action is an input, before committing to one)."""
+        action is an input, before committing to one).
+
+        ``out`` (B, C, N), if given, receives the states and is returned; ``squares`` (B,
+        C, N) receives their element-wise squares. Both may be column ranges of a wider
+        feature matrix (e.g. x and x² of ``z = [u, x, u², x²]``, which the fused CPU kernel
+        then writes in place); their rows must be evenly spaced.
+        """
         E = self.instances
         B, C, M = u.shape
         operator = self.operator(live=self._needs_grad(u, h))
-        new = operator.candidates(u.reshape(E, -1, C, M), h.reshape(E, -1, self.hidden_size))
-        return new.reshape(B, C, self.hidden_size)
+        shape = (E, -1, C, self.hidden_size)
+        new = operator.candidates(
+            u.reshape(E, -1, C, M),
+            h.reshape(E, -1, self.hidden_size),
+            None if out is None else out.view(shape),
+            None if squares is None else squares.view(shape),
+        )
+        return new.reshape(B, C, self.hidden_size) if out is None else out
 
     def rest_state(
         self, u: torch.Tensor, *, instances: torch.Tensor | None = None, iterations: int = 30

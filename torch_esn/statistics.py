@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import torch
 
-from . import _checks
+from . import _checks, _native
 from .threads import threads
 
 
@@ -262,7 +262,9 @@ class RidgeStatistics:
         scale. A constant feature (σ² = 0, collinear with the bias) is penalised as if
         σ² = 1, which keeps the system positive definite.
 
-        For λ > 0 the system is symmetric positive definite and is solved by Cholesky; for
+        For λ > 0 the system is symmetric positive definite and is solved by Cholesky (which
+        reads G's upper triangle; on the CPU it factors in the system's own memory with the
+        LAPACK routine ``torch.linalg.cholesky`` calls, bit for bit its factor); for
         λ = 0 (or, per instance, where Cholesky fails) by ``torch.linalg.lstsq`` with the
         SVD-based ``gelsd`` driver, which returns the minimum-norm solution of a
         rank-deficient design, as ``numpy.linalg.lstsq`` does on the design itself.
@@ -459,21 +461,41 @@ def _solve_chunk(gram, cross, diagonal, definite: bool, rcond: float) -> torch.T
     solution = torch.empty_like(cross)
     if definite:
         with _one_thread_on_cpu(system.device):
-            factor, info = torch.linalg.cholesky_ex(system)
+            factor, info = _cholesky(system)
             # L Lᵀ s = X as two triangular solves: the same arithmetic as ``cholesky_solve``,
-            # which runs ≈ 8× slower here for a few right-hand sides
+            # which runs ≈ 8× slower here for a few right-hand sides (each reads only the
+            # triangle it is told to)
             half = torch.linalg.solve_triangular(factor, cross, upper=False)
             solution = torch.linalg.solve_triangular(factor.mT, half, upper=True)
         failed = info != 0
     if bool(failed.any()):
         # Per instance, so one ill-conditioned problem does not change how the others are
-        # solved. LAPACK's SVD driver runs on the CPU (F' x F' only).
+        # solved. LAPACK's SVD driver runs on the CPU (F' x F' only). A factorisation may
+        # have overwritten the systems: those are built again.
+        if definite:
+            diagonal = diagonal.expand(gram.shape[:-1])[failed]
+            system, cross = _aligned_system(gram[failed], cross[failed, :F], diagonal)
+        else:
+            system, cross = system[failed], cross[failed]
         with _one_thread_on_cpu("cpu"):
             rescued = torch.linalg.lstsq(
-                system[failed].cpu(), cross[failed].cpu(), rcond=rcond, driver="gelsd"
+                system.cpu(), cross.cpu(), rcond=rcond, driver="gelsd"
             ).solution.to(solution)
         solution[failed] = rescued
     return solution[..., :F, :]
+
+
+def _cholesky(system: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The lower Cholesky factor L (a column-major view) of each symmetric system (…, n, n),
+    read from its upper triangle, and LAPACK's info per system. On the CPU the factor is
+    computed in ``system``'s own memory (:func:`torch_esn._native.cholesky_upper`: L's
+    other triangle then holds the systems' old values, which the triangular solves never
+    read); elsewhere by ``torch.linalg.cholesky_ex``, the same numbers."""
+    if system.device.type == "cpu":
+        info = _native.cholesky_upper(system)
+        if info is not None:
+            return system.mT, info
+    return torch.linalg.cholesky_ex(system.mT)
 
 
 def _one_thread_on_cpu(device: torch.device | str):

@@ -198,7 +198,13 @@ class PackedGram:
     a time: F' contiguous slices cost a few milliseconds where a gather or scatter with
     index tensors over F'(F' + 1)/2 entries per instance costs a few hundred (809 features,
     38 instances), and the leaving block is subtracted from the total row by row, without a
-    float64 square of it."""
+    float64 square of it, the total's lower triangle then mirrored from its upper one.
+
+    A block is kept as the symmetric matrix of its upper triangle: a window of symmetric
+    blocks (as :meth:`RidgeStatistics.from_data` computes them, exactly) has the float64
+    sums of their rounded squares as its total; a block that is not symmetric has its lower
+    triangle replaced by the upper one's mirror once it is subtracted or re-summed (the
+    solves read the upper triangle only)."""
 
     def __init__(self, dtype: torch.dtype = torch.float32) -> None:
         self.dtype = dtype
@@ -293,12 +299,35 @@ def _triangle_rows(F: int) -> tuple[tuple[int, slice], ...]:
 
 
 def _add_triangle_into(square: torch.Tensor, upper: torch.Tensor, alpha: float = 1.0) -> None:
-    """square += alpha · (the symmetric matrix whose upper triangle is ``upper``), both
-    triangles, in place: (…, F, F) and (…, F(F + 1)/2)."""
+    """square += alpha · (the symmetric matrix whose upper triangle is ``upper``), in place:
+    (…, F, F) and (…, F(F + 1)/2). The upper triangle is added row by row and mirrored into
+    the lower one, so ``square`` leaves symmetric; for a square that was symmetric, these
+    are the sums of adding to both triangles, without adding down columns (a cache line
+    per entry)."""
     for row, segment in _triangle_rows(square.shape[-1]):
-        values = upper[..., segment]
-        square[..., row, row:].add_(values, alpha=alpha)
-        square[..., row + 1 :, row].add_(values[..., 1:], alpha=alpha)
+        square[..., row, row:].add_(upper[..., segment], alpha=alpha)
+    _mirror_upper(square)
+
+
+_MIRROR_PANEL = 64  # columns per panel: a panel's transposed reads stay in the L1 cache
+
+
+def _mirror_upper(square: torch.Tensor) -> None:
+    """Copy the upper triangle of each (…, F, F) matrix into its lower one, in place, a
+    panel of columns at a time."""
+    F = square.shape[-1]
+    for start in range(0, F, _MIRROR_PANEL):
+        stop = min(F, start + _MIRROR_PANEL)
+        square[..., stop:, start:stop] = square[..., start:stop, stop:].mT
+        panel = square[..., start:stop, start:stop]
+        rows, columns = _strict_upper(stop - start, square.device)
+        panel[..., columns, rows] = panel[..., rows, columns]
+
+
+@functools.lru_cache(maxsize=16)
+def _strict_upper(width: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    rows, columns = torch.triu_indices(width, width, 1, device=device)
+    return rows, columns
 
 
 def _consecutive(parts, instances: int):

@@ -122,7 +122,8 @@ class ESNCritic(nn.Module):
         action_bias = torch.cat([encoding, torch.full_like(encoding[:, :1], bias)], -1)
         self.register_buffer("action_bias", action_bias.unsqueeze(0), persistent=False)
         self._features: torch.Tensor | None = None
-        self._state_columns = self.features.state_columns(inputs, hidden_size)
+        self._columns = self.features.columns(inputs, hidden_size)
+        self._state_columns = self._columns["x"]
         self._rest_action = torch.zeros(action_size, dtype=dtype, device=device)
         self._rest_table = None
         if self.rest_grid is not None:
@@ -138,9 +139,19 @@ class ESNCritic(nn.Module):
         B, C = self.h.shape[0], self.num_actions
         state = obs.unsqueeze(1).expand(B, C, obs.shape[-1])
         u = torch.cat([state, self.action_bias.expand(B, C, -1)], -1)  # (B, C, M + A + 1)
-        tentative = self.reservoir.candidate_steps(u[..., :-1], self.h)  # (B, C, N)
-        self._features = self.features(u, tentative)
-        return self._features
+        # z = [u, x, u², x²] written in place: the fused kernel puts x and x² straight into
+        # their columns (no concatenation of B·C·F values at every step)
+        columns = self._columns
+        z = u.new_empty(B, C, self.num_features)
+        z[..., columns["u"]] = u
+        if "u2" in columns:
+            torch.mul(u, u, out=z[..., columns["u2"]])
+        squares = z[..., columns["x2"]] if "x2" in columns else None
+        self.reservoir.candidate_steps(
+            u[..., :-1], self.h, out=z[..., columns["x"]], squares=squares
+        )
+        self._features = z
+        return z
 
     @torch.no_grad()
     def q_values(self, obs: torch.Tensor) -> torch.Tensor:

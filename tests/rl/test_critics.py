@@ -182,6 +182,17 @@ def test_esn_critic_reads_each_candidate_from_its_own_tentative_state(actions, o
         critic.q_values(torch.zeros(3, observation_size + 1, dtype=torch.float64))
 
 
+@pytest.mark.parametrize("squares", [True, False])
+def test_candidate_features_written_in_place_equal_the_concatenated_features(squares):
+    critic = ESNCritic(4, 30, observation_size=2, density=0.2, squares=squares, seed=2)
+    critic.h.normal_(0, 0.3)
+    obs = torch.randn(4, 2, dtype=torch.float64)
+    u = torch.cat([obs.unsqueeze(1).expand(4, 3, 2), critic.action_bias.expand(4, 3, -1)], -1)
+    with torch.no_grad():
+        expected = critic.features(u, critic.reservoir.candidate_steps(u[..., :-1], critic.h))
+        assert torch.equal(critic.candidate_features(obs), expected)
+
+
 @pytest.mark.parametrize("actions", [(-1.0, 1.0), 5])
 def test_fnn_and_table_critics_take_any_number_of_actions(actions):
     fnn = FNNCritic(2, 4, observation_size=4, actions=actions, seed=0)

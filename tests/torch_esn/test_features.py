@@ -22,6 +22,27 @@ def test_embellished_state_parts_and_order():
         full(u, x)
 
 
+@pytest.mark.parametrize(
+    "flags",
+    [
+        {},
+        {"squares": True},
+        {"input": False, "squares": True},
+        {"squares": True, "previous_output": True},
+    ],
+)
+def test_embellished_state_columns_slice_z_into_its_parts(flags):
+    features = EmbellishedState(**flags)
+    u, x, y = torch.randn(2, 3), torch.randn(2, 5), torch.randn(2, 2)
+    z = features(u, x, y)
+    parts = {"u": u, "x": x, "u2": u * u, "x2": x * x, "y_prev": y}
+    columns = features.columns(3, 5, 2)
+    assert sum(s.stop - s.start for s in columns.values()) == z.shape[-1]
+    for part, columns_of_part in columns.items():
+        assert torch.equal(z[:, columns_of_part], parts[part])
+    assert columns["x"] == features.state_columns(3, 5)
+
+
 def test_delay_embedding():
     s = torch.arange(1.0, 6.0).view(5, 1)
     v = delay_embed(s, dim=3, stride=2)

@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from torch_esn import Reservoir, _native, native_status
+from torch_esn.operator import CSR
 
 needs_compiler = pytest.mark.skipif(
     not _native.available(), reason="no C compiler: the fused kernel is unavailable"
@@ -294,9 +295,68 @@ def test_sparse_candidates_are_the_sequence_kernels_steps_bit_for_bit(dtype):
     op = res.operator()
     with pytest.raises(ValueError, match="h must have shape"):
         _native.leaky_candidates(
-            h.view(1, 1, -1)[..., :-1], u[:, None, :1], *op._native_inputs(), op.weight, op.csr,
-            op.retention, op.leak_rate,
+            h.view(1, 1, -1)[..., :-1], u[:, None, :1], *op._native_candidate_inputs(),
+            op.weight, op.csr, op.retention, op.leak_rate,
         )  # fmt: skip
+
+
+@pytest.mark.parametrize("native", [True, False])
+@pytest.mark.parametrize("density", [0.05, 0.8])  # CSR and dense weights
+def test_candidate_steps_write_states_and_squares_into_a_wider_matrix(monkeypatch, native, density):
+    if native and not _native.available():
+        pytest.skip("no C compiler")
+    res = Reservoir(2, 40, leak_rate=0.5, density=density, seed=1, instances=3)
+    res = res.to(torch.float64)
+    h = torch.randn(6, 40, dtype=torch.float64) * 0.5
+    u = torch.randn(6, 4, 2, dtype=torch.float64)
+    if not native:
+        monkeypatch.setattr(_native, "available", lambda: False)
+    with torch.no_grad():
+        expected = res.candidate_steps(u, h)
+        z = torch.full((6, 4, 90), float("nan"), dtype=torch.float64)  # [·, x, ·, x², ·]
+        x, squares = z[..., 3:43], z[..., 45:85]
+        assert res.candidate_steps(u, h, out=x, squares=squares) is x
+    assert torch.equal(x, expected)
+    assert torch.equal(squares, expected * expected)
+    assert z[..., :3].isnan().all() and z[..., 43:45].isnan().all() and z[..., 85:].isnan().all()
+
+
+@needs_compiler
+def test_the_candidate_kernel_refuses_outputs_it_cannot_write_into():
+    res = Reservoir(2, 30, density=0.1, seed=0, instances=2, dtype=torch.float64)
+    h, u = torch.zeros(2, 1, 30, dtype=torch.float64), torch.zeros(2, 1, 3, 2, dtype=torch.float64)
+    op = res.operator()
+    args = (h, u, *op._native_candidate_inputs(), op.weight, op.csr, op.retention, op.leak_rate)
+    wide = torch.zeros(2, 1, 3, 70, dtype=torch.float64)
+    with pytest.raises(ValueError, match=r"out must have shape \(2, 1, 3, 30\)"):
+        _native.leaky_candidates(*args, out=wide)
+    with pytest.raises(ValueError, match="evenly spaced rows"):
+        _native.leaky_candidates(*args, out=wide[..., :30].transpose(2, 3).contiguous().mT)
+    with pytest.raises(ValueError, match="squares must be laid out as out"):
+        _native.leaky_candidates(*args, out=wide[..., :30], squares=wide.new_zeros(2, 1, 3, 30))
+    with pytest.raises(ValueError, match="float64"):
+        _native.leaky_candidates(*args, out=torch.zeros(2, 1, 3, 30, dtype=torch.float32))
+
+
+def test_sliced_rows_hold_every_weight_of_the_csr_rows_in_their_order():
+    # rows of very different lengths, empty ones among them, and N not a multiple of 8
+    weight = torch.zeros(2, 13, 13, dtype=torch.float64)
+    generator = torch.Generator().manual_seed(0)
+    mask = torch.rand(2, 13, 13, generator=generator) < torch.linspace(0, 0.9, 13)[:, None]
+    weight[mask] = torch.randn(int(mask.sum()), generator=generator, dtype=torch.float64)
+    csr = CSR.from_dense(weight)
+    lengths, base, width, columns, values = csr.sliced(13)
+    assert lengths.shape == (2, 16) and base.shape == width.shape == (2, 2)
+    assert torch.equal(lengths[:, :13], mask.sum(-1).to(torch.int32))
+    assert (lengths[:, 13:] == 0).all()
+    for e in range(2):
+        for i in range(13):
+            s, r = divmod(i, 8)
+            slots = base[e, s] + torch.arange(int(lengths[e, i])) * 8 + r
+            row = weight[e, i]
+            assert torch.equal(columns[slots], row.nonzero()[:, 0].to(torch.int32))
+            assert torch.equal(values[slots], row[row != 0])
+            assert int(width[e, s]) >= int(lengths[e, i])
 
 
 @needs_compiler
@@ -318,3 +378,37 @@ def test_the_fused_paths_take_an_empty_batch(dtype):
         assert res.candidate_steps(
             torch.empty(0, 4, 3, dtype=dtype), torch.empty(0, 30, dtype=dtype)
         ).shape == (0, 4, 30)
+
+
+@needs_compiler
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_cholesky_in_place_is_torchs_factor_bit_for_bit(dtype):
+    g = torch.Generator().manual_seed(0)
+    a = torch.randn(3, 37, 60, generator=g, dtype=dtype)
+    system = a @ a.mT + torch.eye(37, dtype=dtype)
+    system[1] = -system[1]  # not positive definite
+    lower_before = system.tril(-1)
+    expected, expected_info = torch.linalg.cholesky_ex(system.mT)
+    info = _native.cholesky_upper(system)
+    if info is None:
+        pytest.skip("torch's library exports no LAPACK potrf here")
+    assert info.tolist() == expected_info.tolist() and info[1] > 0 and info[0] == 0
+    for e in (0, 2):
+        assert torch.equal(system.mT[e].tril(), expected[e])
+    assert torch.equal(system.tril(-1), lower_before)  # the other triangle is left alone
+    # what it does not take, it leaves to torch
+    assert _native.cholesky_upper(system.mT) is None
+    assert _native.cholesky_upper(system.to(torch.float16)) is None
+
+
+def test_ridge_solves_equal_with_and_without_the_in_place_cholesky(monkeypatch):
+    from torch_esn import RidgeStatistics
+
+    g = torch.Generator().manual_seed(1)
+    z = torch.randn(4, 80, 21, generator=g, dtype=torch.float64)
+    y = torch.randn(4, 80, 2, generator=g, dtype=torch.float64)
+    stats = RidgeStatistics.from_data(z, y, instances=4, batch_invariant=True)
+    stats.gram[2] = -stats.gram[2]  # Cholesky fails there: the least-squares rescue solves it
+    fast = stats.solve(1e-2, standardize=True)
+    monkeypatch.setattr(_native, "cholesky_upper", lambda system: None)
+    assert torch.equal(stats.solve(1e-2, standardize=True), fast)

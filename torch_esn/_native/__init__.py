@@ -40,6 +40,7 @@ import torch
 __all__ = [
     "NativeStatus",
     "available",
+    "cholesky_upper",
     "leaky_advance",
     "leaky_sequence",
     "runs_blocks",
@@ -254,10 +255,18 @@ def _declare(library: ctypes.CDLL) -> None:
         advance.restype = None
         advance.argtypes = [ctypes.c_int64] * 4 + [ctypes.c_void_p] * 5
     for suffix in ("f32", "f64"):
-        for kind, matrices in (("csr", 3), ("dense", 1)):
+        for kind, matrices in (("csr", 5), ("dense", 1)):
             candidates = getattr(library, f"leaky_candidates_{kind}_{suffix}")
             candidates.restype = None
-            candidates.argtypes = [ctypes.c_int64] * 5 + [ctypes.c_void_p] * (7 + matrices)
+            candidates.argtypes = (
+                [ctypes.c_int64] * 5
+                + [ctypes.c_void_p] * (8 + matrices)
+                + [ctypes.c_int64, ctypes.c_void_p]
+            )
+    for suffix in ("f32", "f64"):
+        cholesky = getattr(library, f"cholesky_upper_{suffix}")
+        cholesky.restype = None
+        cholesky.argtypes = [ctypes.c_int64] * 2 + [ctypes.c_void_p] * 3
     library.tanh_f64_many.restype = None
     library.tanh_f64_many.argtypes = [ctypes.c_int64, ctypes.c_void_p, ctypes.c_void_p]
 
@@ -416,12 +425,15 @@ def leaky_advance(
 def leaky_candidates(
     h: torch.Tensor,
     u: torch.Tensor,
-    input_weight: torch.Tensor,
+    input_weight_t: torch.Tensor,
     bias: torch.Tensor,
     weight: torch.Tensor,
     csr,
     retention: torch.Tensor,
     leak_rate: torch.Tensor,
+    *,
+    out: torch.Tensor | None = None,
+    squares: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """C candidate updates ``r h + λ tanh(bias + V u_c + W h)`` from each state, W h computed
     once per state, in one call: the per-step paths' whole update (one step is C = 1).
@@ -431,27 +443,130 @@ def leaky_candidates(
 
     Args:
         h: (E, k, N) states; u: (E, k, C, M) inputs, C per state.
-        input_weight: (E, N, M) input weights V; bias: (E, N) constant drive.
+        input_weight_t: (E, M, N) input weights transposed, Vᵀ (the drive is computed for
+            every unit at once); bias: (E, N) constant drive.
         weight: (E, N, N) recurrent weights; csr: their :class:`~torch_esn.operator.CSR`
-            form, to take the sparse kernel, or None for the dense one.
+            form, to take the sparse kernel (on its sliced rows, ``CSR.sliced``), or None
+            for the dense one.
         retention, leak_rate: (E,) per-instance r and λ.
+        out: where to write the states, an (E, k, C, N) tensor of ``u``'s dtype whose rows
+            are contiguous and evenly spaced (e.g. columns of a wider feature matrix);
+            allocated when None.
+        squares: where to write the states' squares, laid out as ``out``; none when None.
 
     Returns:
-        (E, k, C, N) in the dtype of ``u`` (float32 or float64, CPU).
+        ``out``: (E, k, C, N) in the dtype of ``u`` (float32 or float64, CPU).
     """
     library = _library()
     E, k, C, M = u.shape
     N = weight.shape[-1]
     if h.shape != (E, k, N):
         raise ValueError(f"h must have shape {(E, k, N)}, got {tuple(h.shape)}")
+    if input_weight_t.shape != (E, M, N):
+        raise ValueError(
+            f"input_weight_t must have shape {(E, M, N)}, got {tuple(input_weight_t.shape)}"
+        )
     suffix = "f32" if u.dtype == torch.float32 else "f64"
-    head = [t.contiguous() for t in (h, u, input_weight, bias)]
+    head = [t.contiguous() for t in (h, u, input_weight_t, bias)]
     tail = [t.contiguous() for t in (retention, leak_rate)]
-    middle = _recurrent_arrays(weight, csr, N)
-    out = u.new_empty(E, k, C, N)
+    middle = [weight.contiguous()] if csr is None else list(csr.sliced(N))
+    out = u.new_empty(E, k, C, N) if out is None else out
+    stride = _row_stride("out", out, (E, k, C, N), u.dtype)
+    if squares is not None and _row_stride("squares", squares, out.shape, u.dtype) != stride:
+        raise ValueError(
+            f"squares must be laid out as out (strides {out.stride()}), got {squares.stride()}"
+        )
+    drive = u.new_empty(N)  # the kernel's scratch
     kernel = getattr(library, f"leaky_candidates_{'dense' if csr is None else 'csr'}_{suffix}")
-    kernel(E, k, C, N, M, *(t.data_ptr() for t in (*head, *middle, *tail, out)))
+    pointers = [t.data_ptr() for t in (*head, *middle, *tail, out, drive)]
+    kernel(E, k, C, N, M, *pointers, stride, None if squares is None else squares.data_ptr())
     return out
+
+
+def _row_stride(name: str, tensor: torch.Tensor, shape, dtype) -> int:
+    """The spacing of the rows of an (E, k, C, N) output the kernel writes into: its rows
+    must be contiguous and evenly spaced (stride ≥ N), in ``dtype`` on the CPU."""
+    if not isinstance(tensor, torch.Tensor) or tuple(tensor.shape) != tuple(shape):
+        got = tuple(tensor.shape) if isinstance(tensor, torch.Tensor) else type(tensor).__name__
+        raise ValueError(f"{name} must have shape {tuple(shape)}, got {got}")
+    if tensor.dtype != dtype or tensor.device.type != "cpu":
+        raise ValueError(
+            f"{name} must be a CPU tensor of {dtype}, got {tensor.dtype} on {tensor.device}"
+        )
+    _, k, C, N = shape
+    if tensor.numel() == 0:  # nothing is written
+        return N
+    # the row stride, read off the outermost of the row dimensions that is not a singleton
+    rows = next((tensor.stride(d) // n for d, n in ((2, 1), (1, C), (0, k * C)) if shape[d] > 1), N)
+    expected = (k * C * rows, C * rows, rows, 1)
+    evenly = all(s == x for s, x, n in zip(tensor.stride(), expected, shape, strict=True) if n > 1)
+    if not evenly or rows < N:
+        raise ValueError(
+            f"{name} must have contiguous, evenly spaced rows (strides {expected} for some "
+            f"row stride ≥ {N}), got strides {tensor.stride()}"
+        )
+    return rows
+
+
+_potrf: dict[str, int | None] = {}
+
+
+def _lapack_potrf(prefix: str) -> int | None:
+    """The address of LAPACK's ``{prefix}potrf_`` in torch's own CPU library (MKL's, in the
+    x86 builds), or None where that library does not export it."""
+    if prefix not in _potrf:
+        _potrf[prefix] = None
+        folder = Path(torch.__file__).parent / "lib"
+        for path in sorted(folder.glob("libtorch_cpu.*")):
+            try:
+                routine = getattr(ctypes.CDLL(str(path)), f"{prefix}potrf_")
+            except (OSError, AttributeError):
+                continue
+            _potrf[prefix] = ctypes.cast(routine, ctypes.c_void_p).value
+            break
+    return _potrf[prefix]
+
+
+def cholesky_upper(system: torch.Tensor) -> torch.Tensor | None:
+    """Factor a batch of symmetric positive definite systems in place, from their upper
+    triangles, with the LAPACK routine (and so the rounding) of ``torch.linalg.cholesky``:
+    afterwards ``system.mT`` holds in its lower triangle the factor L that
+    ``torch.linalg.cholesky_ex(system.mT)`` returns, bit for bit, and the strictly lower
+    triangle of ``system`` is left as it was. Saves that call's copy of the systems and its
+    zeroing of the other triangle (an O(n²) pass each, per instance).
+
+    Args:
+        system: (E, n, n) contiguous float32 or float64 CPU tensor.
+
+    Returns:
+        LAPACK's info per system, (E,) int32 (0: factored; k > 0: the leading minor of
+        order k is not positive definite), or None, with ``system`` untouched, where this
+        path is not available (no kernel, no LAPACK routine in torch's library, or a tensor
+        it does not take).
+    """
+    library = _loader.load() if os.environ.get("TORCH_ESN_NATIVE", "1") != "0" else None
+    if (
+        library is None
+        or system.dim() != 3
+        or system.shape[-1] != system.shape[-2]
+        or system.device.type != "cpu"
+        or system.dtype not in (torch.float32, torch.float64)
+        or not system.is_contiguous()
+        or system.requires_grad
+        or system.shape[-1] >= 2**31
+    ):
+        return None
+    prefix, suffix = ("d", "f64") if system.dtype == torch.float64 else ("s", "f32")
+    potrf = _lapack_potrf(prefix)
+    if potrf is None:
+        return None
+    E, n, _ = system.shape
+    info = torch.zeros(E, dtype=torch.int32)
+    if E and n:
+        getattr(library, f"cholesky_upper_{suffix}")(
+            E, n, system.data_ptr(), info.data_ptr(), potrf
+        )
+    return info
 
 
 def runs_blocks(batch: int, instances: int) -> bool:

@@ -123,6 +123,35 @@ void tanh_f64_many(int64_t n, const double *x, double *out) {
         }                                                                                   \
     }
 
+/* OUT[i] = (W PREV)_i for one instance's rows in slices of SLICE (sliced ELLPACK): slice c
+ * holds WIDTH[c] slots per row, slot q of its row r at values/columns BASE[c] + q·SLICE + r,
+ * and row r has LEN[c·SLICE + r] of them (the rest are padding, never added). A slice's
+ * SLICE rows are summed side by side in vector lanes, each in its CSR order, so the sums are
+ * bit for bit CSR_ROWS's; the gathers of PREV replace four scalar chains. */
+#define SLICE 8
+#define SLICED_ROWS(REAL, LEN, BASE, WIDTH, PREV, OUT)                                     \
+    {                                                                                       \
+        const int32_t *len_ = (LEN), *width_ = (WIDTH);                                     \
+        const int64_t *base_ = (BASE);                                                      \
+        const REAL *in_ = (PREV);                                                           \
+        REAL *out_ = (OUT);                                                                 \
+        for (int64_t c_ = 0; c_ * SLICE < N; ++c_) {                                        \
+            REAL s_[SLICE];                                                                 \
+            for (int r_ = 0; r_ < SLICE; ++r_) s_[r_] = 0;                                  \
+            const int32_t *l_ = len_ + c_ * SLICE, *k_ = sliced_col + base_[c_];            \
+            const REAL *v_ = sliced_val + base_[c_];                                        \
+            for (int32_t q_ = 0; q_ < width_[c_]; ++q_) {                                   \
+                _Pragma("omp simd")                                                         \
+                for (int r_ = 0; r_ < SLICE; ++r_) {                                        \
+                    const REAL t_ = s_[r_] + v_[q_ * SLICE + r_] * in_[k_[q_ * SLICE + r_]]; \
+                    s_[r_] = q_ < l_[r_] ? t_ : s_[r_];                                     \
+                }                                                                           \
+            }                                                                               \
+            const int64_t rows_ = N - c_ * SLICE < SLICE ? N - c_ * SLICE : SLICE;          \
+            for (int64_t r_ = 0; r_ < rows_; ++r_) out_[c_ * SLICE + r_] = s_[r_];          \
+        }                                                                                   \
+    }
+
 #define DEFINE_KERNELS(SUFFIX, REAL, TANH)                                                  \
     void leaky_dense_##SUFFIX(int64_t b_begin, int64_t b_end, int64_t T, int64_t N,         \
                               int64_t K, const REAL *x, const int64_t *instance,            \
@@ -312,28 +341,38 @@ DEFINE_ADVANCE(f64, double, tanh_f64)
 /* C candidate updates from each of k states per instance, the recurrent term computed once
  * per state: out[e, j, c, i] = r_e h[e, j, i] + g_e tanh(s + d) with s = (W_e h[e, j])_i and
  * d = bias[e, i] + sum_m w_in[e, i, m] u[e, j, c, m], every sum in the order the sequence
- * kernels use (C = 1 is one step of the per-element sequence kernel, bit for bit). */
+ * kernels use (C = 1 is one step of the per-element sequence kernel, bit for bit). The input
+ * weights come transposed, w_in_t[e, m, i], and d is summed for all N units at once into
+ * `drive` (N values of scratch): each unit's sum is still taken in the order m = 0 … M − 1.
+ * Row (e, j, c) of `out` starts at ((e k + j) C + c) · stride (stride ≥ N: the rows may sit
+ * inside a wider feature matrix); `squares`, if not NULL, gets out² at the same places. */
 #define CANDIDATES_BODY(REAL, TANH, RECURRENT)                                              \
     for (int64_t e = 0; e < E; ++e) {                                                       \
         const REAL r = retention[e], g = leak_rate[e];                                      \
+        const REAL *vt = w_in_t + e * M * N;                                                \
+        const REAL *be = bias + e * N;                                                      \
         for (int64_t j = 0; j < k; ++j) {                                                   \
             const REAL *prev = h + (e * k + j) * N;                                         \
             const REAL *uj = u + (e * k + j) * C * M;                                       \
-            REAL *o = out + (e * k + j) * C * N;                                            \
+            REAL *o = out + (e * k + j) * C * stride;                                       \
             RECURRENT /* (W h)_i into o[i] */                                               \
-            for (int64_t i = 0; i < N; ++i) {                                               \
-                const REAL s = o[i];                                                        \
-                const REAL *v = w_in + (e * N + i) * M;                                     \
-                for (int64_t c = C - 1; c >= 0; --c) { /* row 0 last: it holds s */          \
-                    REAL d = bias[e * N + i];                                               \
-                    for (int64_t m = 0; m < M; ++m) d += v[m] * uj[c * M + m];              \
-                    o[c * N + i] = s + d;                                                   \
+            for (int64_t c = C - 1; c >= 0; --c) { /* row 0 last: it holds s */              \
+                const REAL *uc = uj + c * M;                                                \
+                REAL *oc = o + c * stride;                                                  \
+                memcpy(drive, be, N * sizeof(REAL));                                        \
+                for (int64_t m = 0; m < M; ++m) {                                           \
+                    const REAL *vm = vt + m * N, um = uc[m];                                \
+                    _Pragma("omp simd")                                                     \
+                    for (int64_t i = 0; i < N; ++i) drive[i] += vm[i] * um;                 \
                 }                                                                           \
-            }                                                                               \
-            for (int64_t c = 0; c < C; ++c) {                                               \
-                REAL *oc = o + c * N;                                                       \
                 _Pragma("omp simd")                                                         \
-                for (int64_t i = 0; i < N; ++i) oc[i] = r * prev[i] + g * TANH(oc[i]);      \
+                for (int64_t i = 0; i < N; ++i)                                             \
+                    oc[i] = r * prev[i] + g * TANH(o[i] + drive[i]);                        \
+                if (squares) {                                                              \
+                    REAL *qc = squares + ((e * k + j) * C + c) * stride;                    \
+                    _Pragma("omp simd")                                                     \
+                    for (int64_t i = 0; i < N; ++i) qc[i] = oc[i] * oc[i];                  \
+                }                                                                           \
             }                                                                               \
         }                                                                                   \
     }
@@ -351,20 +390,50 @@ DEFINE_ADVANCE(f64, double, tanh_f64)
 #define DEFINE_CANDIDATES(SUFFIX, REAL, TANH)                                               \
     void leaky_candidates_csr_##SUFFIX(int64_t E, int64_t k, int64_t C, int64_t N,          \
                                        int64_t M, const REAL *h, const REAL *u,             \
-                                       const REAL *w_in, const REAL *bias,                  \
-                                       const int64_t *row_ptr, const int32_t *col,          \
-                                       const REAL *val, const REAL *retention,              \
-                                       const REAL *leak_rate, REAL *out) {                  \
-        CANDIDATES_BODY(REAL, TANH, CSR_ROWS(REAL, row_ptr + e * (N + 1), prev, o))         \
+                                       const REAL *w_in_t, const REAL *bias,                \
+                                       const int32_t *len, const int64_t *base,             \
+                                       const int32_t *width, const int32_t *sliced_col,     \
+                                       const REAL *sliced_val, const REAL *retention,       \
+                                       const REAL *leak_rate, REAL *out, REAL *drive,       \
+                                       int64_t stride, REAL *squares) {                     \
+        const int64_t slices = (N + SLICE - 1) / SLICE;                                     \
+        CANDIDATES_BODY(REAL, TANH,                                                         \
+                        SLICED_ROWS(REAL, len + e * slices * SLICE, base + e * slices,      \
+                                    width + e * slices, prev, o))                           \
     }                                                                                       \
                                                                                             \
     void leaky_candidates_dense_##SUFFIX(int64_t E, int64_t k, int64_t C, int64_t N,        \
                                          int64_t M, const REAL *h, const REAL *u,           \
-                                         const REAL *w_in, const REAL *bias,                \
+                                         const REAL *w_in_t, const REAL *bias,              \
                                          const REAL *weight, const REAL *retention,         \
-                                         const REAL *leak_rate, REAL *out) {                \
+                                         const REAL *leak_rate, REAL *out, REAL *drive,     \
+                                         int64_t stride, REAL *squares) {                   \
         CANDIDATES_BODY(REAL, TANH, RECURRENT_DENSE(REAL))                                  \
     }
 
 DEFINE_CANDIDATES(f32, float, tanh_f32)
 DEFINE_CANDIDATES(f64, double, tanh_f64)
+
+/* Cholesky factors of E symmetric n x n matrices in place, by LAPACK's potrf as torch's own
+ * library exports it (`potrf`: the routine torch.linalg.cholesky calls, passed in by
+ * address): each matrix a[e], row-major, is handed over as the column-major matrix aᵀ with
+ * uplo = 'L', so it reads a[e]'s upper triangle and leaves Uᵀ there, U the upper factor with
+ * Uᵀ U = a[e]; info[e] is potrf's (0, or the order of the first minor not positive
+ * definite). The loop over the batch is torch's own, here rather than in Python. */
+typedef void potrf_f64_fn(const char *, const int *, double *, const int *, int *);
+typedef void potrf_f32_fn(const char *, const int *, float *, const int *, int *);
+
+#define DEFINE_CHOLESKY(SUFFIX, REAL)                                                       \
+    void cholesky_upper_##SUFFIX(int64_t E, int64_t n, REAL *a, int32_t *info,              \
+                                 void *potrf) {                                             \
+        const char uplo = 'L';                                                              \
+        const int size = (int)n;                                                            \
+        for (int64_t e = 0; e < E; ++e) {                                                   \
+            int status = 0;                                                                 \
+            ((potrf_##SUFFIX##_fn *)potrf)(&uplo, &size, a + e * n * n, &size, &status);    \
+            info[e] = status;                                                               \
+        }                                                                                   \
+    }
+
+DEFINE_CHOLESKY(f64, double)
+DEFINE_CHOLESKY(f32, float)
