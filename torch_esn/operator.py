@@ -95,33 +95,42 @@ class CSR:
         return self._per_instance[hidden_size]
 
     def sliced(self, hidden_size: int, slice_rows: int = 8) -> tuple[torch.Tensor, ...]:
-        """The rows in sliced ELLPACK form, as the candidate kernel takes them (computed once
-        per N): each instance's rows in slices of ``slice_rows``, slice s holding
-        ``width[e, s]`` slots per row (its longest row's entries) with slot q of its row r
-        at ``base[e, s] + q · slice_rows + r`` of ``columns`` and ``values`` (zeros where
-        the row is shorter: ``lengths[e, i]`` says how many are its own).
+        """The rows in sliced ELLPACK form, sorted by length, as the candidate kernel takes
+        them (computed once per N). Each instance's rows are ordered longest first and
+        taken ``slice_rows`` at a time: slice s holds ``width[e, s]`` slots per row (its
+        longest row's entries), slot q of its r-th row at ``base[e, s] + q · slice_rows +
+        r`` of ``columns`` and ``values``; position p of the order is row ``rows[e, p]``
+        (N for the padding after the last row) with ``lengths[e, p]`` entries of its own,
+        the rest zeros. Sorting keeps the slices' padding small.
 
         Returns:
-            ``(lengths, base, width, columns, values)``: (E, S·slice_rows) int32,
-            (E, S) int64, (E, S) int32, (total,) int32 and (total,) in the weights' dtype,
-            S = ⌈N / slice_rows⌉.
+            ``(lengths, base, width, rows, columns, values)``: (E, S·slice_rows) int32,
+            (E, S) int64, (E, S) int32, (E, S·slice_rows) int32, (total,) int32 and
+            (total,) in the weights' dtype, S = ⌈N / slice_rows⌉.
         """
         key = ("sliced", hidden_size, slice_rows)
         if key not in self._per_instance:
             pointers = self.instance_row_pointers(hidden_size)  # (E, N + 1)
             E, N = pointers.shape[0], hidden_size
             S = -(-N // slice_rows)
-            lengths = pointers.new_zeros(E, S * slice_rows)
-            lengths[:, :N] = pointers.diff(dim=1)
+            counts = pointers.new_zeros(E, S * slice_rows)  # the padding rows have none
+            counts[:, :N] = pointers.diff(dim=1)
+            lengths, rows = counts.sort(dim=1, descending=True, stable=True)
+            position = torch.empty_like(rows)  # each row's place in the order
+            position.scatter_(
+                1, rows, torch.arange(S * slice_rows, device=rows.device).expand(E, -1)
+            )
             width = lengths.view(E, S, slice_rows).amax(-1)  # (E, S)
             sizes = (width * slice_rows).flatten()
             base = torch.cat([sizes.new_zeros(1), sizes.cumsum(0)[:-1]]).view(E, S)
             # each nonzero's row (e, i), its slot q within the row, and its place
-            counts = lengths[:, :N].flatten()
-            row = torch.repeat_interleave(torch.arange(E * N, device=counts.device), counts)
-            e, i = row // N, row % N
-            q = torch.arange(len(row), device=row.device) - self.row_pointers[row]
-            place = base[e, i // slice_rows] + q * slice_rows + i % slice_rows
+            flat_row = torch.repeat_interleave(
+                torch.arange(E * N, device=counts.device), counts[:, :N].flatten()
+            )
+            e, i = flat_row // N, flat_row % N
+            q = torch.arange(len(flat_row), device=counts.device) - self.row_pointers[flat_row]
+            p = position[e, i]
+            place = base[e, p // slice_rows] + q * slice_rows + p % slice_rows
             total = int(sizes.sum())
             columns = self.columns.new_zeros(total)
             values = self.values.new_zeros(total)
@@ -130,6 +139,7 @@ class CSR:
                 lengths.to(torch.int32),
                 base,
                 width.to(torch.int32),
+                rows.clamp(max=N).to(torch.int32),
                 columns,
                 values,
             )

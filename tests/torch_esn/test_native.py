@@ -345,18 +345,38 @@ def test_sliced_rows_hold_every_weight_of_the_csr_rows_in_their_order():
     mask = torch.rand(2, 13, 13, generator=generator) < torch.linspace(0, 0.9, 13)[:, None]
     weight[mask] = torch.randn(int(mask.sum()), generator=generator, dtype=torch.float64)
     csr = CSR.from_dense(weight)
-    lengths, base, width, columns, values = csr.sliced(13)
-    assert lengths.shape == (2, 16) and base.shape == width.shape == (2, 2)
-    assert torch.equal(lengths[:, :13], mask.sum(-1).to(torch.int32))
-    assert (lengths[:, 13:] == 0).all()
+    lengths, base, width, rows, columns, values = csr.sliced(13)
+    assert lengths.shape == rows.shape == (2, 16) and base.shape == width.shape == (2, 2)
     for e in range(2):
-        for i in range(13):
-            s, r = divmod(i, 8)
-            slots = base[e, s] + torch.arange(int(lengths[e, i])) * 8 + r
-            row = weight[e, i]
+        assert sorted(rows[e].tolist()) == list(range(13)) + [13] * 3  # each row once
+        assert lengths[e].tolist() == sorted(lengths[e].tolist(), reverse=True)
+        for p in range(16):
+            s, r = divmod(p, 8)
+            assert int(width[e, s]) >= int(lengths[e, p])
+            if rows[e, p] == 13:  # padding
+                assert lengths[e, p] == 0
+                continue
+            row = weight[e, rows[e, p]]
+            slots = base[e, s] + torch.arange(int(lengths[e, p])) * 8 + r
             assert torch.equal(columns[slots], row.nonzero()[:, 0].to(torch.int32))
             assert torch.equal(values[slots], row[row != 0])
-            assert int(width[e, s]) >= int(lengths[e, i])
+
+
+@needs_compiler
+def test_sparse_candidates_with_empty_and_long_rows_are_the_sequence_kernels_steps():
+    res = Reservoir(2, 203, density=0.02, leak_rate=0.7, input_bias=0.1, seed=4, instances=2)
+    res = res.to(torch.float64)
+    with torch.no_grad():
+        res.recurrent_basis[:, 3] = 0.0  # an empty row
+        res.recurrent_basis[:, 5, :] = 0.01  # a full one
+    assert res.operator().csr is not None
+    u = torch.randn(2, 30, 2, dtype=torch.float64)
+    with torch.no_grad():
+        states, _ = res(u)
+        h = torch.zeros(2, 203, dtype=torch.float64)
+        for t in range(30):
+            h = res.candidate_steps(u[:, t : t + 1], h)[:, 0]
+            assert torch.equal(h, states[:, t])
 
 
 @needs_compiler

@@ -255,7 +255,7 @@ def _declare(library: ctypes.CDLL) -> None:
         advance.restype = None
         advance.argtypes = [ctypes.c_int64] * 4 + [ctypes.c_void_p] * 5
     for suffix in ("f32", "f64"):
-        for kind, matrices in (("csr", 5), ("dense", 1)):
+        for kind, matrices in (("csr", 6), ("dense", 1)):
             candidates = getattr(library, f"leaky_candidates_{kind}_{suffix}")
             candidates.restype = None
             candidates.argtypes = (

@@ -123,15 +123,16 @@ void tanh_f64_many(int64_t n, const double *x, double *out) {
         }                                                                                   \
     }
 
-/* OUT[i] = (W PREV)_i for one instance's rows in slices of SLICE (sliced ELLPACK): slice c
- * holds WIDTH[c] slots per row, slot q of its row r at values/columns BASE[c] + q·SLICE + r,
- * and row r has LEN[c·SLICE + r] of them (the rest are padding, never added). A slice's
- * SLICE rows are summed side by side in vector lanes, each in its CSR order, so the sums are
- * bit for bit CSR_ROWS's; the gathers of PREV replace four scalar chains. */
+/* OUT[i] = (W PREV)_i for one instance's rows in sliced ELLPACK form, sorted by length:
+ * position p of the order is row ROWS[p] (N: padding) with LEN[p] entries; slice c holds
+ * WIDTH[c] slots per row, slot q of its r-th row at values/columns BASE[c] + q·SLICE + r (the
+ * slots past a row's own are padding, never added). A slice's SLICE rows are summed side by
+ * side in vector lanes, each in its CSR order, so the sums are bit for bit CSR_ROWS's; the
+ * gathers of PREV replace four scalar chains. */
 #define SLICE 8
-#define SLICED_ROWS(REAL, LEN, BASE, WIDTH, PREV, OUT)                                     \
+#define SLICED_ROWS(REAL, LEN, BASE, WIDTH, ROWS, PREV, OUT)                               \
     {                                                                                       \
-        const int32_t *len_ = (LEN), *width_ = (WIDTH);                                     \
+        const int32_t *len_ = (LEN), *width_ = (WIDTH), *rows_ = (ROWS);                    \
         const int64_t *base_ = (BASE);                                                      \
         const REAL *in_ = (PREV);                                                           \
         REAL *out_ = (OUT);                                                                 \
@@ -147,8 +148,10 @@ void tanh_f64_many(int64_t n, const double *x, double *out) {
                     s_[r_] = q_ < l_[r_] ? t_ : s_[r_];                                     \
                 }                                                                           \
             }                                                                               \
-            const int64_t rows_ = N - c_ * SLICE < SLICE ? N - c_ * SLICE : SLICE;          \
-            for (int64_t r_ = 0; r_ < rows_; ++r_) out_[c_ * SLICE + r_] = s_[r_];          \
+            for (int r_ = 0; r_ < SLICE; ++r_) {                                            \
+                const int32_t row_ = rows_[c_ * SLICE + r_];                                \
+                if (row_ < N) out_[row_] = s_[r_];                                          \
+            }                                                                               \
         }                                                                                   \
     }
 
@@ -392,14 +395,15 @@ DEFINE_ADVANCE(f64, double, tanh_f64)
                                        int64_t M, const REAL *h, const REAL *u,             \
                                        const REAL *w_in_t, const REAL *bias,                \
                                        const int32_t *len, const int64_t *base,             \
-                                       const int32_t *width, const int32_t *sliced_col,     \
+                                       const int32_t *width, const int32_t *rows,           \
+                                       const int32_t *sliced_col,                           \
                                        const REAL *sliced_val, const REAL *retention,       \
                                        const REAL *leak_rate, REAL *out, REAL *drive,       \
                                        int64_t stride, REAL *squares) {                     \
         const int64_t slices = (N + SLICE - 1) / SLICE;                                     \
         CANDIDATES_BODY(REAL, TANH,                                                         \
                         SLICED_ROWS(REAL, len + e * slices * SLICE, base + e * slices,      \
-                                    width + e * slices, prev, o))                           \
+                                    width + e * slices, rows + e * slices * SLICE, prev, o)) \
     }                                                                                       \
                                                                                             \
     void leaky_candidates_dense_##SUFFIX(int64_t E, int64_t k, int64_t C, int64_t N,        \
