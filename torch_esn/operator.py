@@ -301,15 +301,6 @@ class StepOperator:
     def _native_ready(self, u: torch.Tensor, steps: int) -> bool:
         return steps >= _NATIVE_MIN_STEPS and self._native_usable(u, _NATIVE_DTYPES)
 
-    def _native_inputs(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """W_in (E, N, M) and the bias drive (E, N), contiguous, as the kernels take them."""
-        if "native_inputs" not in self._lazy:
-            self._lazy["native_inputs"] = (
-                self.input_t.mT.contiguous(),
-                self.bias[:, 0].contiguous(),
-            )
-        return self._lazy["native_inputs"]
-
     def _native_candidate_inputs(self) -> tuple[torch.Tensor, torch.Tensor]:
         """W_inᵀ (E, M, N) and the bias drive (E, N), contiguous, as the candidate kernel
         takes them."""
