@@ -8,6 +8,7 @@ number of ridge values are solved from one pass over the data.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -15,6 +16,11 @@ import torch
 
 from . import _checks, _native
 from .threads import threads
+
+# Elements per slice of instances for the new blocks' Grams and the solves' padded systems
+# and factors (32 MB in float64): each instance is computed alone either way, so the slices
+# bound memory, not results.
+_SLICE_BUDGET = 2**22
 
 
 @dataclass
@@ -112,7 +118,7 @@ class RidgeStatistics:
         bias: bool = True,
         dtype: torch.dtype = torch.float64,
         product_dtype: torch.dtype | None = None,
-        budget: int = 2**22,
+        budget: int = _SLICE_BUDGET,
     ):
         """:meth:`from_data` with ``instances = B`` and ``batch_invariant=True``, as
         consecutive slices of instances: yields ``(slice, statistics of those instances)``,
@@ -298,7 +304,7 @@ class RidgeStatistics:
         for lam in values:  # a handful of λ at most; each solve is batched over instances
             solution = torch.empty_like(self.cross)
             # slices of instances bound the solver's temporaries (two F'² per instance)
-            for chunk in _instance_chunks(self.gram, _SOLVE_BUDGET):
+            for chunk in _instance_chunks(self.gram, _SLICE_BUDGET):
                 solution[chunk] = _solve_chunk(
                     self.gram[chunk], self.cross[chunk], lam * penalty[chunk], lam > 0, rcond
                 )
@@ -350,7 +356,7 @@ class RidgeStatistics:
         target = self.cross + lam * penalty.unsqueeze(-1) * prior
         rcond = 1000 * self.gram.shape[-1] * torch.finfo(self.gram.dtype).eps
         solution = torch.empty_like(self.cross)
-        for chunk in _instance_chunks(self.gram, _SOLVE_BUDGET):
+        for chunk in _instance_chunks(self.gram, _SLICE_BUDGET):
             solution[chunk] = _solve_chunk(
                 self.gram[chunk], target[chunk], lam * penalty[chunk], True, rcond
             )
@@ -376,11 +382,6 @@ class RidgeStatistics:
         c = coefficients.to(self.gram.dtype)
         fitted = (c * (self.gram @ c)).sum(-2)
         return self.target_power - 2 * (c * self.cross).sum(-2) + fitted
-
-
-# Elements per slice of the solves' padded systems and factors (32 MB in float64): each
-# instance is factored alone either way, so the slices bound memory, not results.
-_SOLVE_BUDGET = 2**22
 
 
 def _instance_chunks(square: torch.Tensor, budget: int = 2**24):
@@ -525,15 +526,32 @@ def _upper_panels_product(m: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
         return torch.matmul(m.mT, m, out=out)
     for start in range(0, W, PANEL_WIDTH):
         stop = min(W, start + PANEL_WIDTH)
-        panel = m[..., start:stop].mT @ m[..., start:]  # (E, width, W − start)
-        width = stop - start
-        # the product's diagonal block need not be symmetric to the last bit: mirror its
-        # upper triangle too
-        upper = torch.triu_indices(width, width, 1, device=m.device)
-        panel[:, upper[1], upper[0]] = panel[:, upper[0], upper[1]]
-        out[:, start:stop, start:] = panel
-        out[:, stop:, start:stop] = panel[..., width:].mT
+        out[:, start:stop, start:] = m[..., start:stop].mT @ m[..., start:]
+    # the product's diagonal blocks need not be symmetric to the last bit: their lower
+    # triangles are mirrored too
+    _mirror_upper(out)
     return out
+
+
+def _mirror_upper(square: torch.Tensor) -> torch.Tensor:
+    """Copy the upper triangle of each (…, F, F) matrix into its lower one, in place, a
+    panel of ``PANEL_WIDTH`` columns at a time (a panel's transposed reads stay in cache);
+    returns ``square``."""
+    F = square.shape[-1]
+    for start in range(0, F, PANEL_WIDTH):
+        stop = min(F, start + PANEL_WIDTH)
+        square[..., stop:, start:stop] = square[..., start:stop, stop:].mT
+        panel = square[..., start:stop, start:stop]
+        rows, columns = _strict_upper(stop - start, square.device)
+        panel[..., columns, rows] = panel[..., rows, columns]
+    return square
+
+
+@functools.lru_cache(maxsize=16)
+def _strict_upper(width: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """The indices of a width × width matrix's strict upper triangle (rows, columns)."""
+    rows, columns = torch.triu_indices(width, width, 1, device=device)
+    return rows, columns
 
 
 def _symmetric_product(a: torch.Tensor) -> torch.Tensor:

@@ -16,7 +16,7 @@ from collections import deque
 import torch
 
 from . import _checks
-from .statistics import RidgeStatistics, _instance_chunks
+from .statistics import RidgeStatistics, _instance_chunks, _mirror_upper
 
 
 class WindowedStatistics:
@@ -307,27 +307,6 @@ def _add_triangle_into(square: torch.Tensor, upper: torch.Tensor, alpha: float =
     for row, segment in _triangle_rows(square.shape[-1]):
         square[..., row, row:].add_(upper[..., segment], alpha=alpha)
     _mirror_upper(square)
-
-
-_MIRROR_PANEL = 64  # columns per panel: a panel's transposed reads stay in the L1 cache
-
-
-def _mirror_upper(square: torch.Tensor) -> None:
-    """Copy the upper triangle of each (…, F, F) matrix into its lower one, in place, a
-    panel of columns at a time."""
-    F = square.shape[-1]
-    for start in range(0, F, _MIRROR_PANEL):
-        stop = min(F, start + _MIRROR_PANEL)
-        square[..., stop:, start:stop] = square[..., start:stop, stop:].mT
-        panel = square[..., start:stop, start:stop]
-        rows, columns = _strict_upper(stop - start, square.device)
-        panel[..., columns, rows] = panel[..., rows, columns]
-
-
-@functools.lru_cache(maxsize=16)
-def _strict_upper(width: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
-    rows, columns = torch.triu_indices(width, width, 1, device=device)
-    return rows, columns
 
 
 def _consecutive(parts, instances: int):

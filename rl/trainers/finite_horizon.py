@@ -111,7 +111,6 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
         self.standardize, self.fit_random = standardize, fit_random
         if statistics not in ("exact", "packed"):
             raise ValueError(f"statistics must be 'exact' or 'packed', got {statistics!r}")
-        self.statistics = statistics
         store = PackedGram() if statistics == "packed" else None
         self.window = WindowedStatistics(max(1, window // fit_every), store=store)
         dtype, device = critic.readout.weight.dtype, critic.readout.weight.device
@@ -170,9 +169,10 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
             weight = None if weight is None else weight.repeat_interleave(P, 0)
         if self.components > 1:
             self.window.push(self._component_statistics(rows, targets, weight, ready))
-        elif self.statistics == "packed":
-            # a slice of trials at a time, straight into the packed window: no float64
-            # block of all trials (400 MB for 75 Acrobot trials) exists beside it
+        else:
+            # a slice of trials at a time: a packed window takes each straight into its
+            # total and reserved memory, so no float64 block of all trials (400 MB for 75
+            # Acrobot trials) exists beside it; an exact window assembles the block
             parts = RidgeStatistics.parts_from_data(
                 rows,
                 targets.unsqueeze(-1),
@@ -182,8 +182,6 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
                 product_dtype=self.product_dtype,
             )
             self.window.push_parts(parts, rows.shape[0])
-        else:
-            self.window.push(self._statistics(rows, targets, weight))
         self.buffer.drop(ready)
         fit = dict(ridge=self.ridge, standardize=self.standardize)
         if self.components > 1:
