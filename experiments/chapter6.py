@@ -256,9 +256,12 @@ def build(
     writer=None,
     env_kwargs: dict | None = None,
     scale: float = 1.0,
+    reservoir_seed: int | list[int] | None = None,
 ) -> Run:
     """The trainer of ``recipe`` on ``problem_name`` for ``trials`` trials; ``scale``
-    shortens the schedule (:meth:`Problem.scaled`)."""
+    shortens the schedule (:meth:`Problem.scaled`). ESN critics' reservoirs are seeded by
+    ``reservoir_seed`` where it is given (an int, or one seed per trial; a voting agent's
+    seed gives its members' seeds), by ``seed`` otherwise."""
     problem = PROBLEMS[problem_name].scaled(scale)
     env = problem.make(trials, seed, recipe.observe, **(env_kwargs or {}))
     kwargs = dict(recipe.critic_kwargs)
@@ -268,10 +271,13 @@ def build(
             x0 = float(env.observation[0, 0])  # one start state: a two-point table around it
             kwargs["rest_grid"] = (x0 - 1e-3, x0 + 1e-3, 2)
         if recipe.critic == "esn":
-            critic = ESNCritic(trials, seed=seed, **kwargs)
+            critic = ESNCritic(
+                trials, seed=seed if reservoir_seed is None else reservoir_seed, **kwargs
+            )
         else:  # P members per agent, member p of agent b seeded (seed + b)·P + p
             P = kwargs.pop("population")
-            critic = VotingCritic.of_esn_critics(trials, P, seed=seed, **kwargs)
+            seeds = seed if reservoir_seed is None else reservoir_seed
+            critic = VotingCritic.of_esn_critics(trials, P, seed=seeds, **kwargs)
     elif recipe.critic == "tiles":
         critic = TileCodingCritic(trials, TileCoder.sutton_acrobot(), **kwargs)
     else:

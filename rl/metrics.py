@@ -73,3 +73,29 @@ def compare(a: torch.Tensor, b: torch.Tensor) -> dict[str, float]:
         welch_p=float(welch.pvalue),
         mann_whitney_p=float(stats.mannwhitneyu(a, b, alternative="two-sided").pvalue),
     )
+
+
+def compare_paired(a: torch.Tensor, b: torch.Tensor) -> dict[str, float]:
+    """Is ``a`` above ``b`` where entry i of both is the same unit (a trial's seed, a
+    reservoir draw)? The mean difference and its standard error, the paired t-test and
+    Wilcoxon's signed-rank test (both two-sided, scipy)."""
+    from scipy import stats
+
+    a, b = a.double().cpu().numpy(), b.double().cpu().numpy()
+    if a.shape != b.shape or a.ndim != 1 or len(a) < 2:
+        raise ValueError(
+            f"need two equally long 1-D score vectors of at least two units, got shapes "
+            f"{a.shape} and {b.shape}"
+        )
+    d = a - b
+    mean, spread = float(d.mean()), float(d.std(ddof=1))
+    if spread == 0.0:  # every difference the same: t is 0 or infinite
+        t_p = 1.0 if mean == 0.0 else 0.0
+    else:
+        t_p = float(stats.ttest_rel(a, b).pvalue)
+    return dict(
+        difference=mean,
+        standard_error=spread / len(d) ** 0.5,
+        t_p=t_p,
+        wilcoxon_p=1.0 if not d.any() else float(stats.wilcoxon(a, b).pvalue),
+    )

@@ -201,3 +201,51 @@ def test_cartpole_scaled_observations_are_the_raw_ones_over_the_limits():
         obs, *_ = scaled.env.step(action)
         raw_obs, *_ = raw.env.step(action)
         torch.testing.assert_close(obs, raw_obs / limits)
+
+
+def test_reservoir_screen_trials_equal_single_runs_of_their_setting():
+    """Trial s·K + k of a screen is setting s on reservoir draw k (seed + k), with the
+    streams of a trial seeded seed + s·K + k: one run of that setting alone."""
+    from experiments.chapter6 import RECIPES as CH6
+    from experiments.chapter6 import build as build_ch6
+    from experiments.reservoir_screen import build_screen, parse_setting
+
+    change = parse_setting("spectral_radius=0.6,input_scale=0.3")
+    assert change == dict(spectral_radius=0.6, input_scale=0.3)
+    batch, settings = build_screen("modified-mountain-car", "esn-lr", [change], 2, 7, scale=0.05)
+    assert settings[0]["leak_rate"] == 0.05 / 0.44 and settings[1]["spectral_radius"] == 0.6
+    records = batch.trainer.run(batch.problem.steps, (), batch.problem.shaping)
+    recipe = CH6["modified-mountain-car"]["esn-lr"]
+    for s, k in [(0, 1), (1, 0)]:
+        alone = recipe.but(critic_kwargs=dict(settings[s], time_constant=None, dt=None))
+        run = build_ch6(
+            "modified-mountain-car", alone, 1, seed=7 + 2 * s + k, scale=0.05, reservoir_seed=7 + k
+        )
+        mine = run.trainer.run(run.problem.steps, (), run.problem.shaping)
+        assert torch.equal(mine[:, 0], records[:, 2 * s + k])
+        w = run.trainer.critic.readout.weight[0]
+        assert torch.equal(w, batch.trainer.critic.readout.weight[2 * s + k])
+    reservoir = batch.trainer.critic.reservoir
+    plain = build_ch6("modified-mountain-car", recipe, 1, seed=7 + 1).trainer.critic.reservoir
+    for b in (1, 3):  # draw 1 under both settings: the seed-8 basis
+        assert torch.equal(
+            reservoir.recurrent_basis.to_dense()[b], plain.recurrent_basis.to_dense()[0]
+        )
+    with pytest.raises(ValueError, match="'radius' is not one of"):
+        parse_setting("radius=0.5")
+
+
+def test_reservoir_screen_of_voting_agents_sets_every_member():
+    from experiments.chapter6 import RECIPES as CH6
+    from experiments.chapter6 import build as build_ch6
+    from experiments.reservoir_screen import build_screen
+
+    batch, settings = build_screen(
+        "acrobot", "esn-lr-vote10-n100", [dict(leak_rate=0.9)], 2, 3, scale=0.02
+    )
+    members = batch.trainer.critic.members.reservoir
+    assert members.leak_rate.tolist() == [settings[0]["leak_rate"]] * 20 + [0.9] * 20
+    agent = build_ch6("acrobot", CH6["acrobot"]["esn-lr-vote10-n100"], 1, seed=4)
+    basis = members.recurrent_basis.to_dense()
+    theirs = agent.trainer.critic.members.reservoir.recurrent_basis.to_dense()
+    assert torch.equal(basis[10:20], theirs) and torch.equal(basis[30:40], theirs)

@@ -48,6 +48,9 @@ class ESNCritic(nn.Module):
         observation_size: M. actions: action values (default (−1, 0, +1)) or a number of
             one-hot actions (:func:`~rl.critics.action_encoding`).
         the rest: the reservoir's (:class:`torch_esn.Reservoir`) and the start options above.
+            ``spectral_radius``, ``input_scale`` and ``leak_rate`` may be one value per
+            trial and ``seed`` one seed per trial, so one batch can run several settings
+            on the same reservoir draws (``experiments.reservoir_screen``).
     """
 
     def __init__(
@@ -71,7 +74,7 @@ class ESNCritic(nn.Module):
         episode_start: str = "zero",
         rest_iterations: int = 30,
         rest_grid: tuple[float, float, int] | None = None,
-        seed: int | None = None,
+        seed: int | Sequence[int] | None = None,
         dtype: torch.dtype = torch.float64,
         device: torch.device | str | None = None,
     ) -> None:

@@ -8,6 +8,8 @@ one critic of B·P instances, so the population costs one batched program.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 from torch import nn
 
@@ -93,7 +95,7 @@ class VotingCritic(nn.Module):
         agents: int,
         population: int,
         *,
-        seed: int = 0,
+        seed: int | Sequence[int] = 0,
         rule: str = "majority",
         electors: int | None = None,
         **esn_kwargs,
@@ -101,10 +103,20 @@ class VotingCritic(nn.Module):
         """B = ``agents`` agents of P = ``population`` :class:`~rl.critics.ESNCritic` members
         (``esn_kwargs``), member p of agent b seeded (seed + b)·P + p: agent b of agents
         seeded s is then the one agent seeded s + b, so a run of many agents splits into
-        chunks exactly."""
-        if isinstance(seed, bool) or not isinstance(seed, int):
-            raise ValueError(f"seed must be an integer, got {seed!r}")
-        seeds = [(seed + b) * population + p for b in range(agents) for p in range(population)]
+        chunks exactly. ``seed`` may also be one seed s_b per agent (members s_b·P + p).
+        Member settings given per member (``spectral_radius`` etc., B·P values) are laid out
+        agent-major: member p of agent b is entry b·P + p."""
+        one = isinstance(seed, int) and not isinstance(seed, bool)
+        agent_seeds = [seed + b for b in range(agents)] if one else seed
+        if (
+            not isinstance(agent_seeds, Sequence)
+            or len(agent_seeds) != agents
+            or any(isinstance(s, bool) or not isinstance(s, int) for s in agent_seeds)
+        ):
+            raise ValueError(
+                f"seed must be an integer or one integer per agent ({agents}), got {seed!r}"
+            )
+        seeds = [s * population + p for s in agent_seeds for p in range(population)]
         members = ESNCritic(agents * population, seed=seeds, **esn_kwargs)
         return cls(members, population, rule, electors)
 

@@ -239,3 +239,39 @@ def test_a_reset_at_a_seen_first_observation_reuses_its_rest_state_exactly():
         rtol=0,
         atol=1e-12,
     )
+
+
+def test_per_trial_reservoir_settings_equal_critics_built_with_each_setting():
+    """α, σ_in, λ and the seed given per trial: trial b is the critic built with trial b's
+    values alone (the screen of experiments.reservoir_screen relies on it)."""
+    radius, scale, leak = [0.5, 0.95, 0.7], [0.3, 0.14, 0.05], [0.2, 0.9, 0.45]
+    seeds = [4, 4, 9]
+    kwargs = dict(observation_size=2, density=0.2, decay=0.9, episode_start="rest")
+    batch = ESNCritic(
+        3, 30, spectral_radius=radius, input_scale=scale, leak_rate=leak, seed=seeds, **kwargs
+    )
+    obs = torch.randn(3, 2, dtype=torch.float64)
+    batch.readout.weight.data.normal_()
+    batch.reset(obs=obs)
+    rest = batch.h.clone()
+    action = torch.tensor([2, 0, 1])
+    q = batch.q_values(obs)
+    z = batch.commit(action)
+    for b in range(3):
+        alone = ESNCritic(
+            1,
+            30,
+            spectral_radius=radius[b],
+            input_scale=scale[b],
+            leak_rate=leak[b],
+            seed=seeds[b],
+            **kwargs,
+        )
+        alone.readout.weight.data.copy_(batch.readout.weight.data[b : b + 1])
+        alone.reset(obs=obs[b : b + 1])
+        assert torch.equal(alone.h[0], rest[b])
+        assert torch.equal(alone.q_values(obs[b : b + 1])[0], q[b])
+        assert torch.equal(alone.commit(action[b : b + 1])[0], z[b])
+    # the same seed under two settings: the same unit-radius draw, scaled differently
+    basis = batch.reservoir.recurrent_basis.to_dense()
+    assert torch.equal(basis[0], basis[1]) and not torch.equal(basis[0], basis[2])

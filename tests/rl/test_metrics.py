@@ -23,3 +23,29 @@ def test_compare_matches_scipy_and_orders_groups():
     assert result["welch_p"] < 1e-3 and result["mann_whitney_p"] < 1e-3  # 10 apart: clear
     same = compare(a, a.flip(0))
     assert same["welch_p"] > 0.99 and abs(same["difference"]) < 1e-12
+
+
+def test_compare_paired_against_a_hand_worked_case():
+    from scipy import stats
+
+    from rl.metrics import compare_paired
+
+    a = torch.tensor([3.0, 5.0, 4.0, 8.0])
+    b = torch.tensor([1.0, 4.0, 1.0, 4.0])  # differences 2, 1, 3, 4: mean 2.5, sd √(5/3)
+    result = compare_paired(a, b)
+    assert result["difference"] == 2.5
+    assert abs(result["standard_error"] - (5 / 3) ** 0.5 / 2) < 1e-12
+    t = 2.5 / ((5 / 3) ** 0.5 / 2)
+    assert abs(result["t_p"] - 2 * stats.t.sf(t, 3)) < 1e-12
+    assert result["wilcoxon_p"] == 0.125  # all four differences positive: 2 / 2⁴, exactly
+    assert compare_paired(a, a)["t_p"] == 1.0
+    assert compare_paired(a + 1, a)["t_p"] == 0.0  # the same difference everywhere
+
+
+def test_compare_paired_names_mismatched_shapes():
+    import pytest
+
+    from rl.metrics import compare_paired
+
+    with pytest.raises(ValueError, match=r"shapes \(3,\) and \(2,\)"):
+        compare_paired(torch.ones(3), torch.ones(2))
