@@ -14,8 +14,10 @@ time of the same dynamics (a beam search over torque sequences, ``rl.optimal``).
 The integrator matters more than anything a learner does: explicit Euler substeps pump
 energy into the pendulum and it swings itself up, so the default is semi-implicit Euler.
 Beyond the thesis (as in chapter 5): random actions held U{1..5} steps, the echo state
-started at rest, random-action rows kept, ridge 1e-6 on standardised features; the window's
-blocks are stored as float32 upper triangles (a quarter of the memory).
+started at rest, random-action rows kept, ridge 1e-6 on standardised features, and a
+spectral radius of 0.6 (the thesis: 0.9; chosen by ``experiments.reservoir_screen`` on
+tuning seeds); the window's blocks are stored as float32 upper triangles (a quarter of the
+memory).
 ``python -m experiments.chapter6 acrobot`` runs the thesis's literal recipe and baselines.
 
 ``--components K`` makes the readout a mixture of K readouts gated on the echo state (ch.
@@ -63,6 +65,7 @@ def esn_lr(
         trials,
         400,  # N; input (θ₁, θ₂, a, b = 0.2); features [u, x, u², x²]: 808
         observation_size=2,
+        spectral_radius=0.6,  # the thesis's 0.9 learns worse here (RESULTS.md, round 14)
         time_constant=0.44,  # leaky integrator, ch. 5.1.3: C = 0.44, a = 0.9, Δt = 0.2
         decay=0.9,
         dt=0.2,

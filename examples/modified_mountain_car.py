@@ -13,7 +13,9 @@ T_goal = 10 is scored in steps per goal and against the minimum time of the same
 (value iteration with the goal counter as a state).
 
 Beyond the thesis (as in chapter 5): random actions held U{1..5} steps, the echo state
-started at rest under x₀, random-action rows kept, ridge 1e-6 on standardised features.
+started at rest under x₀, random-action rows kept, ridge 1e-6 on standardised features, and
+a reservoir of shorter memory — spectral radius 0.5 and leak rate Δt / C = 0.25 (the thesis:
+0.9 and 0.114), chosen by ``experiments.reservoir_screen`` on tuning seeds.
 ``python -m experiments.chapter6 modified-mountain-car`` runs the thesis's literal recipe
 and the feed-forward baselines beside it.
 
@@ -46,7 +48,8 @@ def esn_lr(trials: int, scale: float, seed: int, device: str, writer=None, compo
     critic = esn_critic(  # an ESN critic per trial, a mixture of readouts, or voters
         trials,
         200,  # N; input (x, a, b = 0.2); features [u, x, u², x²]: 406
-        time_constant=0.44,  # leaky integrator, ch. 5.1.3: C = 0.44, a = 0.9, Δt = 0.05
+        spectral_radius=0.5,  # the thesis's 0.9 and C = 0.44 learn worse here (RESULTS.md,
+        time_constant=0.2,  # round 14); leaky integrator of ch. 5.1.3, a = 0.9, Δt = 0.05
         decay=0.9,
         dt=0.05,
         episode_start="rest",  # the echo state starts each episode at rest under x₀

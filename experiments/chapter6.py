@@ -156,10 +156,20 @@ def nn_sarsa(observe: str, observation_size: int) -> Recipe:
     )
 
 
-MMCP_ESN_LR = our_esn_lr("modified-mountain-car", 200, 150)
+# Spectral radius 0.5 and leak rate 0.25 (C = 0.2 at Δt = 0.05) instead of the thesis's 0.9
+# and 0.114 (round 14): screened on 48 reservoir draws of tuning seeds 2000 … 5000
+# (experiments.reservoir_screen), +4.3 goals per 1000 steps. Before round 14 every MMCP
+# recipe below ran at 0.9 and C = 0.44 (``esn-lr-r0.9``; RESULTS.md's earlier rows).
+MMCP_ESN_LR_R09 = our_esn_lr("modified-mountain-car", 200, 150)
+MMCP_ESN_LR = MMCP_ESN_LR_R09.but(critic_kwargs=dict(spectral_radius=0.5, time_constant=0.2))
 
 
-ACROBOT_ESN_LR = our_esn_lr("acrobot", 400, 200).but(trainer_kwargs=PACKED)
+# Spectral radius 0.6 instead of the thesis's 0.9 (round 14): screened on 36 reservoir draws
+# of tuning seeds 1000, 2000 and 3000 (experiments.reservoir_screen), +2.0 goals per 1000
+# steps on average, the spread of the trials halved. Before round 14 every Acrobot recipe
+# below ran at 0.9 (``esn-lr-r0.9``; RESULTS.md's earlier rows).
+ACROBOT_ESN_LR_R09 = our_esn_lr("acrobot", 400, 200).but(trainer_kwargs=PACKED)
+ACROBOT_ESN_LR = ACROBOT_ESN_LR_R09.but(critic_kwargs=dict(spectral_radius=0.6))
 
 
 def vote(recipe: Recipe, population: int, **critic_kwargs) -> Recipe:
@@ -171,6 +181,7 @@ def vote(recipe: Recipe, population: int, **critic_kwargs) -> Recipe:
 RECIPES = {
     "modified-mountain-car": {
         "esn-lr": MMCP_ESN_LR,
+        "esn-lr-r0.9": MMCP_ESN_LR_R09,
         "esn-lr-thesis": thesis_esn_lr("modified-mountain-car", 200, 150),
         # agents of P ESN_lr critics voting on each action (ch. 4.7's proposal)
         "esn-lr-vote5": vote(MMCP_ESN_LR, 5),
@@ -198,12 +209,12 @@ RECIPES = {
         # 808 features and a 20k window: float32-packed blocks and float32 rows keep 150
         # trials in memory
         "esn-lr": ACROBOT_ESN_LR,
+        "esn-lr-r0.9": ACROBOT_ESN_LR_R09,
         "esn-lr-thesis": thesis_esn_lr("acrobot", 400, 200).but(trainer_kwargs=PACKED),
         # the same with each block's products in float32 on centred rows: 17 % faster, but
-        # it learns worse (150 trials: 5.88 against 7.18 goals per 1000 steps, p = 4e-5)
-        "esn-lr-f32": our_esn_lr("acrobot", 400, 200).but(
-            trainer_kwargs=dict(PACKED, product_dtype=torch.float32)
-        ),
+        # it learns worse (150 trials at radius 0.9: 5.88 against 7.18 goals per 1000
+        # steps, p = 4e-5)
+        "esn-lr-f32": ACROBOT_ESN_LR.but(trainer_kwargs=dict(product_dtype=torch.float32)),
         # agents of 10 voting ESN_lr critics: 15 agents are the 150 reservoirs of a 150-trial
         # esn-lr run (agent b's members are its trials 10b … 10b + 9)
         "esn-lr-vote10": vote(ACROBOT_ESN_LR, 10),
@@ -270,13 +281,11 @@ def build(
         if kwargs.get("episode_start") == "rest" and problem.observation_size == 1:
             x0 = float(env.observation[0, 0])  # one start state: a two-point table around it
             kwargs["rest_grid"] = (x0 - 1e-3, x0 + 1e-3, 2)
+        seeds = seed if reservoir_seed is None else reservoir_seed
         if recipe.critic == "esn":
-            critic = ESNCritic(
-                trials, seed=seed if reservoir_seed is None else reservoir_seed, **kwargs
-            )
-        else:  # P members per agent, member p of agent b seeded (seed + b)·P + p
+            critic = ESNCritic(trials, seed=seeds, **kwargs)
+        else:  # P members per agent, member p of agent b seeded (seeds + b)·P + p
             P = kwargs.pop("population")
-            seeds = seed if reservoir_seed is None else reservoir_seed
             critic = VotingCritic.of_esn_critics(trials, P, seed=seeds, **kwargs)
     elif recipe.critic == "tiles":
         critic = TileCodingCritic(trials, TileCoder.sutton_acrobot(), **kwargs)

@@ -213,7 +213,8 @@ def test_reservoir_screen_trials_equal_single_runs_of_their_setting():
     change = parse_setting("spectral_radius=0.6,input_scale=0.3")
     assert change == dict(spectral_radius=0.6, input_scale=0.3)
     batch, settings = build_screen("modified-mountain-car", "esn-lr", [change], 2, 7, scale=0.05)
-    assert settings[0]["leak_rate"] == 0.05 / 0.44 and settings[1]["spectral_radius"] == 0.6
+    assert settings[0] == dict(spectral_radius=0.5, input_scale=0.14, leak_rate=0.05 / 0.2)
+    assert settings[1] == dict(spectral_radius=0.6, input_scale=0.3, leak_rate=0.05 / 0.2)
     records = batch.trainer.run(batch.problem.steps, (), batch.problem.shaping)
     recipe = CH6["modified-mountain-car"]["esn-lr"]
     for s, k in [(0, 1), (1, 0)]:

@@ -173,7 +173,6 @@ def test_of_esn_critics_seeds_agent_b_as_the_one_agent_seeded_s_plus_b():
     assert (many.rule, many.electors, many.num_agents) == ("fit", 1, 3)
 
 
-
 def test_of_esn_critics_takes_one_seed_per_agent_and_per_member_settings():
     agents = VotingCritic.of_esn_critics(
         2, 2, seed=[7, 7], hidden_size=20, density=0.2, spectral_radius=[0.5, 0.6, 0.9, 0.95]
@@ -186,6 +185,7 @@ def test_of_esn_critics_takes_one_seed_per_agent_and_per_member_settings():
     for bad in ([7], [7, True], 1.5, True):
         with pytest.raises(ValueError, match="seed must be an integer or one integer per agent"):
             VotingCritic.of_esn_critics(2, 2, seed=bad, hidden_size=20)
+
 
 def test_state_dict_round_trip_keeps_the_fit_errors_and_older_states_still_load():
     source = VotingCritic.of_esn_critics(2, 3, seed=1, hidden_size=20, density=0.2, rule="fit")
