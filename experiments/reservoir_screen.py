@@ -96,28 +96,14 @@ def build_screen(
     return run, settings
 
 
-def screen(
-    problem_name: str,
-    recipe_name: str,
-    changes: list[dict[str, float]],
-    reservoirs: int,
-    seed: int,
-    *,
-    scale: float = 1.0,
-) -> dict:
-    """Train :func:`build_screen`'s batch over the whole schedule: the settings and the
-    per-trial scores, (S, K) goals per 1000 steps of the scored segment."""
-    run, settings = build_screen(problem_name, recipe_name, changes, reservoirs, seed, scale=scale)
+def train(run, settings: list[dict[str, float]]) -> dict:
+    """Train a screen's batch (:func:`build_screen`) over the whole schedule: the settings
+    and the per-draw scores, (S, K) goals per 1000 steps of the scored segment."""
     start = time.perf_counter()
     records = run.trainer.run(run.problem.steps, (), run.problem.shaping)
     return dict(
-        problem=problem_name,
-        recipe=recipe_name,
         settings=settings,
-        reservoirs=reservoirs,
-        seed=seed,
-        scale=scale,
-        ept=score(records, run.problem).ept.reshape(len(settings), reservoirs).tolist(),
+        ept=score(records, run.problem).ept.reshape(len(settings), -1).tolist(),
         seconds=time.perf_counter() - start,
         peak_rss_gb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
     )
@@ -167,9 +153,10 @@ def main() -> None:
     except ValueError as error:
         parser.error(str(error))
     torch.set_num_threads(args.threads)
-    result = screen(
+    built = build_screen(
         args.problem, args.recipe, changes, args.reservoirs, args.seed, scale=args.scale
     )
+    result = train(*built)
     print(f"{args.problem}, {args.recipe}, {args.reservoirs} draws from seed {args.seed}:")
     print("\n".join(report(result)))
     print(f"{result['seconds']:.0f} s, peak RSS {result['peak_rss_gb']:.2f} GB")
