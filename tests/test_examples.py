@@ -124,6 +124,16 @@ def test_the_chapter6_examples_vote_with_the_harness_recipes_members(problem, ex
     )
 
 
+@pytest.fixture
+def one_thread():
+    """Batched products equal single ones on one thread (``RidgeStatistics.from_data``)."""
+    from torch_esn.threads import threads
+
+    with threads(1):
+        yield
+
+
+@pytest.mark.usefixtures("one_thread")
 @pytest.mark.parametrize("problem", ["modified-mountain-car", "acrobot"])
 def test_chapter6_batched_trials_equal_single_runs(problem):
     """Trial b of a batch seeded s runs exactly as one trial seeded s + b."""
@@ -203,6 +213,7 @@ def test_cartpole_scaled_observations_are_the_raw_ones_over_the_limits():
         torch.testing.assert_close(obs, raw_obs / limits)
 
 
+@pytest.mark.usefixtures("one_thread")
 def test_reservoir_screen_trials_equal_single_runs_of_their_setting():
     """Trial s·K + k of a screen is setting s on reservoir draw k (seed + k), with the
     streams of a trial seeded seed + s·K + k: one run of that setting alone."""

@@ -207,7 +207,7 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
             bias=self.critic.readout.bias is not None,
             dtype=self.statistics_dtype,
             product_dtype=self.product_dtype,
-            batch_invariant=True,  # a trial's fits do not depend on how many run beside it
+            batch_invariant=True,  # on one thread, a trial's fits do not depend on its batch
         )
 
     def _component_statistics(self, rows, targets, weight, ready: int) -> RidgeStatistics:
