@@ -34,18 +34,12 @@ from .chapter6 import PROBLEMS, RECIPES, build, score
 COEFFICIENTS = ("spectral_radius", "input_scale", "leak_rate")
 
 
-def recipe_setting(recipe) -> dict[str, float]:
-    """The recipe's α, σ_in and λ (λ = Δt / C where the recipe gives the thesis's C, Δt)."""
-    kwargs = recipe.critic_kwargs
-    if kwargs.get("time_constant") is not None:
-        leak = kwargs["dt"] / kwargs["time_constant"]
-    else:
-        leak = kwargs.get("leak_rate", 1.0)
-    return dict(
-        spectral_radius=kwargs.get("spectral_radius", 0.9),
-        input_scale=kwargs.get("input_scale", 0.14),
-        leak_rate=leak,
-    )
+def recipe_setting(problem_name: str, recipe_name: str) -> dict[str, float]:
+    """The recipe's α, σ_in and λ, read from the reservoir it builds (so the critic's
+    defaults and the thesis's λ = Δt / C are not restated here)."""
+    critic = build(problem_name, RECIPES[problem_name][recipe_name], 1).trainer.critic
+    reservoir = getattr(critic, "members", critic).reservoir
+    return {name: float(getattr(reservoir, name)[0]) for name in COEFFICIENTS}
 
 
 def parse_setting(text: str) -> dict[str, float]:
@@ -78,7 +72,7 @@ def build_screen(
     if recipe.critic not in ("esn", "esn-vote"):
         raise ValueError(f"recipe {recipe_name!r} has no ESN critic ({recipe.critic!r})")
     members = recipe.critic_kwargs.get("population", 1)  # a voting agent's members share it
-    base = recipe_setting(recipe)
+    base = recipe_setting(problem_name, recipe_name)
     settings = [base] + [{**base, **change} for change in changes]
     K = reservoirs
     per_trial = {
