@@ -5,12 +5,20 @@ and significance tests of ESN_lr against the networks.
     python -m experiments.mountain_car --full           # 31k…155k, then 150 trials at 155k
     python -m experiments.mountain_car --critic esn-lr --trials 150 --repeats 5
     python -m experiments.mountain_car --plots figures   # and Fig. 5.5's learning curves
+    python -m experiments.mountain_car --critic esn-lstd-mor-delay --repeats 5 \
+        --set spectral_radius=0.6 --set leak_rate=0.5   # the reservoir screened, paired
 
 Each row is a recipe of ``experiments.recipes`` (``--critic``) on one schedule; rows run
 side by side in ``--workers`` processes (default: one per core with ``--full``), which
 changes no figure, only the wall time. Every trial is seeded ``seed + trial``. EPT is the
 per-trial mean of the final five records, reported as a fraction of the value-iteration
 optimum of the same dynamics.
+
+``--set`` adds rows: each critic again with those reservoir coefficients (α, σ_in, λ) in
+place of its recipe's. A trial's seed keys its reservoir draw, so trial b of every row runs
+the same unit-radius reservoir, scaled by each row's coefficients, and the same exploration
+stream: each ``--set`` row is compared with its recipe's row trial by trial (paired t-test
+and Wilcoxon's signed-rank test). Screen on seeds that are not reported.
 """
 
 from __future__ import annotations
@@ -23,10 +31,11 @@ from concurrent.futures import as_completed
 import torch
 from torch.utils.tensorboard import SummaryWriter
 
-from rl.metrics import compare
+from rl.metrics import compare, compare_paired
 from rl.optimal import mountain_car_optimum
 
 from .recipes import RECIPES, build
+from .settings import critic_changes, describe, parse_setting
 from .workers import cores, worker_pool
 
 THESIS = {  # Tables 5.1 / 5.2 at the 155k schedule, ch. 5.3.1: (mean, std, max) EPT
@@ -46,17 +55,29 @@ THESIS = {  # Tables 5.1 / 5.2 at the 155k schedule, ch. 5.3.1: (mean, std, max)
 TABLE_CRITICS = ["table", "nn25", "nn50", "nn-2frame", "esn-lr"]
 
 
-def run_row(name: str, trials: int, repeats: int, seed: int, logdir: str, threads=None) -> dict:
-    """One row of the table: a recipe on one schedule, logged to its own TensorBoard run.
-    ``threads`` sets torch's thread count (in a worker process)."""
+def row_recipe(name: str, setting: tuple = ()):
+    """Recipe ``name`` with the reservoir coefficients ``setting`` ((name, value) pairs)."""
+    recipe = RECIPES[name]
+    return recipe.but(critic_kwargs=critic_changes(dict(setting))) if setting else recipe
+
+
+def run_row(
+    name: str, trials: int, repeats: int, setting: tuple, seed: int, logdir: str, threads=None
+) -> dict:
+    """One row of the table: a recipe on one schedule, with the reservoir coefficients
+    ``setting`` ((name, value) pairs; empty: the recipe's own), logged to its own
+    TensorBoard run. ``threads`` sets torch's thread count (in a worker process)."""
     if threads is not None:
         torch.set_num_threads(threads)
-    writer = SummaryWriter(f"{logdir}/{name}_n{repeats}_trials{trials}")
-    run = build(RECIPES[name], trials, repeats, seed=seed, writer=writer)
+    recipe = row_recipe(name, setting)
+    tag = "".join(f"_{k}{v:g}" for k, v in setting)
+    writer = SummaryWriter(f"{logdir}/{name}{tag}_n{repeats}_trials{trials}")
+    run = build(recipe, trials, repeats, seed=seed, writer=writer)
     ept, seconds = run.train()
     writer.close()
     return dict(
         critic=name,
+        setting=dict(setting),
         trials=trials,
         schedule_steps=run.schedule.total_steps,
         repeats=repeats,
@@ -91,18 +112,27 @@ HEADER = (
 
 
 def print_row(r: dict, optimum: float) -> None:
-    mean, best, thesis = r["mean"], r["max"], THESIS.get(r["critic"], ("—", "—", "—"))
+    """A row of the table; a ``--set`` row names its reservoir setting where the thesis's
+    figures stand."""
+    mean, best = r["mean"], r["max"]
+    if r["setting"]:
+        last = f"reservoir: {describe(r['setting'])}"
+    else:
+        thesis = THESIS.get(r["critic"], ("—", "—", "—"))
+        last = f"{thesis[0]} ± {thesis[1]} ({thesis[2]})"
     print(
         f"{r['critic']:>13} {r['trials']:>6} {r['schedule_steps']:>7} {mean:>8.1f} ± "
         f"{r['std']:<4.1f} {best:>6.1f} {mean / optimum:>8.2f} {best / optimum:>7.2f} "
-        f"{r['seconds']:>8.1f}   {thesis[0]} ± {thesis[1]} ({thesis[2]})",
+        f"{r['seconds']:>8.1f}   {last}",
         flush=True,
     )
 
 
 def significance(results: list[dict]) -> None:
     """ESN_lr against NN₅₀ and the two-frame NN on each schedule both ran."""
-    by_key = {(r["critic"], r["schedule_steps"], r["trials"]): r for r in results}
+    by_key = {
+        (r["critic"], r["schedule_steps"], r["trials"]): r for r in results if not r["setting"]
+    }
     lines = []
     for (critic, steps, trials), r in by_key.items():
         if critic != "esn-lr":
@@ -121,6 +151,26 @@ def significance(results: list[dict]) -> None:
                 )
     if lines:
         print("\nESN_lr against the networks (difference of mean final-five EPT, 95 % CI):")
+        print("\n".join(lines))
+
+
+def paired_settings(results: list[dict]) -> None:
+    """Each ``--set`` row against its recipe's own row, trial by trial."""
+    own = {(r["critic"], r["trials"], r["repeats"]): r for r in results if not r["setting"]}
+    lines = []
+    for r in results:
+        base = own.get((r["critic"], r["trials"], r["repeats"]))
+        if not r["setting"] or base is None:
+            continue
+        c = compare_paired(torch.tensor(r["final_five_ept"]), torch.tensor(base["final_five_ept"]))
+        r["versus_recipe"] = c
+        lines.append(
+            f"{r['schedule_steps']:>7} {r['critic']} [{describe(r['setting'])}] − its recipe: "
+            f"{c['difference']:+.2f} ± {c['standard_error']:.2f} EPT, t p = {c['t_p']:.2g}, "
+            f"Wilcoxon p = {c['wilcoxon_p']:.2g}"
+        )
+    if lines:
+        print("\nReservoir settings against their recipes (paired by trial, ± standard error):")
         print("\n".join(lines))
 
 
@@ -149,6 +199,15 @@ def main() -> None:
     )
     parser.add_argument("--workers", type=int, default=None, help="processes (--full: cores)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--set",
+        dest="settings",
+        action="append",
+        default=[],
+        metavar="A=V,…",
+        help="also run every critic with these reservoir coefficients (spectral_radius, "
+        "input_scale, leak_rate), paired against its recipe",
+    )
     parser.add_argument("--logdir", default="runs/mountain_car")
     parser.add_argument("--json", default=None)
     parser.add_argument("--plots", default=None, help="write Fig. 5.5 per schedule here")
@@ -158,6 +217,12 @@ def main() -> None:
     workers = args.workers if args.workers is not None else (cores() if args.full else 1)
     if workers < 1:
         parser.error(f"--workers must be at least 1, got {workers}")
+    try:
+        settings = [()] + [tuple(parse_setting(text).items()) for text in args.settings]
+    except ValueError as error:
+        parser.error(str(error))
+    if len(settings) > 1 and args.full:
+        parser.error("--set screens the critics given by --critic; it does not go with --full")
 
     optimum = mountain_car_optimum(300)
     opt = optimum.escapes_per_1000_steps
@@ -165,9 +230,9 @@ def main() -> None:
         f"value-iteration optimum (300×300 grid): {optimum.mean_steps:.2f} steps to goal, "
         f"EPT {opt:.1f}"
     )
-    rows = [(c, args.trials, n) for n in repeats for c in critics]
+    rows = [(c, args.trials, n, s) for n in repeats for c in critics for s in settings]
     if args.full:  # ch. 5.3.1: 150 trials at the 155k schedule
-        rows += [("esn-lr", 150, 5), ("esn-td", 150, 5)]
+        rows += [("esn-lr", 150, 5, ()), ("esn-td", 150, 5, ())]
     print("\n" + HEADER)
     results, start = [], time.perf_counter()
     for r in run_rows(rows, workers, args.seed, args.logdir):
@@ -175,13 +240,16 @@ def main() -> None:
         results.append(dict(r, optimum_ept=opt))
     if workers > 1:  # rows came in the order they finished: the table again, in order
         order = {row: i for i, row in enumerate(rows)}
-        results.sort(key=lambda r: order[r["critic"], r["trials"], r["repeats"]])
+        results.sort(
+            key=lambda r: order[r["critic"], r["trials"], r["repeats"], tuple(r["setting"].items())]
+        )
         print(f"\nin order ({workers} workers; times are each row's own):\n" + HEADER)
         for r in results:
             print_row(r, opt)
     total = time.perf_counter() - start
     print(f"\nall rows: {total:.0f} s of wall time ({workers} worker(s))")
     significance(results)
+    paired_settings(results)
     if args.plots:
         draw_comparisons(results, opt, args.plots)
     if args.json:

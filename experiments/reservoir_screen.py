@@ -30,8 +30,7 @@ import torch
 from rl.metrics import compare_paired
 
 from .chapter6 import PROBLEMS, RECIPES, build, score
-
-COEFFICIENTS = ("spectral_radius", "input_scale", "leak_rate")
+from .settings import COEFFICIENTS, critic_changes, describe, parse_setting
 
 
 def recipe_setting(problem_name: str, recipe_name: str) -> dict[str, float]:
@@ -40,21 +39,6 @@ def recipe_setting(problem_name: str, recipe_name: str) -> dict[str, float]:
     critic = build(problem_name, RECIPES[problem_name][recipe_name], 1).trainer.critic
     reservoir = getattr(critic, "members", critic).reservoir
     return {name: float(getattr(reservoir, name)[0]) for name in COEFFICIENTS}
-
-
-def parse_setting(text: str) -> dict[str, float]:
-    """``"name=value,name=value"`` over :data:`COEFFICIENTS`."""
-    setting = {}
-    for item in text.split(","):
-        name, _, value = item.partition("=")
-        name = name.strip()
-        if name not in COEFFICIENTS:
-            raise ValueError(f"--set: {name!r} is not one of {COEFFICIENTS} (in {text!r})")
-        try:
-            setting[name] = float(value)
-        except ValueError:
-            raise ValueError(f"--set: {name}={value!r} is not a number (in {text!r})") from None
-    return setting
 
 
 def build_screen(
@@ -78,7 +62,7 @@ def build_screen(
     per_trial = {
         name: [s[name] for s in settings for _ in range(K * members)] for name in COEFFICIENTS
     }
-    screened = recipe.but(critic_kwargs=dict(per_trial, time_constant=None, dt=None))
+    screened = recipe.but(critic_kwargs=critic_changes(per_trial))
     run = build(
         problem_name,
         screened,
@@ -111,7 +95,7 @@ def report(result: dict) -> list[str]:
     for s, setting in enumerate(result["settings"]):
         row = ept[s]
         mean = float(row.mean())
-        text = ", ".join(f"{k} {v:.4g}" for k, v in setting.items())
+        text = describe(setting)
         line = (
             f"{text:<58} {mean:5.2f} ± {float(row.std()):4.2f} goals/1000 "
             f"({1000 / mean if mean > 0 else float('inf'):6.1f} steps per goal), "

@@ -219,7 +219,8 @@ def test_reservoir_screen_trials_equal_single_runs_of_their_setting():
     streams of a trial seeded seed + s·K + k: one run of that setting alone."""
     from experiments.chapter6 import RECIPES as CH6
     from experiments.chapter6 import build as build_ch6
-    from experiments.reservoir_screen import build_screen, parse_setting
+    from experiments.reservoir_screen import build_screen
+    from experiments.settings import parse_setting
 
     change = parse_setting("spectral_radius=0.6,input_scale=0.3")
     assert change == dict(spectral_radius=0.6, input_scale=0.3)
@@ -261,3 +262,37 @@ def test_reservoir_screen_of_voting_agents_sets_every_member():
     basis = members.recurrent_basis.to_dense()
     theirs = agent.trainer.critic.members.reservoir.recurrent_basis.to_dense()
     assert torch.equal(basis[10:20], theirs) and torch.equal(basis[30:40], theirs)
+
+
+def test_mountain_car_set_rows_rescale_the_recipes_own_reservoir_draws():
+    """A ``--set`` row of the chapter-5 harness runs trial b on the reservoir draw of the
+    recipe's trial b (the same unit-radius basis and input basis), with its coefficients."""
+    from experiments.mountain_car import row_recipe
+
+    setting = (("spectral_radius", 0.6), ("leak_rate", 0.5))
+    own = build(RECIPES["esn-lstd-mor-delay"], 2, seed=5).trainer.critic.reservoir
+    changed = build(row_recipe("esn-lstd-mor-delay", setting), 2, seed=5).trainer.critic.reservoir
+    assert own.spectral_radius.tolist() == [0.9, 0.9] and own.leak_rate.tolist() == [1.0, 1.0]
+    assert changed.spectral_radius.tolist() == [0.6, 0.6]
+    assert changed.leak_rate.tolist() == [0.5, 0.5]
+    assert changed.input_scale.tolist() == own.input_scale.tolist()
+    assert torch.equal(changed.recurrent_basis.to_dense(), own.recurrent_basis.to_dense())
+    assert torch.equal(changed.input_basis.to_dense(), own.input_basis.to_dense())
+    eigenvalues = torch.linalg.eigvals(changed.weight_hh.to_dense()[1])
+    assert float(eigenvalues.abs().max()) == pytest.approx(0.6, rel=1e-9)
+
+
+def test_mountain_car_set_rows_are_paired_with_their_recipes_trial_by_trial():
+    from experiments.mountain_car import paired_settings
+
+    row = dict(critic="esn-lr", trials=3, repeats=1, schedule_steps=31_000)
+    results = [
+        dict(row, setting={}, final_five_ept=[30.0, 31.0, 32.0]),
+        dict(row, setting={"spectral_radius": 0.6}, final_five_ept=[31.0, 33.0, 32.0]),
+        dict(row, repeats=2, setting={"leak_rate": 0.5}, final_five_ept=[1.0, 2.0, 3.0]),
+    ]
+    paired_settings(results)
+    c = results[1]["versus_recipe"]
+    assert c["difference"] == pytest.approx(1.0)  # the differences 1, 2, 0
+    assert c["standard_error"] == pytest.approx(1.0 / 3**0.5)
+    assert "versus_recipe" not in results[2]  # no recipe row on its schedule to pair with
