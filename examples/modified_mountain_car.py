@@ -48,8 +48,9 @@ def esn_lr(trials: int, scale: float, seed: int, device: str, writer=None, compo
     critic = esn_critic(  # an ESN critic per trial, a mixture of readouts, or voters
         trials,
         200,  # N; input (x, a, b = 0.2); features [u, x, u², x²]: 406
-        spectral_radius=0.5,  # the thesis's 0.9 and C = 0.44 learn worse here (RESULTS.md,
-        time_constant=0.2,  # round 14); leaky integrator of ch. 5.1.3, a = 0.9, Δt = 0.05
+        spectral_radius=0.4,  # the thesis's 0.9, 0.14 and C = 0.44 learn worse here
+        input_scale=0.07,  # (RESULTS.md, rounds 14–15)
+        time_constant=0.125,  # leaky integrator of ch. 5.1.3, a = 0.9, Δt = 0.05
         decay=0.9,
         dt=0.05,
         episode_start="rest",  # the echo state starts each episode at rest under x₀

@@ -156,12 +156,18 @@ def nn_sarsa(observe: str, observation_size: int) -> Recipe:
     )
 
 
-# Spectral radius 0.5 and leak rate 0.25 (C = 0.2 at Δt = 0.05) instead of the thesis's 0.9
-# and 0.114 (round 14): screened on 48 reservoir draws of tuning seeds 2000 … 5000
-# (experiments.reservoir_screen), +4.3 goals per 1000 steps. Before round 14 every MMCP
-# recipe below ran at 0.9 and C = 0.44 (``esn-lr-r0.9``; RESULTS.md's earlier rows).
+# Spectral radius 0.4, input scale 0.07 and leak rate 0.4 (C = 0.125 at Δt = 0.05) instead
+# of the thesis's 0.9, 0.14 and 0.114 (C = 0.44). Round 14 screened radius and leak on 48
+# reservoir draws of tuning seeds 2000 … 5000 (experiments.reservoir_screen), +4.3 goals per
+# 1000 steps at α = 0.5, C = 0.2 (``esn-lr-r0.5``); round 15 the input scale with them, on 72
+# draws of seeds 6000 … 9000, +1.4 over that. Before round 14 every MMCP recipe below ran
+# the thesis's reservoir (``esn-lr-r0.9``), in round 14 ``esn-lr-r0.5``'s (RESULTS.md says
+# which rows ran which).
 MMCP_ESN_LR_R09 = our_esn_lr("modified-mountain-car", 200, 150)
-MMCP_ESN_LR = MMCP_ESN_LR_R09.but(critic_kwargs=dict(spectral_radius=0.5, time_constant=0.2))
+MMCP_ESN_LR_R05 = MMCP_ESN_LR_R09.but(critic_kwargs=dict(spectral_radius=0.5, time_constant=0.2))
+MMCP_ESN_LR = MMCP_ESN_LR_R09.but(
+    critic_kwargs=dict(spectral_radius=0.4, input_scale=0.07, time_constant=0.125)
+)
 
 
 # Spectral radius 0.6 instead of the thesis's 0.9 (round 14): screened on 36 reservoir draws
@@ -182,6 +188,7 @@ RECIPES = {
     "modified-mountain-car": {
         "esn-lr": MMCP_ESN_LR,
         "esn-lr-r0.9": MMCP_ESN_LR_R09,
+        "esn-lr-r0.5": MMCP_ESN_LR_R05,
         "esn-lr-thesis": thesis_esn_lr("modified-mountain-car", 200, 150),
         # agents of P ESN_lr critics voting on each action (ch. 4.7's proposal)
         "esn-lr-vote5": vote(MMCP_ESN_LR, 5),

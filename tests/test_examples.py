@@ -141,11 +141,12 @@ def test_chapter6_batched_trials_equal_single_runs(problem):
     from experiments.chapter6 import build as build_ch6
 
     recipe = CH6[problem]["esn-lr"]
-    batched = build_ch6(problem, recipe, 3, seed=5, scale=0.02)
+    seed = 1  # MMCP trials 1 and 3 reach the goal in this short run: records to compare
+    batched = build_ch6(problem, recipe, 3, seed=seed, scale=0.02)
     records = batched.trainer.run(batched.problem.steps, (), batched.problem.shaping)
     assert int(records.sum()) > 0 or problem == "acrobot"
     for b in range(3):  # b = 1 too: an odd instance of a batch sits at another alignment
-        single = build_ch6(problem, recipe, 1, seed=5 + b, scale=0.02)
+        single = build_ch6(problem, recipe, 1, seed=seed + b, scale=0.02)
         alone = single.trainer.run(single.problem.steps, (), single.problem.shaping)
         assert torch.equal(alone[:, 0], records[:, b])
         w = single.trainer.critic.readout.weight[0]
@@ -225,8 +226,8 @@ def test_reservoir_screen_trials_equal_single_runs_of_their_setting():
     change = parse_setting("spectral_radius=0.6,input_scale=0.3")
     assert change == dict(spectral_radius=0.6, input_scale=0.3)
     batch, settings = build_screen("modified-mountain-car", "esn-lr", [change], 2, 7, scale=0.05)
-    assert settings[0] == dict(spectral_radius=0.5, input_scale=0.14, leak_rate=0.05 / 0.2)
-    assert settings[1] == dict(spectral_radius=0.6, input_scale=0.3, leak_rate=0.05 / 0.2)
+    assert settings[0] == dict(spectral_radius=0.4, input_scale=0.07, leak_rate=0.05 / 0.125)
+    assert settings[1] == dict(spectral_radius=0.6, input_scale=0.3, leak_rate=0.05 / 0.125)
     records = batch.trainer.run(batch.problem.steps, (), batch.problem.shaping)
     recipe = CH6["modified-mountain-car"]["esn-lr"]
     for s, k in [(0, 1), (1, 0)]:
