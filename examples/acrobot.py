@@ -65,7 +65,8 @@ def esn_lr(
         trials,
         400,  # N; input (θ₁, θ₂, a, b = 0.2); features [u, x, u², x²]: 808
         observation_size=2,
-        spectral_radius=0.6,  # the thesis's 0.9 learns worse here (RESULTS.md, round 14)
+        spectral_radius=0.5,  # the thesis's 0.9 and 0.14 learn worse here (RESULTS.md,
+        input_scale=0.07,  # rounds 14–15)
         time_constant=0.44,  # leaky integrator, ch. 5.1.3: C = 0.44, a = 0.9, Δt = 0.2
         decay=0.9,
         dt=0.2,

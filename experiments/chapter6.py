@@ -170,12 +170,15 @@ MMCP_ESN_LR = MMCP_ESN_LR_R09.but(
 )
 
 
-# Spectral radius 0.6 instead of the thesis's 0.9 (round 14): screened on 36 reservoir draws
-# of tuning seeds 1000, 2000 and 3000 (experiments.reservoir_screen), +2.0 goals per 1000
-# steps on average, the spread of the trials halved. Before round 14 every Acrobot recipe
-# below ran at 0.9 (``esn-lr-r0.9``; RESULTS.md's earlier rows).
+# Spectral radius 0.5 and input scale 0.07 instead of the thesis's 0.9 and 0.14. Round 14
+# screened the radius on 36 reservoir draws of tuning seeds 1000, 2000 and 3000
+# (experiments.reservoir_screen), +2.0 goals per 1000 steps at 0.6 (``esn-lr-r0.6``), the
+# spread of the trials halved; round 15 the input scale with it, on 48 draws of seeds
+# 6000 … 9000, +0.9 over that. Before round 14 every Acrobot recipe below ran at 0.9
+# (``esn-lr-r0.9``), in round 14 at 0.6 (RESULTS.md says which rows ran which).
 ACROBOT_ESN_LR_R09 = our_esn_lr("acrobot", 400, 200).but(trainer_kwargs=PACKED)
-ACROBOT_ESN_LR = ACROBOT_ESN_LR_R09.but(critic_kwargs=dict(spectral_radius=0.6))
+ACROBOT_ESN_LR_R06 = ACROBOT_ESN_LR_R09.but(critic_kwargs=dict(spectral_radius=0.6))
+ACROBOT_ESN_LR = ACROBOT_ESN_LR_R09.but(critic_kwargs=dict(spectral_radius=0.5, input_scale=0.07))
 
 
 def vote(recipe: Recipe, population: int, **critic_kwargs) -> Recipe:
@@ -217,6 +220,7 @@ RECIPES = {
         # trials in memory
         "esn-lr": ACROBOT_ESN_LR,
         "esn-lr-r0.9": ACROBOT_ESN_LR_R09,
+        "esn-lr-r0.6": ACROBOT_ESN_LR_R06,
         "esn-lr-thesis": thesis_esn_lr("acrobot", 400, 200).but(trainer_kwargs=PACKED),
         # the same with each block's products in float32 on centred rows: 17 % faster, but
         # it learns worse (150 trials at radius 0.9: 5.88 against 7.18 goals per 1000

@@ -153,6 +153,7 @@ def test_chapter6_batched_trials_equal_single_runs(problem):
         assert torch.equal(w, batched.trainer.critic.readout.weight[b])
 
 
+@pytest.mark.usefixtures("one_thread")
 def test_chapter6_shards_merge_into_the_unsplit_row():
     """A row's trials split over worker processes merge into exactly the row run whole."""
     from experiments.chapter6 import merge_shards, run_row, shard_row
