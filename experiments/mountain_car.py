@@ -34,7 +34,7 @@ from torch.utils.tensorboard import SummaryWriter
 from rl.metrics import compare, compare_paired
 from rl.optimal import mountain_car_optimum
 
-from .recipes import RECIPES, build
+from .recipes import RECIPES, RESERVOIR_CRITICS, build
 from .settings import critic_changes, describe, parse_setting
 from .workers import cores, worker_pool
 
@@ -180,7 +180,8 @@ def draw_comparisons(results: list[dict], optimum: float, directory) -> None:
 
     groups: dict[tuple[int, int], dict] = {}
     for r in results:
-        groups.setdefault((r["schedule_steps"], r["trials"]), {})[r["critic"]] = r["records"]
+        label = r["critic"] + (f" ({describe(r['setting'])})" if r["setting"] else "")
+        groups.setdefault((r["schedule_steps"], r["trials"]), {})[label] = r["records"]
     for (steps, trials), curves in groups.items():
         figure = critic_comparison(curves, optimum, smooth=3)
         figure.axes[0].set_title(f"Mountain Car, {trials} trials, {steps} steps", fontsize=9)
@@ -223,6 +224,9 @@ def main() -> None:
         parser.error(str(error))
     if len(settings) > 1 and args.full:
         parser.error("--set screens the critics given by --critic; it does not go with --full")
+    no_reservoir = [c for c in critics if RECIPES[c].critic not in RESERVOIR_CRITICS]
+    if len(settings) > 1 and no_reservoir:
+        parser.error(f"--set changes a reservoir; --critic {' '.join(no_reservoir)} has none")
 
     optimum = mountain_car_optimum(300)
     opt = optimum.escapes_per_1000_steps

@@ -28,6 +28,7 @@ from rl.trainers import Exploration, FiniteHorizonTrainer, LSTDTrainer, SarsaTra
 
 CRITICS = {"table": TableCritic, "fnn": FNNCritic, "esn": ESNCritic, "mixture": MixtureCritic}
 TRAINERS = {"sarsa": SarsaTrainer, "finite-horizon": FiniteHorizonTrainer, "lstd": LSTDTrainer}
+RESERVOIR_CRITICS = ("esn", "mixture", "esn-vote")  # the critics built on an echo state network
 
 
 @dataclass(frozen=True)
@@ -251,7 +252,7 @@ def build(
     schedule = StagedSchedule(recipe.epsilon or ESN_EPSILON, repeats=repeats)
     env = MountainCar(trials, seed=seed, observe=recipe.observe, device=device)
     critic_kwargs = dict(recipe.critic_kwargs)
-    reservoir = recipe.critic in ("esn", "mixture", "esn-vote")
+    reservoir = recipe.critic in RESERVOIR_CRITICS
     if reservoir:
         critic_kwargs.setdefault("device", device)
         if recipe.rest_grid:  # where episodes start

@@ -298,3 +298,18 @@ def test_mountain_car_set_rows_are_paired_with_their_recipes_trial_by_trial():
     assert c["difference"] == pytest.approx(1.0)  # the differences 1, 2, 0
     assert c["standard_error"] == pytest.approx(1.0 / 3**0.5)
     assert "versus_recipe" not in results[2]  # no recipe row on its schedule to pair with
+
+
+def test_mountain_car_set_names_a_critic_without_a_reservoir(monkeypatch, capsys):
+    from experiments import mountain_car
+
+    monkeypatch.setattr(
+        "sys.argv", ["mountain_car", "--critic", "table", "esn-lr", "--set", "spectral_radius=0.5"]
+    )
+    with pytest.raises(SystemExit):
+        mountain_car.main()
+    assert "--set changes a reservoir; --critic table has none" in capsys.readouterr().err
+    monkeypatch.setattr("sys.argv", ["mountain_car", "--critic", "esn-lr", "--set", "radius=0.5"])
+    with pytest.raises(SystemExit):
+        mountain_car.main()
+    assert "'radius' is not one of" in capsys.readouterr().err
