@@ -15,9 +15,9 @@ The integrator matters more than anything a learner does: explicit Euler substep
 energy into the pendulum and it swings itself up, so the default is semi-implicit Euler.
 Beyond the thesis (as in chapter 5): random actions held U{1..5} steps, the echo state
 started at rest, random-action rows kept, ridge 1e-6 on standardised features, and a
-spectral radius of 0.6 (the thesis: 0.9; chosen by ``experiments.reservoir_screen`` on
-tuning seeds); the window's blocks are stored as float32 upper triangles (a quarter of the
-memory).
+spectral radius of 0.5 and an input scale of 0.07 (the thesis: 0.9 and 0.14; chosen by
+``experiments.reservoir_screen`` on tuning seeds); the window's blocks are stored as float32
+upper triangles (a quarter of the memory).
 ``python -m experiments.chapter6 acrobot`` runs the thesis's literal recipe and baselines.
 
 ``--components K`` makes the readout a mixture of K readouts gated on the echo state (ch.

@@ -14,8 +14,9 @@ T_goal = 10 is scored in steps per goal and against the minimum time of the same
 
 Beyond the thesis (as in chapter 5): random actions held U{1..5} steps, the echo state
 started at rest under x₀, random-action rows kept, ridge 1e-6 on standardised features, and
-a reservoir of shorter memory — spectral radius 0.5 and leak rate Δt / C = 0.25 (the thesis:
-0.9 and 0.114), chosen by ``experiments.reservoir_screen`` on tuning seeds.
+a reservoir of shorter memory and smaller input — spectral radius 0.4, input scale 0.07 and
+leak rate Δt / C = 0.4 (the thesis: 0.9, 0.14 and 0.114), chosen by
+``experiments.reservoir_screen`` on tuning seeds.
 ``python -m experiments.chapter6 modified-mountain-car`` runs the thesis's literal recipe
 and the feed-forward baselines beside it.
 

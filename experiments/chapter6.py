@@ -181,6 +181,15 @@ ACROBOT_ESN_LR_R06 = ACROBOT_ESN_LR_R09.but(critic_kwargs=dict(spectral_radius=0
 ACROBOT_ESN_LR = ACROBOT_ESN_LR_R09.but(critic_kwargs=dict(spectral_radius=0.5, input_scale=0.07))
 
 
+# Acrobot's voting members of N = 100 on the single critic's reservoir. Round 16 screened
+# their spectral radius 0.4 … 0.8 (and σ_in 0.05, λ 0.7) on 48 agents of tuning seeds
+# 6000 … 9000: level within ±0.5 goals per 1000 steps, 0.7 ahead by +0.54 (Wilcoxon p =
+# 0.03), which 150 agents did not confirm (+0.02 ± 0.16; ``esn-lr-vote10-n100-r0.7``).
+# ``esn-lr-vote10-n100-mixed`` gives each agent two members of each radius screened: level
+# with the recipe on 48 tuning agents (+0.19 ± 0.31, p = 0.53; RESULTS.md).
+ACROBOT_MIXED_RADII = (0.4, 0.5, 0.6, 0.7, 0.8) * 2
+
+
 def vote(recipe: Recipe, population: int, **critic_kwargs) -> Recipe:
     """Agents of ``population`` critics of ``recipe`` voting (``critic_kwargs`` of
     :meth:`rl.critics.VotingCritic.of_esn_critics`: members' settings, rule, electors)."""
@@ -236,6 +245,13 @@ RECIPES = {
         # against one critic's 141.8, twenty no better than ten (RESULTS.md, round 11)
         "esn-lr-vote10-n100": vote(ACROBOT_ESN_LR, 10, hidden_size=100),
         "esn-lr-vote20-n100": vote(ACROBOT_ESN_LR, 20, hidden_size=100),
+        "esn-lr-vote10-n100-r0.7": vote(ACROBOT_ESN_LR, 10, hidden_size=100, spectral_radius=0.7),
+        "esn-lr-vote10-n100-mixed": vote(
+            ACROBOT_ESN_LR,
+            10,
+            hidden_size=100,
+            member_settings=dict(spectral_radius=ACROBOT_MIXED_RADII),
+        ),
         "nn-2frame": nn_sarsa("position", 2),
         "nn-full": nn_sarsa("full", 4),
         # Sutton (1996): full state, 48 tilings, SARSA(λ 0.9) with replacing traces,

@@ -8,7 +8,7 @@ one critic of B·P instances, so the population costs one batched program.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import torch
 from torch import nn
@@ -16,6 +16,7 @@ from torch import nn
 from .esn import ESNCritic
 
 RULES = ("majority", "mean", "fit")
+MEMBER_SETTINGS = ("spectral_radius", "input_scale", "leak_rate")  # one value per instance
 
 
 class VotingCritic(nn.Module):
@@ -98,6 +99,7 @@ class VotingCritic(nn.Module):
         seed: int | Sequence[int] = 0,
         rule: str = "majority",
         electors: int | None = None,
+        member_settings: Mapping[str, Sequence[float]] | None = None,
         **esn_kwargs,
     ) -> VotingCritic:
         """B = ``agents`` agents of P = ``population`` :class:`~rl.critics.ESNCritic` members
@@ -105,7 +107,29 @@ class VotingCritic(nn.Module):
         seeded s is then the one agent seeded s + b, so a run of many agents splits into
         chunks exactly. ``seed`` may also be one seed s_b per agent (members s_b·P + p).
         Member settings given per member (``spectral_radius`` etc., B·P values) are laid out
-        agent-major: member p of agent b is entry b·P + p."""
+        agent-major: member p of agent b is entry b·P + p.
+
+        ``member_settings`` makes every agent's members differ alike: P values of
+        ``spectral_radius``, ``input_scale`` or ``leak_rate``, member p of every agent taking
+        entry p (each agent a population of the same mixed reservoirs); they replace
+        ``esn_kwargs``' values of the same name."""
+        for name, values in (member_settings or {}).items():
+            if name not in MEMBER_SETTINGS:
+                raise ValueError(
+                    f"member_settings may set {', '.join(MEMBER_SETTINGS)}, got {name!r}"
+                )
+            if (
+                isinstance(values, str)
+                or not isinstance(values, Sequence)
+                or (len(values) != population)
+            ):
+                raise ValueError(
+                    f"member_settings[{name!r}] must hold one value per member ({population}), "
+                    f"got {values!r}"
+                )
+            esn_kwargs[name] = [float(v) for v in values] * agents
+            if name == "leak_rate":  # a leak rate replaces the integrator's λ = Δt / C
+                esn_kwargs.update(time_constant=None, dt=None)
         one = isinstance(seed, int) and not isinstance(seed, bool)
         agent_seeds = [seed + b for b in range(agents)] if one else seed
         if (

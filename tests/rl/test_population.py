@@ -187,6 +187,31 @@ def test_of_esn_critics_takes_one_seed_per_agent_and_per_member_settings():
             VotingCritic.of_esn_critics(2, 2, seed=bad, hidden_size=20)
 
 
+def test_member_settings_give_member_p_of_every_agent_entry_p():
+    agents = VotingCritic.of_esn_critics(
+        3,
+        2,
+        seed=4,
+        hidden_size=20,
+        density=0.2,
+        spectral_radius=0.9,
+        member_settings=dict(spectral_radius=(0.4, 0.8), leak_rate=[0.3, 0.6]),
+    )
+    reservoir = agents.members.reservoir
+    radii = torch.linalg.eigvals(reservoir.weight_hh.to_dense()).abs().amax(-1)  # dense eig
+    torch.testing.assert_close(radii, torch.tensor([0.4, 0.8] * 3, dtype=radii.dtype))
+    assert reservoir.leak_rate.flatten().tolist() == [0.3, 0.6] * 3
+    same = VotingCritic.of_esn_critics(1, 2, seed=5, hidden_size=20, density=0.2)
+    basis = reservoir.recurrent_basis.to_dense()
+    assert torch.equal(basis[2:4], same.members.reservoir.recurrent_basis.to_dense())
+    with pytest.raises(
+        ValueError, match=r"member_settings\['input_scale'\] must hold one value per member \(2\)"
+    ):
+        VotingCritic.of_esn_critics(1, 2, hidden_size=20, member_settings=dict(input_scale=[0.1]))
+    with pytest.raises(ValueError, match="member_settings may set spectral_radius"):
+        VotingCritic.of_esn_critics(1, 2, hidden_size=20, member_settings=dict(density=[0.1, 0.2]))
+
+
 def test_state_dict_round_trip_keeps_the_fit_errors_and_older_states_still_load():
     source = VotingCritic.of_esn_critics(2, 3, seed=1, hidden_size=20, density=0.2, rule="fit")
     run(source, 2, 0)
