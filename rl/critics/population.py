@@ -121,7 +121,7 @@ class VotingCritic(nn.Module):
             if (
                 isinstance(values, str)
                 or not isinstance(values, Sequence)
-                or (len(values) != population)
+                or len(values) != population
             ):
                 raise ValueError(
                     f"member_settings[{name!r}] must hold one value per member ({population}), "
