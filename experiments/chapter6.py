@@ -230,6 +230,10 @@ RECIPES = {
         "esn-lr": ACROBOT_ESN_LR,
         "esn-lr-r0.9": ACROBOT_ESN_LR_R09,
         "esn-lr-r0.6": ACROBOT_ESN_LR_R06,
+        # probes of what bounds the best trials (RESULTS.md, round 16): twice the reservoir
+        # (1608 features), and returns over a longer horizon
+        "esn-lr-n800": ACROBOT_ESN_LR.but(critic_kwargs=dict(hidden_size=800)),
+        "esn-lr-h300": ACROBOT_ESN_LR.but(trainer_kwargs=dict(horizon=300)),
         "esn-lr-thesis": thesis_esn_lr("acrobot", 400, 200).but(trainer_kwargs=PACKED),
         # the same with each block's products in float32 on centred rows: 17 % faster, but
         # it learns worse (150 trials at radius 0.9: 5.88 against 7.18 goals per 1000
