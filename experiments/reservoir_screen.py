@@ -55,6 +55,11 @@ def build_screen(
     recipe = RECIPES[problem_name][recipe_name]
     if recipe.critic not in ("esn", "esn-vote"):
         raise ValueError(f"recipe {recipe_name!r} has no ESN critic ({recipe.critic!r})")
+    if "member_settings" in recipe.critic_kwargs:  # they would override every setting screened
+        raise ValueError(
+            f"recipe {recipe_name!r} gives its members settings of their own "
+            f"(member_settings); a screen sets one setting for all of an agent's members"
+        )
     members = recipe.critic_kwargs.get("population", 1)  # a voting agent's members share it
     base = recipe_setting(problem_name, recipe_name)
     settings = [base] + [{**base, **change} for change in changes]

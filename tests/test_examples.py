@@ -264,6 +264,8 @@ def test_reservoir_screen_of_voting_agents_sets_every_member():
     basis = members.recurrent_basis.to_dense()
     theirs = agent.trainer.critic.members.reservoir.recurrent_basis.to_dense()
     assert torch.equal(basis[10:20], theirs) and torch.equal(basis[30:40], theirs)
+    with pytest.raises(ValueError, match="gives its members settings of their own"):
+        build_screen("acrobot", "esn-lr-vote10-n100-mixed", [dict(leak_rate=0.9)], 2, 3)
 
 
 def test_mountain_car_set_rows_rescale_the_recipes_own_reservoir_draws():
