@@ -231,7 +231,7 @@ RECIPES = {
         "esn-lr-r0.9": ACROBOT_ESN_LR_R09,
         "esn-lr-r0.6": ACROBOT_ESN_LR_R06,
         # probes of what bounds the best trials (RESULTS.md, round 16): twice the reservoir
-        # (1608 features), and returns over a longer horizon
+        # (1608 features; worse on 24 tuning trials) and returns over h = 300 (level)
         "esn-lr-n800": ACROBOT_ESN_LR.but(critic_kwargs=dict(hidden_size=800)),
         "esn-lr-h300": ACROBOT_ESN_LR.but(trainer_kwargs=dict(horizon=300)),
         "esn-lr-thesis": thesis_esn_lr("acrobot", 400, 200).but(trainer_kwargs=PACKED),
