@@ -33,9 +33,10 @@ from torch.utils.tensorboard import SummaryWriter
 
 from rl.metrics import compare, compare_paired
 from rl.optimal import mountain_car_optimum
+from torch_esn.reservoir import coefficient_changes
 
 from .recipes import RECIPES, RESERVOIR_CRITICS, build
-from .settings import critic_changes, describe, parse_setting
+from .settings import describe, parse_setting
 from .workers import cores, worker_pool
 
 THESIS = {  # Tables 5.1 / 5.2 at the 155k schedule, ch. 5.3.1: (mean, std, max) EPT
@@ -58,7 +59,7 @@ TABLE_CRITICS = ["table", "nn25", "nn50", "nn-2frame", "esn-lr"]
 def row_recipe(name: str, setting: tuple = ()):
     """Recipe ``name`` with the reservoir coefficients ``setting`` ((name, value) pairs)."""
     recipe = RECIPES[name]
-    return recipe.but(critic_kwargs=critic_changes(dict(setting))) if setting else recipe
+    return recipe.but(critic_kwargs=coefficient_changes(dict(setting))) if setting else recipe
 
 
 def run_row(

@@ -28,9 +28,10 @@ import time
 import torch
 
 from rl.metrics import compare_paired
+from torch_esn.reservoir import COEFFICIENTS, coefficient_changes
 
 from .chapter6 import PROBLEMS, RECIPES, build, score
-from .settings import COEFFICIENTS, critic_changes, describe, parse_setting
+from .settings import describe, parse_setting
 
 
 def recipe_setting(problem_name: str, recipe_name: str) -> dict[str, float]:
@@ -67,7 +68,7 @@ def build_screen(
     per_trial = {
         name: [s[name] for s in settings for _ in range(K * members)] for name in COEFFICIENTS
     }
-    screened = recipe.but(critic_kwargs=critic_changes(per_trial))
+    screened = recipe.but(critic_kwargs=coefficient_changes(per_trial))
     run = build(
         problem_name,
         screened,

@@ -6,7 +6,7 @@ the spectral radius α, the input scale σ_in and the leak rate λ.
 
 from __future__ import annotations
 
-COEFFICIENTS = ("spectral_radius", "input_scale", "leak_rate")
+from torch_esn.reservoir import COEFFICIENTS
 
 
 def parse_setting(text: str) -> dict[str, float]:
@@ -22,14 +22,6 @@ def parse_setting(text: str) -> dict[str, float]:
         except ValueError:
             raise ValueError(f"--set: {name}={value!r} is not a number (in {text!r})") from None
     return setting
-
-
-def critic_changes(setting: dict[str, float]) -> dict:
-    """The critic keyword arguments that apply ``setting``: a leak rate replaces the
-    recipe's λ = Δt / C (its time constant and Δt are dropped)."""
-    if "leak_rate" in setting:
-        return dict(setting, time_constant=None, dt=None)
-    return dict(setting)
 
 
 def describe(setting: dict[str, float]) -> str:

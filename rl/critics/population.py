@@ -13,10 +13,11 @@ from collections.abc import Mapping, Sequence
 import torch
 from torch import nn
 
+from torch_esn.reservoir import COEFFICIENTS, coefficient_changes
+
 from .esn import ESNCritic
 
 RULES = ("majority", "mean", "fit")
-MEMBER_SETTINGS = ("spectral_radius", "input_scale", "leak_rate")  # one value per instance
 
 
 class VotingCritic(nn.Module):
@@ -114,10 +115,8 @@ class VotingCritic(nn.Module):
         entry p (each agent a population of the same mixed reservoirs); they replace
         ``esn_kwargs``' values of the same name."""
         for name, values in (member_settings or {}).items():
-            if name not in MEMBER_SETTINGS:
-                raise ValueError(
-                    f"member_settings may set {', '.join(MEMBER_SETTINGS)}, got {name!r}"
-                )
+            if name not in COEFFICIENTS:
+                raise ValueError(f"member_settings may set {', '.join(COEFFICIENTS)}, got {name!r}")
             if (
                 isinstance(values, str)
                 or not isinstance(values, Sequence)
@@ -127,9 +126,7 @@ class VotingCritic(nn.Module):
                     f"member_settings[{name!r}] must hold one value per member ({population}), "
                     f"got {values!r}"
                 )
-            esn_kwargs[name] = [float(v) for v in values] * agents
-            if name == "leak_rate":  # a leak rate replaces the integrator's λ = Δt / C
-                esn_kwargs.update(time_constant=None, dt=None)
+            esn_kwargs.update(coefficient_changes({name: [float(v) for v in values] * agents}))
         one = isinstance(seed, int) and not isinstance(seed, bool)
         agent_seeds = [seed + b for b in range(agents)] if one else seed
         if (

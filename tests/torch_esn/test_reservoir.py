@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from torch_esn import Reservoir
+from torch_esn.reservoir import coefficient_changes
 
 
 def numpy_reference(res: Reservoir, u: np.ndarray, h0: np.ndarray, e: int = 0) -> np.ndarray:
@@ -360,3 +361,17 @@ def test_candidate_steps_equal_one_step_per_candidate(density, leak_rate, per_in
         res.input_scale.mul_(2.0)
         steps = res.candidate_steps(u, h)
     torch.testing.assert_close(steps[:, 1], res.step(u[:, 1], h), rtol=0, atol=1e-13)
+
+
+def test_coefficient_changes_let_a_leak_rate_replace_the_thesis_time_constant():
+    thesis = dict(time_constant=0.44, dt=0.2, decay=0.9)  # λ = 0.2 / 0.44
+    assert float(Reservoir(2, 20, density=0.2, seed=0, **thesis).leak_rate) == pytest.approx(
+        0.2 / 0.44
+    )
+    changed = {**thesis, **coefficient_changes(dict(leak_rate=[0.3, 0.6], spectral_radius=0.5))}
+    reservoir = Reservoir(2, 20, density=0.2, instances=2, seed=0, **changed)
+    assert reservoir.leak_rate.flatten().tolist() == pytest.approx([0.3, 0.6])
+    assert reservoir.spectral_radius.tolist() == pytest.approx([0.5, 0.5])
+    assert coefficient_changes(dict(input_scale=0.1)) == dict(input_scale=0.1)  # λ untouched
+    with pytest.raises(ValueError, match="setting may change spectral_radius, input_scale"):
+        coefficient_changes(dict(density=0.1))
