@@ -4,6 +4,7 @@ through positions and angles only.
     python -m experiments.chapter6 modified-mountain-car              # ESN_lr, 30 trials
     python -m experiments.chapter6 acrobot --recipe esn-lr esn-lr-thesis --trials 150
     python -m experiments.chapter6 acrobot --integrator rk4 --plots figures/
+    python -m experiments.chapter6 acrobot --trials 24 --seed 6000 --change window=20000
 
 A :class:`Problem` fixes the environment, the ε schedule, the goal shaping, the run length
 and the final ε = 0 segment that is scored; a :class:`~experiments.recipes.Recipe` fixes the
@@ -39,7 +40,7 @@ from rl.schedules import (
 )
 from rl.trainers import Exploration
 
-from .recipes import PRECONDITIONED, TRAINERS, Recipe
+from .recipes import PRECONDITIONED, TRAINERS, Recipe, change_label, changed, parse_change
 from .workers import cores, worker_pool
 
 
@@ -390,15 +391,25 @@ STATE_NAMES = {"modified-mountain-car": ("x", "ẋ"), "acrobot": ("θ₁", "θ�
 
 
 def run_row(
-    problem_name, recipe_name, trials, seed, env_kwargs, scale=1.0, episodes=False, threads=None
+    problem_name,
+    recipe_name,
+    trials,
+    seed,
+    env_kwargs,
+    scale=1.0,
+    episodes=False,
+    changes=(),
+    threads=None,
 ):
     """One recipe's whole schedule; the shortest goal episode is measured over the scored
     segment only. Peak resident memory is this process's (one row per process). With
     ``episodes``, each trained trial then runs one greedy episode from the start state
-    (its actions, and the states of the three best trials, go into the result)."""
+    (its actions, and the states of the three best trials, go into the result).
+    ``changes``: ``(name, value)`` pairs applied to the recipe (``--change``,
+    :func:`experiments.recipes.changed`); the row is then named by them too."""
     if threads is not None:
         torch.set_num_threads(threads)
-    recipe = RECIPES[problem_name][recipe_name]
+    recipe = changed(RECIPES[problem_name][recipe_name], dict(changes), recipe_name)
     run = build(problem_name, recipe, trials, seed=seed, env_kwargs=env_kwargs, scale=scale)
     problem = run.problem
     start = time.perf_counter()
@@ -420,7 +431,7 @@ def run_row(
             best_states=found.states[:longest, best].tolist(),
         )
     return dict(
-        recipe=recipe_name,
+        recipe=change_label(recipe_name, dict(changes)),
         trials=trials,
         seed=seed,
         episodes=greedy,
@@ -601,12 +612,28 @@ def main() -> None:
         default=None,
         help="Acrobot only (default: the environment's, semi-implicit)",
     )
+    parser.add_argument(
+        "--change",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="change every recipe's exploration hold or trainer setting (hold, window, "
+        "horizon, fit_every, ridge), e.g. --change window=40000; repeatable",
+    )
     parser.add_argument("--json", default=None)
     parser.add_argument("--plots", default=None, help="write learning-curve figures here")
     args = parser.parse_args()
+    try:
+        changes = tuple(parse_change(text) for text in args.change)
+    except ValueError as error:
+        parser.error(str(error))
     for name in args.recipe:
         if name not in RECIPES[args.problem]:
             parser.error(f"--recipe {name!r}: choose from {list(RECIPES[args.problem])}")
+        try:
+            changed(RECIPES[args.problem][name], dict(changes), f"--recipe {name}")
+        except ValueError as error:
+            parser.error(str(error))
     if args.shards is not None and args.shards < 1:
         parser.error(f"--shards must be at least 1, got {args.shards}")
     if args.integrator is not None and args.problem != "acrobot":
@@ -621,14 +648,24 @@ def main() -> None:
         f" best {thesis['best']} steps per goal\n\n" + HEADER
     )
     rows = [
-        (args.problem, name, args.trials, args.seed, env_kwargs, args.scale, bool(args.plots))
+        (
+            args.problem,
+            name,
+            args.trials,
+            args.seed,
+            env_kwargs,
+            args.scale,
+            bool(args.plots),
+            changes,
+        )
         for name in args.recipe
     ]
+    labels = [change_label(name, dict(changes)) for name in args.recipe]
     results = []
     for r in run_rows(rows, args.workers, args.shards):
         print_row(r, minimum["steps"])
         results.append(r)
-    results.sort(key=lambda r: args.recipe.index(r["recipe"]))
+    results.sort(key=lambda r: labels.index(r["recipe"]))
     for a, b in itertools.pairwise(results):
         c = compare(torch.tensor(a["ept"]), torch.tensor(b["ept"]))
         print(

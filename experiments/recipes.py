@@ -72,6 +72,49 @@ class Recipe:
         return dataclasses.replace(self, trainer=trainer, trainer_kwargs=trainer_kwargs)
 
 
+# What a harness's ``--change NAME=VALUE`` may change in a recipe, and the type of its value:
+# the exploration's hold, and those of the trainer's settings the recipe itself sets.
+CHANGEABLE = {"hold": int, "window": int, "horizon": int, "fit_every": int, "ridge": float}
+
+
+def parse_change(text: str) -> tuple[str, int | float]:
+    """``"window=40000"`` → ``("window", 40000)``, over :data:`CHANGEABLE`."""
+    name, sep, value = text.partition("=")
+    if not sep or name not in CHANGEABLE:
+        raise ValueError(
+            f"--change takes NAME=VALUE with NAME one of {sorted(CHANGEABLE)}, got {text!r}"
+        )
+    kind = CHANGEABLE[name]
+    try:
+        return name, kind(value)
+    except ValueError:
+        raise ValueError(
+            f"--change {name}: needs an {kind.__name__} value, got {value!r}"
+        ) from None
+
+
+def changed(recipe: Recipe, changes: dict, name: str = "the recipe") -> Recipe:
+    """``recipe`` with ``changes`` (:func:`parse_change`'s pairs) applied: ``hold`` to its
+    exploration, the others to its trainer's settings — only to settings it already has, so
+    that a change cannot silently do nothing."""
+    if not changes:
+        return recipe
+    trainer = {k: v for k, v in changes.items() if k != "hold"}
+    missing = [k for k in trainer if k not in recipe.trainer_kwargs]
+    if missing:
+        raise ValueError(
+            f"{name}: its {recipe.trainer!r} trainer has no setting {missing[0]!r} to change "
+            f"(it sets {sorted(recipe.trainer_kwargs)})"
+        )
+    hold = {"hold": changes["hold"]} if "hold" in changes else {}
+    return recipe.but(trainer_kwargs=trainer, **hold)
+
+
+def change_label(name: str, changes: dict) -> str:
+    """``"esn-lr+window=40000"``: a recipe's name with its changes."""
+    return name + "".join(f"+{k}={v}" for k, v in changes.items())
+
+
 ESN_LR = Recipe(  # the example's ESN_lr (examples/mountain_car.py)
     critic="esn",
     trainer="finite-horizon",

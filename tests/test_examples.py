@@ -174,6 +174,47 @@ def test_chapter6_shards_merge_into_the_unsplit_row():
     assert merged["episodes"]["best_trials"][0] == whole["episodes"]["best_trials"][0]
 
 
+@pytest.mark.usefixtures("one_thread")
+def test_chapter6_change_sets_the_hold_and_trainer_settings_of_every_row(monkeypatch, capsys):
+    """``--change`` gives a recipe another hold or trainer setting, names the row by it,
+    travels with the row's shards, and refuses names or recipes it cannot change."""
+    from experiments import chapter6
+    from experiments.recipes import changed, parse_change
+
+    assert parse_change("window=40000") == ("window", 40_000)
+    assert parse_change("ridge=1e-4") == ("ridge", 1e-4)
+    with pytest.raises(ValueError, match="NAME one of"):
+        parse_change("radius=0.5")
+    with pytest.raises(ValueError, match=r"needs an int value, got '4\.5'"):
+        parse_change("hold=4.5")
+    recipe = chapter6.RECIPES["acrobot"]["esn-lr"]
+    before = (recipe.trainer_kwargs["window"], recipe.hold)
+    run = chapter6.build("acrobot", changed(recipe, dict(window=10_000, hold=2)), 1, scale=0.02)
+    assert run.trainer.window.blocks == 10 and run.trainer.exploration.hold == 2
+    assert (recipe.trainer_kwargs["window"], recipe.hold) == before != (10_000, 2)
+    with pytest.raises(ValueError, match="no setting 'window'"):
+        changed(chapter6.RECIPES["acrobot"]["cmac"], dict(window=1_000))
+
+    built, build = [], chapter6.build
+    monkeypatch.setattr(
+        chapter6, "build", lambda p, r, *a, **k: built.append(r) or build(p, r, *a, **k)
+    )
+    row = ("modified-mountain-car", "esn-lr", 2, 5, {}, 0.02, False, (("window", 2000),))
+    whole = chapter6.run_row(*row)
+    assert whole["recipe"] == "esn-lr+window=2000" and built[-1].trainer_kwargs["window"] == 2000
+    parts = chapter6.shard_row(row, 2)
+    assert [p[-1] for p in parts] == [row[-1]] * 2
+    assert chapter6.merge_shards([chapter6.run_row(*p) for p in parts])["ept"] == whole["ept"]
+    assert chapter6.run_row(*row[:7])["recipe"] == "esn-lr"
+    assert built[-1] is chapter6.RECIPES["modified-mountain-car"]["esn-lr"]
+
+    argv = ["chapter6", "acrobot", "--recipe", "cmac", "--change", "window=1000"]
+    monkeypatch.setattr("sys.argv", argv)
+    with pytest.raises(SystemExit):
+        chapter6.main()
+    assert "--recipe cmac: its 'sarsa' trainer has no setting 'window'" in capsys.readouterr().err
+
+
 def test_more_shards_than_workers_report_the_row_wall_time_and_a_resident_bound():
     """Shards run two at a time: the row's time is its wall time, not the slowest shard's,
     and its memory the two largest peaks, not all four."""
