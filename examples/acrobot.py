@@ -7,17 +7,20 @@
 A chaotic four-dimensional system observed through (θ₁, θ₂): the velocities must be read
 from the history. ESN_lr (thesis Algorithm 3) reads (θ₁, θ₂, a, b) into 400 leaky units
 (Δt = 0.2) and fits its readout on finite-horizon returns (h = 200) every 1000 steps over a
-20k-step window. The goal height is shaped 0.5 → 1.0 while ε falls 0.8 → 0 (ch. 6.2.4);
-the final ε = 0 segment at height 1 is scored in steps per goal and against the minimum
-time of the same dynamics (a beam search over torque sequences, ``rl.optimal``).
+40k-step window (the thesis's is 20k). The goal height is shaped 0.5 → 1.0 while ε falls
+0.8 → 0 (ch. 6.2.4); the final ε = 0 segment at height 1 is scored in steps per goal and
+against the minimum time of the same dynamics (a beam search over torque sequences,
+``rl.optimal``).
 
 The integrator matters more than anything a learner does: explicit Euler substeps pump
 energy into the pendulum and it swings itself up, so the default is semi-implicit Euler.
 Beyond the thesis (as in chapter 5): random actions held U{1..5} steps, the echo state
 started at rest, random-action rows kept, ridge 1e-6 on standardised features, and a
 spectral radius of 0.5 and an input scale of 0.07 (the thesis: 0.9 and 0.14; chosen by
-``experiments.reservoir_screen`` on tuning seeds); the window's blocks are stored as float32
-upper triangles (a quarter of the memory).
+``experiments.reservoir_screen`` on tuning seeds), and twice the thesis's window (screened on
+tuning seeds with ``experiments.chapter6 --change window=…``; chapter 5's Mountain Car critic
+fits on 50k); the window's blocks are stored as
+float32 upper triangles (a quarter of the memory).
 ``python -m experiments.chapter6 acrobot`` runs the thesis's literal recipe and baselines.
 
 ``--components K`` makes the readout a mixture of K readouts gated on the echo state (ch.
@@ -81,12 +84,12 @@ def esn_lr(
         critic,
         Exploration(ACROBOT_EPSILON.scaled(scale), hold=5),
         horizon=200,
-        window=20_000,
+        window=40_000,  # the thesis's 20k learns worse (RESULTS.md, round 17)
         fit_every=1000,
         ridge=1e-6,
         standardize=True,
         fit_random=True,
-        statistics="packed",  # 26 MB of window per trial instead of 105
+        statistics="packed",  # 53 MB of window per trial instead of 210
         seed=seed,
         writer=writer,
     )

@@ -161,25 +161,34 @@ def nn_sarsa(observe: str, observation_size: int) -> Recipe:
 # of the thesis's 0.9, 0.14 and 0.114 (C = 0.44). Round 14 screened radius and leak on 48
 # reservoir draws of tuning seeds 2000 … 5000 (experiments.reservoir_screen), +4.3 goals per
 # 1000 steps at α = 0.5, C = 0.2 (``esn-lr-r0.5``); round 15 the input scale with them, on 72
-# draws of seeds 6000 … 9000, +1.4 over that. Before round 14 every MMCP recipe below ran
-# the thesis's reservoir (``esn-lr-r0.9``), in round 14 ``esn-lr-r0.5``'s (RESULTS.md says
-# which rows ran which).
+# draws of seeds 6000 … 9000, +1.4 over that. Round 17: a 40k window instead of the
+# thesis's 20k, +1.0 and +1.6 goals per 1000 steps on 48 trials each of tuning seeds 6000 and
+# 7000 (10k and 80k worse). Before round 14 every MMCP recipe below ran the thesis's
+# reservoir (``esn-lr-r0.9``), in round 14 ``esn-lr-r0.5``'s, before round 17 the 20k window
+# (``esn-lr-w20k``; RESULTS.md says which rows ran which).
 MMCP_ESN_LR_R09 = our_esn_lr("modified-mountain-car", 200, 150)
 MMCP_ESN_LR_R05 = MMCP_ESN_LR_R09.but(critic_kwargs=dict(spectral_radius=0.5, time_constant=0.2))
-MMCP_ESN_LR = MMCP_ESN_LR_R09.but(
+MMCP_ESN_LR_W20K = MMCP_ESN_LR_R09.but(
     critic_kwargs=dict(spectral_radius=0.4, input_scale=0.07, time_constant=0.125)
 )
+MMCP_ESN_LR = MMCP_ESN_LR_W20K.but(trainer_kwargs=dict(window=40_000))
 
 
 # Spectral radius 0.5 and input scale 0.07 instead of the thesis's 0.9 and 0.14. Round 14
 # screened the radius on 36 reservoir draws of tuning seeds 1000, 2000 and 3000
 # (experiments.reservoir_screen), +2.0 goals per 1000 steps at 0.6 (``esn-lr-r0.6``), the
 # spread of the trials halved; round 15 the input scale with it, on 48 draws of seeds
-# 6000 … 9000, +0.9 over that. Before round 14 every Acrobot recipe below ran at 0.9
-# (``esn-lr-r0.9``), in round 14 at 0.6 (RESULTS.md says which rows ran which).
+# 6000 … 9000, +0.9 over that. Round 17: a 40k window instead of the thesis's 20k (chapter
+# 5's Mountain Car critic already fits on 50k), +1.5 goals per 1000 steps on 24 trials of
+# tuning seed 6000 (80k level with 40k). Before round 14 every Acrobot recipe below ran at
+# 0.9 (``esn-lr-r0.9``), in round 14 at 0.6, before round 17 on the 20k window
+# (``esn-lr-w20k``; RESULTS.md says which rows ran which).
 ACROBOT_ESN_LR_R09 = our_esn_lr("acrobot", 400, 200).but(trainer_kwargs=PACKED)
 ACROBOT_ESN_LR_R06 = ACROBOT_ESN_LR_R09.but(critic_kwargs=dict(spectral_radius=0.6))
-ACROBOT_ESN_LR = ACROBOT_ESN_LR_R09.but(critic_kwargs=dict(spectral_radius=0.5, input_scale=0.07))
+ACROBOT_ESN_LR_W20K = ACROBOT_ESN_LR_R09.but(
+    critic_kwargs=dict(spectral_radius=0.5, input_scale=0.07)
+)
+ACROBOT_ESN_LR = ACROBOT_ESN_LR_W20K.but(trainer_kwargs=dict(window=40_000))
 
 
 # Acrobot's voting members of N = 100 on the single critic's reservoir. Round 16 screened
@@ -187,7 +196,11 @@ ACROBOT_ESN_LR = ACROBOT_ESN_LR_R09.but(critic_kwargs=dict(spectral_radius=0.5, 
 # 6000 … 9000: level within ±0.5 goals per 1000 steps, 0.7 ahead by +0.54 (Wilcoxon p =
 # 0.03), which 150 agents did not confirm (+0.02 ± 0.16; ``esn-lr-vote10-n100-r0.7``).
 # ``esn-lr-vote10-n100-mixed`` gives each agent two members of each radius screened: level
-# with the recipe on 48 tuning agents (+0.19 ± 0.31, p = 0.53; RESULTS.md).
+# with the recipe on 48 tuning agents (+0.19 ± 0.31, p = 0.53; RESULTS.md). Round 17: random
+# actions held U{1, 2} steps instead of U{1 … 5}, on the single critic's 40k window, +1.3
+# goals per 1000 steps on 24 agents of tuning seed 6000 (held U{1, 2} alone +1.1 on 24 of
+# seed 7000); before round 17 the voting recipes ran the 20k window and hold 5
+# (``esn-lr-vote10-n100-w20k``).
 ACROBOT_MIXED_RADII = (0.4, 0.5, 0.6, 0.7, 0.8) * 2
 
 
@@ -202,6 +215,7 @@ RECIPES = {
         "esn-lr": MMCP_ESN_LR,
         "esn-lr-r0.9": MMCP_ESN_LR_R09,
         "esn-lr-r0.5": MMCP_ESN_LR_R05,
+        "esn-lr-w20k": MMCP_ESN_LR_W20K,
         "esn-lr-thesis": thesis_esn_lr("modified-mountain-car", 200, 150),
         # agents of P ESN_lr critics voting on each action (ch. 4.7's proposal)
         "esn-lr-vote5": vote(MMCP_ESN_LR, 5),
@@ -209,6 +223,9 @@ RECIPES = {
         # ten members of half the size (N = 100, 206 features): a quarter of the statistics
         # and refits each, for issue 16's cost target
         "esn-lr-vote10-n100": vote(MMCP_ESN_LR, 10, hidden_size=100),
+        # the same on the 20k window (scored in round 16; the 40k window screened level for
+        # the members, +0.46 ± 0.59 on 24 tuning agents)
+        "esn-lr-vote10-n100-w20k": vote(MMCP_ESN_LR_W20K, 10, hidden_size=100),
         # twenty such members: no better than ten (30 agents, paired, p = 0.52; RESULTS.md)
         "esn-lr-vote20-n100": vote(MMCP_ESN_LR, 20, hidden_size=100),
         # the same agents acting on their members' mean Q, or on the majority of the k
@@ -231,10 +248,11 @@ RECIPES = {
         "esn-lr": ACROBOT_ESN_LR,
         "esn-lr-r0.9": ACROBOT_ESN_LR_R09,
         "esn-lr-r0.6": ACROBOT_ESN_LR_R06,
+        "esn-lr-w20k": ACROBOT_ESN_LR_W20K,
         # probes of what bounds the best trials (RESULTS.md, round 16): twice the reservoir
         # (1608 features; worse on 24 tuning trials) and returns over h = 300 (level)
-        "esn-lr-n800": ACROBOT_ESN_LR.but(critic_kwargs=dict(hidden_size=800)),
-        "esn-lr-h300": ACROBOT_ESN_LR.but(trainer_kwargs=dict(horizon=300)),
+        "esn-lr-n800": ACROBOT_ESN_LR_W20K.but(critic_kwargs=dict(hidden_size=800)),
+        "esn-lr-h300": ACROBOT_ESN_LR_W20K.but(trainer_kwargs=dict(horizon=300)),
         "esn-lr-thesis": thesis_esn_lr("acrobot", 400, 200).but(trainer_kwargs=PACKED),
         # the same with each block's products in float32 on centred rows: 17 % faster, but
         # it learns worse (150 trials at radius 0.9: 5.88 against 7.18 goals per 1000
@@ -248,11 +266,14 @@ RECIPES = {
         # members of a quarter of the size (N = 100, 208 features), ten or twenty of them:
         # 1.28x and 1.99x the cost of one critic; 150 agents of ten 121.5 steps per goal
         # against one critic's 141.8, twenty no better than ten (RESULTS.md, round 11)
-        "esn-lr-vote10-n100": vote(ACROBOT_ESN_LR, 10, hidden_size=100),
+        "esn-lr-vote10-n100": vote(ACROBOT_ESN_LR.but(hold=2), 10, hidden_size=100),
+        "esn-lr-vote10-n100-w20k": vote(ACROBOT_ESN_LR_W20K, 10, hidden_size=100),
         "esn-lr-vote20-n100": vote(ACROBOT_ESN_LR, 20, hidden_size=100),
-        "esn-lr-vote10-n100-r0.7": vote(ACROBOT_ESN_LR, 10, hidden_size=100, spectral_radius=0.7),
+        "esn-lr-vote10-n100-r0.7": vote(
+            ACROBOT_ESN_LR_W20K, 10, hidden_size=100, spectral_radius=0.7
+        ),
         "esn-lr-vote10-n100-mixed": vote(
-            ACROBOT_ESN_LR,
+            ACROBOT_ESN_LR_W20K,
             10,
             hidden_size=100,
             member_settings=dict(spectral_radius=ACROBOT_MIXED_RADII),
