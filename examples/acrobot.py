@@ -19,8 +19,8 @@ started at rest, random-action rows kept, ridge 1e-6 on standardised features, a
 spectral radius of 0.5 and an input scale of 0.07 (the thesis: 0.9 and 0.14; chosen by
 ``experiments.reservoir_screen`` on tuning seeds), and twice the thesis's window (screened on
 tuning seeds with ``experiments.chapter6 --change window=…``; chapter 5's Mountain Car critic
-fits on 50k); the window's blocks are stored as
-float32 upper triangles (a quarter of the memory).
+fits on 50k); the window's blocks are stored as float32 upper triangles (a quarter of the
+memory).
 ``python -m experiments.chapter6 acrobot`` runs the thesis's literal recipe and baselines.
 
 ``--components K`` makes the readout a mixture of K readouts gated on the echo state (ch.
