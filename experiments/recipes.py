@@ -86,11 +86,15 @@ def parse_change(text: str) -> tuple[str, int | float]:
         )
     kind = CHANGEABLE[name]
     try:
-        return name, kind(value)
+        number = kind(value)
     except ValueError:
         raise ValueError(
             f"--change {name}: needs an {kind.__name__} value, got {value!r}"
         ) from None
+    if number < (0 if kind is float else 1):  # a ridge may be 0, a hold or a window not
+        low = "non-negative" if kind is float else "positive"
+        raise ValueError(f"--change {name}: needs a {low} value, got {value!r}")
+    return name, number
 
 
 def changed(recipe: Recipe, changes: dict, name: str = "the recipe") -> Recipe:

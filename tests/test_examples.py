@@ -187,6 +187,11 @@ def test_chapter6_change_sets_the_hold_and_trainer_settings_of_every_row(monkeyp
         parse_change("radius=0.5")
     with pytest.raises(ValueError, match=r"needs an int value, got '4\.5'"):
         parse_change("hold=4.5")
+    with pytest.raises(ValueError, match="hold: needs a positive value, got '0'"):
+        parse_change("hold=0")
+    with pytest.raises(ValueError, match="ridge: needs a non-negative value"):
+        parse_change("ridge=-1e-6")
+    assert parse_change("ridge=0") == ("ridge", 0.0)
     recipe = chapter6.RECIPES["acrobot"]["esn-lr"]
     before = (recipe.trainer_kwargs["window"], recipe.hold)
     run = chapter6.build("acrobot", changed(recipe, dict(window=10_000, hold=2)), 1, scale=0.02)
