@@ -21,6 +21,16 @@ training steps taken: a callback sets every env's goal). Rewards are the environ
 Score: after ``--steps`` training steps (ESN_lr's whole schedule: 170k for Acrobot, 155k
 for the Modified Mountain Car), the deterministic policy runs for ``--eval-steps`` steps
 (20k / 15k: ESN_lr's scored ε = 0 segment) and its goals give steps per goal.
+``--eval-steps-per-env N`` goes on evaluating until every env has run N steps and scores
+that too (``long_eval``): the 20k steps of all envs together end 16 episodes unfinished,
+where ESN_lr's scored segment ends one. ``--stochastic`` scores the policy sampling its
+actions too, over as many steps; with ``--shaping`` the training's goals per 1000 steps at
+each goal of the schedule are kept (``training_by_goal``).
+
+Seeds run as separate processes are read back together, and tested against ESN_lr's
+trials (a ``python -m experiments.chapter6 … --json`` file), by
+
+    python benchmarks/recurrent_ppo.py acrobot --summarise ppo_*.json --against esn.json
 """
 
 from __future__ import annotations
@@ -135,26 +145,84 @@ def _masked(env, keep: list[int]):
 
 def shaping_callback(problem: dict, vec, steps: int):
     """Sets every env's goal from the problem's schedule at the fraction of ``steps`` taken
-    (the schedule is in one ESN_lr trial's steps; ESN_lr's run is ``problem["steps"]``)."""
+    (the schedule is in one ESN_lr trial's steps; ESN_lr's run is ``problem["steps"]``), and
+    counts the training's goals and steps at each goal in ``stages``."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     name, schedule = problem["shaping"]
     envs = [env.unwrapped.env for env in vec.envs]  # the batched environments inside
 
     class Shaping(BaseCallback):
+        def _init_callback(self) -> None:
+            self.stages = {}
+
         def _on_step(self) -> bool:
             value = schedule(self.num_timesteps * problem["steps"] // steps)
             if getattr(envs[0], name) != value:
                 for env in envs:
                     setattr(env, name, value)
+            stage = self.stages.setdefault(str(value), {"steps": 0, "goals": 0})
+            stage["steps"] += len(envs)
+            stage["goals"] += sum(
+                bool(done) and not info.get("TimeLimit.truncated", False)
+                for done, info in zip(self.locals["dones"], self.locals["infos"], strict=True)
+            )
             return True
 
     return Shaping()
 
 
+def _evaluate(model, env, eval_steps: int, total: int, deterministic: bool):
+    """Runs the policy from a reset for ``total`` steps of all envs together; returns the
+    goals, goal-episode lengths and steps at ``eval_steps`` and at ``total``."""
+    obs = env.reset()
+    envs = env.num_envs
+    state, starts = None, np.ones(envs, dtype=bool)
+    goals, taken, lengths, running = 0, 0, [], np.zeros(envs, dtype=int)
+    scored = None
+    while taken < total:
+        if scored is None and taken >= eval_steps:
+            scored = (goals, list(lengths), taken)
+        action, state = model.predict(
+            obs, state=state, episode_start=starts, deterministic=deterministic
+        )
+        obs, _, dones, infos = env.step(action)
+        taken += envs
+        running += 1
+        for i, (done, info) in enumerate(zip(dones, infos, strict=True)):
+            if done and not info.get("TimeLimit.truncated", False):
+                goals += 1
+                lengths.append(int(running[i]))
+            if done:
+                running[i] = 0
+        starts = dones
+    return scored or (goals, lengths, taken), (goals, lengths, taken)
+
+
+def _long_score(goals: int, lengths: list, taken: int) -> dict:
+    return {
+        "steps": taken,
+        "goals": goals,
+        "goals_per_1000_steps": 1000.0 * goals / taken,
+        "mean_goal_episode": float(np.mean(lengths)) if lengths else None,
+    }
+
+
 def train_and_score(
-    problem_name: str, seed: int, steps: int, eval_steps: int, shaping: bool = False
+    problem_name: str,
+    seed: int,
+    steps: int,
+    eval_steps: int,
+    shaping: bool = False,
+    eval_steps_per_env: int | None = None,
+    stochastic: bool = False,
 ) -> dict:
+    """Trains one seed and scores its deterministic policy over ``eval_steps`` steps of all
+    envs together. With ``eval_steps_per_env`` the same evaluation goes on until every env
+    has run that many steps, and ``long_eval`` scores the whole of it: the protocol's score
+    leaves one unfinished episode per env (16 in 20k steps, against one in ESN_lr's scored
+    segment), which a longer evaluation makes negligible. With ``stochastic`` the policy
+    sampling its actions is scored too, over the same steps (``stochastic_eval``)."""
     from sb3_contrib import RecurrentPPO
 
     torch.set_num_threads(1)
@@ -171,23 +239,15 @@ def train_and_score(
             setattr(inner.unwrapped.env, name, schedule.values[-1])
 
     env.training, env.norm_reward = False, False  # frozen normalisation for evaluation
-    obs = env.reset()
-    envs = env.num_envs
-    state, starts = None, np.ones(envs, dtype=bool)
-    goals, taken, lengths, running = 0, 0, [], np.zeros(envs, dtype=int)
-    while taken < eval_steps:
-        action, state = model.predict(obs, state=state, episode_start=starts, deterministic=True)
-        obs, _, dones, infos = env.step(action)
-        taken += envs
-        running += 1
-        for i, (done, info) in enumerate(zip(dones, infos, strict=True)):
-            if done and not info.get("TimeLimit.truncated", False):
-                goals += 1
-                lengths.append(int(running[i]))
-            if done:
-                running[i] = 0
-        starts = dones
+    total = max(eval_steps, (eval_steps_per_env or 0) * env.num_envs)
+    (goals, lengths, taken), whole = _evaluate(model, env, eval_steps, total, True)
     run = dict(seed=seed, train_steps=steps, eval_steps=taken, train_seconds=train_seconds)
+    if callback is not None:
+        run["training_by_goal"] = callback.stages
+    if total > eval_steps:
+        run["long_eval"] = _long_score(*whole)
+    if stochastic:
+        run["stochastic_eval"] = _long_score(*_evaluate(model, env, total, total, False)[1])
     if problem.get("cap") is not None:  # a fall is the episode's end, not its goal
         per_fall = min(problem["cap"], taken / goals) if goals else float(problem["cap"])
         return dict(run, falls=goals, steps_per_fall=per_fall)
@@ -200,6 +260,65 @@ def train_and_score(
     )
 
 
+def report(r: dict) -> None:
+    """One seed's line, with its other scores where it has them."""
+    if "steps_per_fall" in r:
+        print(
+            f"seed {r['seed']}: {r['steps_per_fall']:.1f} steps per fall ({r['falls']} falls in "
+            f"{r['eval_steps']} steps), {r['train_seconds']:.0f} s of training",
+            flush=True,
+        )
+        return
+    print(
+        f"seed {r['seed']}: {r['steps_per_goal']:.1f} steps per goal "
+        f"({r['goals_per_1000_steps']:.2f} goals/1000 steps), shortest episode "
+        f"{r['shortest_episode']}, {r['train_seconds']:.0f} s of training",
+        flush=True,
+    )
+    for key, name in (("long_eval", "deterministic"), ("stochastic_eval", "sampled actions")):
+        if key in r:
+            print(
+                f"  {name}, over {r[key]['steps']} evaluation steps: "
+                f"{r[key]['goals_per_1000_steps']:.2f} goals/1000 steps",
+                flush=True,
+            )
+    if "training_by_goal" in r:
+        stages = ", ".join(
+            f"{goal}: {1000 * stage['goals'] / stage['steps']:.2f}"
+            for goal, stage in r["training_by_goal"].items()
+        )
+        print(f"  training goals/1000 steps at each goal: {stages}", flush=True)
+
+
+def against_esn(results: list[dict], harness_json: str) -> None:
+    """ESN_lr's trials (a ``python -m experiments.chapter6 … --json`` file, its first row)
+    against the RecurrentPPO seeds, in goals per 1000 steps: the difference of the means
+    with Welch's 95 % interval and p, and the Mann–Whitney U test's p."""
+    from scipy import stats
+
+    with open(harness_json) as f:
+        row = json.load(f)["results"][0]
+    esn = np.asarray(row["ept"], dtype=float)
+    scores = {"protocol": [r["goals_per_1000_steps"] for r in results]}
+    for key, name in (("long_eval", "long evaluation"), ("stochastic_eval", "sampled actions")):
+        if all(key in r for r in results):
+            scores[name] = [r[key]["goals_per_1000_steps"] for r in results]
+    for name, ppo in scores.items():
+        ppo = np.asarray(ppo, dtype=float)
+        if len(ppo) < 2:
+            print(f"{name}: one seed gives no spread to test against")
+            continue
+        welch = stats.ttest_ind(esn, ppo, equal_var=False)
+        low, high = welch.confidence_interval(0.95)
+        mann_whitney = stats.mannwhitneyu(esn, ppo, alternative="two-sided")
+        print(
+            f"{name}: {row['recipe']} {esn.mean():.2f} ± {esn.std(ddof=1):.2f} ({len(esn)} "
+            f"trials) − RecurrentPPO {ppo.mean():.2f} ± {ppo.std(ddof=1):.2f} ({len(ppo)} "
+            f"seeds) = {esn.mean() - ppo.mean():+.2f} [{low:+.2f}, {high:+.2f}] goals/1000 "
+            f"steps, Welch p = {welch.pvalue:.2g}, Mann–Whitney p = {mann_whitney.pvalue:.2g}"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("problem", choices=list(PROBLEMS))
@@ -207,8 +326,36 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=None)
     parser.add_argument("--eval-steps", type=int, default=None)
     parser.add_argument("--shaping", action="store_true", help="ESN_lr's goal shaping")
+    parser.add_argument(
+        "--eval-steps-per-env",
+        type=int,
+        default=None,
+        help="also score a longer evaluation: every env runs this many steps",
+    )
+    parser.add_argument(
+        "--stochastic",
+        action="store_true",
+        help="also score the policy sampling its actions, over the same steps",
+    )
     parser.add_argument("--json", default=None)
+    parser.add_argument(
+        "--summarise",
+        nargs="+",
+        metavar="JSON",
+        default=None,
+        help="train nothing: the seeds of earlier --json files of this problem, together",
+    )
+    parser.add_argument(
+        "--against",
+        metavar="JSON",
+        default=None,
+        help="ESN_lr's trials from `python -m experiments.chapter6 ... --json JSON`, tested "
+        "against the seeds (Welch's t, Mann–Whitney U)",
+    )
     args = parser.parse_args()
+    if args.summarise:
+        summarise(parser, args)
+        return
     problem = PROBLEMS[args.problem]
     steps = args.steps or problem["steps"]
     eval_steps = args.eval_steps or problem["eval_steps"]
@@ -218,21 +365,29 @@ def main() -> None:
     if args.shaping and problem["shaping"] is None:
         parser.error(f"{args.problem} has no shaping")
     for seed in args.seeds:
-        r = train_and_score(args.problem, seed, steps, eval_steps, args.shaping)
-        results.append(r)
-        if "steps_per_fall" in r:
-            print(
-                f"seed {seed}: {r['steps_per_fall']:.1f} steps per fall ({r['falls']} falls in "
-                f"{r['eval_steps']} steps), {r['train_seconds']:.0f} s of training",
-                flush=True,
-            )
-            continue
-        print(
-            f"seed {seed}: {r['steps_per_goal']:.1f} steps per goal "
-            f"({r['goals_per_1000_steps']:.2f} goals/1000 steps), shortest episode "
-            f"{r['shortest_episode']}, {r['train_seconds']:.0f} s of training",
-            flush=True,
+        r = train_and_score(
+            args.problem,
+            seed,
+            steps,
+            eval_steps,
+            args.shaping,
+            args.eval_steps_per_env,
+            args.stochastic,
         )
+        results.append(r)
+        report(r)
+    totals(results)
+    if args.against:
+        against_esn(results, args.against)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(
+                dict(config=vars(args), problem=problem, results=results), f, indent=1, default=str
+            )
+
+
+def totals(results: list[dict]) -> None:
+    """The seeds' spread in one line."""
     if "steps_per_fall" in results[0]:
         per_fall = np.array([r["steps_per_fall"] for r in results])
         print(f"steps per fall: median {np.median(per_fall):.1f}, mean {per_fall.mean():.1f}")
@@ -240,11 +395,31 @@ def main() -> None:
         ept = np.array([r["goals_per_1000_steps"] for r in results])
         spread = ept.std(ddof=1) if len(ept) > 1 else 0
         print(f"mean {ept.mean():.2f} ± {spread:.2f} goals/1000 steps")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(
-                dict(config=vars(args), problem=problem, results=results), f, indent=1, default=str
+
+
+def summarise(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """``--summarise``: the seeds of earlier runs, read back, reported and tested."""
+    results, seen = [], set()
+    for path in args.summarise:
+        with open(path) as f:
+            run = json.load(f)
+        if run["config"]["problem"] != args.problem:
+            parser.error(
+                f"--summarise: {path} holds {run['config']['problem']!r} seeds, not "
+                f"{args.problem!r}"
             )
+        for r in run["results"]:
+            if r["seed"] in seen:
+                parser.error(f"--summarise: seed {r['seed']} appears twice (again in {path})")
+            seen.add(r["seed"])
+            results.append(r)
+    results.sort(key=lambda r: r["seed"])
+    print(f"RecurrentPPO on {args.problem}: {len(results)} seeds from {len(args.summarise)} files")
+    for r in results:
+        report(r)
+    totals(results)
+    if args.against:
+        against_esn(results, args.against)
 
 
 if __name__ == "__main__":
