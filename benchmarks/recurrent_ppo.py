@@ -353,6 +353,10 @@ def main() -> None:
         "against the seeds (Welch's t, Mann–Whitney U)",
     )
     args = parser.parse_args()
+    if args.against and PROBLEMS[args.problem].get("cap") is not None:
+        parser.error(
+            f"--against tests goals per 1000 steps; {args.problem} is scored in steps per fall"
+        )
     if args.summarise:
         summarise(parser, args)
         return

@@ -72,7 +72,7 @@ def test_summary_tests_esn_trials_against_the_seeds_by_welchs_formula(
     assert "(5 trials)" in line and "(3 seeds)" in line
 
 
-def test_summary_refuses_a_seed_twice_and_another_problems_seeds(
+def test_summary_refuses_a_seed_twice_another_problems_seeds_and_falls_against_goals(
     peer, tmp_path, monkeypatch, capsys
 ):
     run = {"config": {"problem": "acrobot"}, "results": [seed_run(4, 6.0)]}
@@ -85,3 +85,7 @@ def test_summary_refuses_a_seed_twice_and_another_problems_seeds(
     with pytest.raises(SystemExit):
         summarise(peer, monkeypatch, "--summarise", other)
     assert "holds 'cartpole' seeds, not 'acrobot'" in capsys.readouterr().err
+    monkeypatch.setattr("sys.argv", ["recurrent_ppo.py", "cartpole", "--against", once])
+    with pytest.raises(SystemExit):
+        peer.main()
+    assert "cartpole is scored in steps per fall" in capsys.readouterr().err
