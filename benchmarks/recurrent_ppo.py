@@ -293,7 +293,9 @@ def report(r: dict) -> None:
 def against_esn(results: list[dict], harness_json: str) -> None:
     """ESN_lr's trials (a ``python -m experiments.chapter6 … --json`` file, its first row)
     against the RecurrentPPO seeds, in goals per 1000 steps: the difference of the means
-    with Welch's 95 % interval and p, and the Mann–Whitney U test's p."""
+    with Welch's 95 % interval and p, and the Mann–Whitney U test's p; for each of the
+    seeds' scores, and for each seed's better of its deterministic and sampled scores (a
+    choice made after the fact, in RecurrentPPO's favour)."""
     from scipy import stats
 
     with open(harness_json) as f:
@@ -303,6 +305,10 @@ def against_esn(results: list[dict], harness_json: str) -> None:
     for key, name in (("long_eval", "long evaluation"), ("stochastic_eval", "sampled actions")):
         if all(key in r for r in results):
             scores[name] = [r[key]["goals_per_1000_steps"] for r in results]
+    if "long evaluation" in scores and "sampled actions" in scores:  # the most in PPO's favour
+        scores["better of the two, per seed"] = np.maximum(
+            scores["long evaluation"], scores["sampled actions"]
+        )
     for name, ppo in scores.items():
         ppo = np.asarray(ppo, dtype=float)
         if len(ppo) < 2:
