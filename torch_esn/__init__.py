@@ -13,11 +13,12 @@ from .readout import Readout, ReadoutProtocol
 from .reservoir import Reservoir
 from .statistics import RidgeStatistics
 from .weights import sparse_random, spectral_radius_of
-from .windowed import PackedGram, WindowedStatistics
+from .windowed import DecayingStatistics, PackedGram, WindowedStatistics
 
 __all__ = [
     "ESN",
     "ClosedLoopState",
+    "DecayingStatistics",
     "DelayEmbedding",
     "EchoStateGate",
     "EmbellishedState",

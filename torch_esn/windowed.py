@@ -1,8 +1,10 @@
-"""Statistics over a sliding window of row blocks, and compact storage for the blocks.
+"""Statistics over a window of row blocks: sliding (with compact storage for the blocks)
+or exponentially forgetting.
 
 A readout refitted every few steps on the last W rows (the finite-horizon trainer of ch. 4,
 Algorithm 3) needs the statistics of those rows only: the window adds the newest block and
-subtracts the one that leaves, so a refit costs a solve, not a pass over W rows.
+subtracts the one that leaves, so a refit costs a solve, not a pass over W rows. An
+exponential window weighs the rows by age instead and keeps no blocks at all.
 """
 
 from __future__ import annotations
@@ -161,6 +163,102 @@ class WindowedStatistics:
         # copies: this window recycles its blocks' memory and must not share it
         self._window = deque(_clone(stored) for stored in state["window"])
         self._spare = []
+        total = state["total"]
+        self._total = None if total is None else self.kind(**_clone(total))
+        self._pushes = int(state["pushes"])
+
+    @property
+    def total(self):
+        if self._total is None:
+            raise ValueError("no block has been pushed yet")
+        return self._total
+
+
+class DecayingStatistics:
+    r"""Statistics of every pushed block, the older weighted less: an exponential window.
+
+    Each push multiplies the total by ``decay`` (λ) before adding the newest block, so
+    after pushes of blocks :math:`S_1 \dots S_n`
+
+    .. math:: S = \sum_{k=1}^{n} \lambda^{\,n-k} S_k ,
+
+    the statistics of every row seen, a row of age k blocks weighted λ^k (its weight in a
+    least-squares fit: the fit of weighted rows). With blocks of m rows the weights sum to
+    at most m / (1 − λ) rows: ``decay = 1 − m / W`` gives the same total weight as a sliding
+    window of W rows (:class:`WindowedStatistics`), with a smooth edge and without its
+    memory — only the total is kept (for the Acrobot critic's 809 features, 5.2 MB per
+    instance against a sliding 40k window's 53 MB of packed blocks). Rounding errors decay
+    with the rows: no re-sum is needed.
+
+    The interface is :class:`WindowedStatistics`'s (``push``, ``push_parts``, ``total``,
+    ``clear``, ``state_dict``), so a trainer takes either. Any statistics dataclass whose
+    tensors scale linearly works (``kind`` names it, for :meth:`load_state_dict`).
+    """
+
+    def __init__(self, decay: float, kind: type = RidgeStatistics) -> None:
+        decay = _checks.finite_number("decay", decay, minimum=0.0)
+        if not 0.0 < decay < 1.0:
+            raise ValueError(f"decay must be in (0, 1), got {decay!r}")
+        self.decay, self.kind = float(decay), kind
+        self._total = None
+        self._pushes = 0
+
+    def push(self, block) -> None:
+        """total ← λ · total + block."""
+        self.push_parts([(slice(0, block.count.shape[0]), block)], block.count.shape[0])
+
+    def push_parts(self, parts, instances: int) -> None:
+        """:meth:`push` of a block of ``instances`` instances given as consecutive slices
+        ``(slice, block of those instances)``: each slice of the total is updated from its
+        part, so no whole block need exist at once; the result is :meth:`push`'s bit for bit."""
+        parts = _consecutive(parts, instances)
+        first = next(parts)
+        fresh = self._total is None
+        if fresh:
+            self._total = _empty_like(first[1], instances)
+        elif self._total.count.shape[0] != instances:
+            raise ValueError(
+                f"a block of {instances} instances cannot join statistics of "
+                f"{self._total.count.shape[0]}"
+            )
+        try:
+            for part, block in itertools.chain([first], parts):
+                total = _instances(self._total, part)
+                if fresh:
+                    _copy_into(total, block)
+                else:
+                    for name, tensor in _tensor_fields(total):
+                        tensor.mul_(self.decay).add_(getattr(block, name))
+        except ValueError:  # parts that do not cover the instances: the total is partial
+            self.clear()
+            raise
+        self._pushes += 1
+
+    def __len__(self) -> int:
+        """The number of blocks pushed since the last :meth:`clear`."""
+        return self._pushes
+
+    def clear(self) -> None:
+        """Forget every block."""
+        self._total = None
+        self._pushes = 0
+
+    def nbytes(self) -> int:
+        """Memory held by the total, in bytes."""
+        if self._total is None:
+            return 0
+        return sum(t.element_size() * t.numel() for _, t in _tensor_fields(self._total))
+
+    def state_dict(self) -> dict:
+        """The decay, the pushes and the running total, as tensors (``torch.load(
+        weights_only=True)`` reads it back); the tensors are the window's own, updated in
+        place by later pushes."""
+        total = None if self._total is None else dataclasses.asdict(self._total)
+        return {"decay": self.decay, "pushes": self._pushes, "total": total}
+
+    def load_state_dict(self, state: dict) -> None:
+        if float(state["decay"]) != self.decay:
+            raise ValueError(f"the state was saved with decay {state['decay']}, not {self.decay}")
         total = state["total"]
         self._total = None if total is None else self.kind(**_clone(total))
         self._pushes = int(state["pushes"])

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import torch
 
-from torch_esn import PackedGram, RidgeStatistics, WindowedStatistics
+from torch_esn import PackedGram, RidgeStatistics
 
 from .exploration import Exploration
 from .loop import WindowedFitTrainer
@@ -77,6 +77,13 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
     waiting for their horizon in float32 (half of 7.8 MB per Acrobot trial); their
     statistics are still accumulated in float64.
 
+    ``window_shape="exponential"`` forgets instead of sliding: every refit multiplies the
+    statistics by λ = 1 − ``fit_every`` / ``window`` before adding the new block
+    (:class:`torch_esn.DecayingStatistics`), so a row of age k refits weighs λ^k and the
+    weights sum to ``window`` rows, as the sliding window's do. Only the float64 total is
+    kept (5.3 MB per Acrobot trial, against 53 MB of packed blocks for a sliding 40k
+    window); ``statistics`` does not apply to it.
+
     ``product_dtype=torch.float32`` computes each new block's products (the Gram of
     ``fit_every`` rows) in float32 on rows centred on their mean, assembled in float64
     (:meth:`torch_esn.RidgeStatistics.from_data`): about twice as fast on a CPU, and
@@ -100,6 +107,7 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
         standardize: bool = False,
         fit_random: bool = False,
         statistics: str = "exact",
+        window_shape: str = "sliding",
         row_dtype: torch.dtype | None = None,
         product_dtype: torch.dtype | None = None,
         seed: int = 0,
@@ -112,7 +120,7 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
         if statistics not in ("exact", "packed"):
             raise ValueError(f"statistics must be 'exact' or 'packed', got {statistics!r}")
         store = PackedGram() if statistics == "packed" else None
-        self.window = WindowedStatistics(max(1, window // fit_every), store=store)
+        self.window = self._make_window(window, fit_every, window_shape, store=store)
         dtype, device = critic.readout.weight.dtype, critic.readout.weight.device
         if row_dtype not in (None, torch.float32, torch.float64):
             raise ValueError(

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import torch
 
+from torch_esn import DecayingStatistics, RidgeStatistics, WindowedStatistics
 from torch_esn.threads import threads
 
 from ..metrics import EscapeRecorder
@@ -255,12 +256,33 @@ class TrainingLoop:
 class WindowedFitTrainer(TrainingLoop):
     """A trainer that records a row per step in ``self.buffer`` (a :class:`RowBuffer` with
     fields among z, reward, goal, done, random), turns rows into a block of statistics for
-    the sliding ``self.window`` every ``fit_every`` steps and refits the readout from it:
-    ESN_lr (:class:`FiniteHorizonTrainer`) and LSTD-Q(λ) (:class:`LSTDTrainer`).
-    Subclasses set ``buffer``, ``window`` and ``fit_every`` and write :meth:`_fit`; a
-    subclass keeps a mixture critic's gate fields with :meth:`_gate_fields`."""
+    ``self.window`` (sliding or exponential, :meth:`_make_window`) every ``fit_every`` steps
+    and refits the readout from it: ESN_lr (:class:`FiniteHorizonTrainer`) and LSTD-Q(λ)
+    (:class:`LSTDTrainer`). Subclasses set ``buffer``, ``window`` and ``fit_every`` and
+    write :meth:`_fit`; a subclass keeps a mixture critic's gate fields with
+    :meth:`_gate_fields`."""
 
     _row_gate = None  # the critic's row_gate, resolved once, if the buffer stores it
+
+    @staticmethod
+    def _make_window(
+        window: int, fit_every: int, shape: str, kind: type = RidgeStatistics, store=None
+    ):
+        """The statistics of the last ``window`` steps, refitted every ``fit_every``:
+        ``shape="sliding"`` keeps ``window // fit_every`` blocks (:class:`WindowedStatistics`,
+        stored by ``store``); ``"exponential"`` weighs a block of age k refits by λ^k,
+        λ = 1 − fit_every / window, so the weights sum to ``window`` rows
+        (:class:`DecayingStatistics`: one total, no blocks)."""
+        if shape == "sliding":
+            return WindowedStatistics(max(1, window // fit_every), kind=kind, store=store)
+        if shape == "exponential":
+            if not window > fit_every:
+                raise ValueError(
+                    f"an exponential window needs window > fit_every, got window={window} "
+                    f"and fit_every={fit_every}"
+                )
+            return DecayingStatistics(1.0 - fit_every / window, kind=kind)
+        raise ValueError(f"window_shape must be 'sliding' or 'exponential', got {shape!r}")
 
     def _gate_fields(self, critic, dtype) -> dict:
         """The row fields a mixture critic's gate needs (its component and what its gate

@@ -30,7 +30,6 @@ from dataclasses import dataclass
 
 import torch
 
-from torch_esn import WindowedStatistics
 from torch_esn.threads import threads
 
 from .exploration import Exploration
@@ -139,6 +138,8 @@ class LSTDTrainer(WindowedFitTrainer):
     Args:
         gamma: γ. trace_decay: λ ∈ [0, 1] (1: Monte-Carlo returns; 0: one-step TD).
         window, fit_every: steps in the window, and between refits.
+        window_shape: ``"sliding"``, or ``"exponential"``: every refit weighs the older
+            statistics by λ = 1 − fit_every / window (:class:`torch_esn.DecayingStatistics`).
         ridge, standardize: the ridge ρ on A, on standardised features if asked.
         fit_random: keep the rows of random actions.
     """
@@ -153,6 +154,7 @@ class LSTDTrainer(WindowedFitTrainer):
         trace_decay: float = 0.0,
         window: int = 50_000,
         fit_every: int = 1000,
+        window_shape: str = "sliding",
         ridge: float = 0.0,
         standardize: bool = False,
         fit_random: bool = True,
@@ -166,7 +168,7 @@ class LSTDTrainer(WindowedFitTrainer):
         self.gamma, self.trace_decay = float(gamma), float(trace_decay)
         self.fit_every, self.ridge, self.standardize = fit_every, ridge, standardize
         self.fit_random = fit_random
-        self.window = WindowedStatistics(max(1, window // fit_every), kind=TDStatistics)
+        self.window = self._make_window(window, fit_every, window_shape, kind=TDStatistics)
         readout = critic.readout
         self.bias = readout.bias is not None
         dtype, device = readout.weight.dtype, readout.weight.device

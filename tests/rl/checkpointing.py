@@ -19,7 +19,8 @@ RESTARTS = (0, 1700)
 def make(kind: str):
     """(trainer, shaping) of a short run that exercises the trainer's whole state."""
     epsilon = PiecewiseConstant.switched_at([0.5, 0.2], [1500])
-    if kind == "esn-lr":  # row buffer, windowed statistics, rest-state table, held actions
+    if kind in ("esn-lr", "esn-lr-exponential"):  # row buffer, windowed statistics,
+        # rest-state table, held actions; the exponential window's running total
         env = MountainCar(3, seed=4)
         critic = ESNCritic(
             3, 20, density=0.2, episode_start="rest", rest_grid=(-1.2, 0.5, 21), seed=4
@@ -31,6 +32,7 @@ def make(kind: str):
             horizon=10,
             window=1000,
             fit_every=300,
+            window_shape="exponential" if kind == "esn-lr-exponential" else "sliding",
             ridge=1e-3,
             seed=4,
         )

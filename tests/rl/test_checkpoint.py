@@ -23,7 +23,7 @@ def script(*args):
     )
 
 
-@pytest.mark.parametrize("kind", ["esn-lr", "fnn-mmcp", "table"])
+@pytest.mark.parametrize("kind", ["esn-lr", "esn-lr-exponential", "fnn-mmcp", "table"])
 def test_an_interrupted_run_resumed_in_a_fresh_process_ends_bit_identical(kind, tmp_path):
     checkpoint, out = tmp_path / "run.pt", tmp_path / "out.pt"
     interrupt_at = 3 * EVERY + 234  # after the third checkpoint, before the fourth

@@ -155,6 +155,42 @@ def test_windowed_lstd_equals_a_fresh_accumulation_over_the_same_rows(trace_deca
     )
 
 
+def test_exponential_lstd_weighs_each_row_by_the_age_of_its_fit():
+    """window_shape="exponential": the fit at step (j + 1)·every takes the rows whose
+    successors it knows, and at the last fit n they weigh λ^(n − j)."""
+    B, window, every, steps, gamma = 2, 600, 200, 1400, 0.98
+    trainer = RecordingRows(
+        MountainCar(B, seed=1),
+        ESNCritic(B, 15, density=0.3, seed=1),
+        Exploration(lambda s: 0.4, hold=4),
+        gamma=gamma,
+        trace_decay=0.8,
+        window=window,
+        fit_every=every,
+        window_shape="exponential",
+        ridge=1e-3,
+        seed=1,
+    )
+    trainer.run(steps)
+    z, reward, goal, done = (
+        torch.stack(x).transpose(0, 1) for x in zip(*trainer.rows, strict=True)
+    )
+    z = torch.cat([z, torch.ones_like(z[..., :1])], -1)
+    starts = torch.cat([torch.ones(B, 1, dtype=torch.bool), done[:, :-1]], 1)
+    traces = eligibility(z, starts, torch.zeros(B, z.shape[-1], dtype=torch.float64), gamma * 0.8)
+    next_z = torch.where(goal[:, :-1, None], 0.0, z[:, 1:])
+    fit = (torch.arange(steps - 1) + 1) // every  # the fit that pushed row t
+    age = (steps // every - 1 - fit).double()
+    weights = (~(done & ~goal)).double()[:, :-1] * (1 - every / window) ** age
+    rows = slice(0, steps - 1)
+    fresh = td_statistics(
+        z[:, rows], next_z[:, rows], reward[:, rows], weights, traces[:, rows], gamma
+    )
+    torch.testing.assert_close(
+        trainer.critic.readout.coefficients().detach(), fresh.solve(1e-3), rtol=1e-7, atol=1e-8
+    )
+
+
 def test_batched_lstd_trials_equal_single_trial_runs():
     def run(trials, seed):
         env = MountainCar(trials, seed=seed)

@@ -236,6 +236,51 @@ def test_the_readout_is_the_regression_on_the_window_of_complete_horizons(fit_ra
     torch.testing.assert_close(trainer.critic.readout.weight, fresh.weight, rtol=1e-7, atol=1e-9)
 
 
+def test_an_exponential_window_is_the_regression_on_every_complete_horizon_weighted_by_age():
+    """window_shape="exponential": refit j pushes the rows completed since refit j − 1, and
+    at the last refit n they weigh λ^(n − j), λ = 1 − fit_every / window."""
+    B, horizon, window, fit_every, steps = 2, 5, 1000, 250, 2000
+    trainer = RecordingTrainer(
+        MountainCar(B, seed=0),
+        ESNCritic(B, 20, density=0.2, seed=0),
+        Exploration(lambda s: 0.5, hold=5),
+        horizon=horizon,
+        window=window,
+        fit_every=fit_every,
+        window_shape="exponential",
+        ridge=1e-3,
+        seed=0,
+    )
+    trainer.run(steps)
+    z, rewards, dones, random = (torch.stack(t) for t in zip(*trainer.rows, strict=True))
+    targets, _ = finite_horizon_targets(rewards, dones, horizon)  # (T, B)
+    complete = steps - horizon + 1  # rows [0, complete) have all h rewards observed
+    # the refit at step (j + 1) · fit_every pushes rows up to (j + 1) · fit_every − h + 1
+    refit = (torch.arange(complete) + horizon - 1) // fit_every  # the refit j taking row t
+    age = (steps // fit_every - 1 - refit).double()
+    decay = 1 - fit_every / window
+    weight = (decay**age)[None, :] * (~random[:complete]).double().mT
+    fresh = Readout(trainer.critic.num_features, 1, instances=B, ridge=1e-3, dtype=torch.float64)
+    stats = fresh.statistics(
+        z[:complete].transpose(0, 1), targets[:complete].mT.unsqueeze(-1), weight
+    )
+    fresh.fit_statistics(stats)
+    torch.testing.assert_close(trainer.critic.readout.weight, fresh.weight, rtol=1e-7, atol=1e-9)
+    with pytest.raises(ValueError, match="window_shape must be 'sliding' or 'exponential'"):
+        FiniteHorizonTrainer(
+            MountainCar(1), ESNCritic(1, 10), Exploration(lambda s: 0.1), window_shape="box"
+        )
+    with pytest.raises(ValueError, match="window > fit_every, got window=1000 and fit_every=1000"):
+        FiniteHorizonTrainer(
+            MountainCar(1),
+            ESNCritic(1, 10),
+            Exploration(lambda s: 0.1),
+            window=1000,
+            fit_every=1000,
+            window_shape="exponential",
+        )
+
+
 @pytest.mark.parametrize("actions", [(-1.0, 1.0), (-2.0, -1.0, 0.0, 1.0, 2.0), 2, 5])
 @pytest.mark.parametrize("features", [1, 2, 4])
 def test_trainers_run_any_number_of_actions_and_observation_sizes(actions, features):

@@ -367,3 +367,78 @@ def test_centred_single_precision_products_keep_double_precision_statistics(bias
     assert torch.equal(alone.gram[0], centred.gram[2])
     with pytest.raises(ValueError, match="product_dtype needs batch_invariant=True"):
         RidgeStatistics.from_data(z, y, instances=4, product_dtype=torch.float32)
+
+
+def test_an_exponential_window_is_the_fit_of_rows_weighted_by_their_age(tmp_path):
+    """After blocks S_1 … S_n, DecayingStatistics holds Σ λ^(n−k) S_k: the statistics of
+    every row with weight λ^(its block's age), computed here in one call from the rows and
+    those weights, and solved against numpy's weighted least squares."""
+    from torch_esn import DecayingStatistics
+
+    g = torch.Generator().manual_seed(3)
+    E, F, T, n, decay = 3, 6, 40, 7, 0.8
+    z = torch.randn(E, n * T, F, generator=g, dtype=torch.float64)
+    y = torch.randn(E, n * T, 1, generator=g, dtype=torch.float64)
+    window = DecayingStatistics(decay)
+    with pytest.raises(ValueError, match="no block has been pushed"):
+        window.total  # noqa: B018
+    for k in range(n):
+        rows = slice(k * T, (k + 1) * T)
+        window.push(RidgeStatistics.from_data(z[:, rows], y[:, rows], instances=E))
+    age = (n - 1 - torch.arange(n * T) // T).double()
+    weight = (decay**age).expand(E, -1)
+    direct = RidgeStatistics.from_data(z, y, weight, instances=E)
+    for name in ("gram", "cross", "target_power", "count"):
+        torch.testing.assert_close(getattr(window.total, name), getattr(direct, name))
+    assert window.total.count[0].item() == pytest.approx(T * (1 - decay**n) / (1 - decay))
+    solution = window.total.solve(0.0)[0, :, 0].numpy()
+    root = weight[0].sqrt().numpy()[:, None]
+    design_0 = np.hstack([z[0].numpy(), np.ones((n * T, 1))])
+    expected = np.linalg.lstsq(design_0 * root, y[0].numpy() * root, rcond=None)[0][:, 0]
+    np.testing.assert_allclose(solution, expected, rtol=1e-9, atol=1e-11)
+    assert (
+        len(window) == n
+        and window.nbytes()
+        == sum(
+            t.numel() * t.element_size() for t in (direct.gram, direct.cross, direct.target_power)
+        )
+        + direct.count.numel() * direct.count.element_size()
+    )
+
+    path = tmp_path / "decaying.pt"
+    torch.save(window.state_dict(), path)
+    restored = DecayingStatistics(decay)
+    restored.load_state_dict(torch.load(path, weights_only=True))
+    assert torch.equal(restored.total.gram, window.total.gram) and len(restored) == n
+    with pytest.raises(ValueError, match=r"decay 0\.8, not 0\.5"):
+        DecayingStatistics(0.5).load_state_dict(window.state_dict())
+    for bad in (0.0, 1.0, 1.5, float("nan"), "0.9"):
+        with pytest.raises(ValueError, match="decay"):
+            DecayingStatistics(bad)
+    with pytest.raises(ValueError, match="a block of 2 instances cannot join statistics of 3"):
+        window.push(RidgeStatistics.from_data(z[:2, :T], y[:2, :T], instances=2))
+    window.clear()
+    assert len(window) == 0 and window.nbytes() == 0
+
+
+def test_an_exponential_window_pushed_a_slice_of_instances_at_a_time_equals_the_whole_push():
+    from torch_esn import DecayingStatistics
+
+    g = torch.Generator().manual_seed(5)
+    E, F, T = 7, 29, 80
+    whole, sliced = DecayingStatistics(0.9), DecayingStatistics(0.9)
+    for _ in range(4):
+        z = torch.randn(E, T, F, generator=g, dtype=torch.float64) * 2 + 1
+        y = torch.randn(E, T, 1, generator=g, dtype=torch.float64)
+        w = (torch.rand(E, T, generator=g) > 0.3).double()
+        whole.push(RidgeStatistics.from_data(z, y, w, instances=E, batch_invariant=True))
+        sliced.push_parts(RidgeStatistics.parts_from_data(z, y, w, budget=2 * 32**2), E)
+        for name in ("gram", "cross", "target_power", "count"):
+            assert torch.equal(getattr(sliced.total, name), getattr(whole.total, name)), name
+    with pytest.raises(ValueError, match="cover instances"):  # caught before any change
+        sliced.push_parts([], E)
+    assert len(sliced) == 4
+    parts = list(RidgeStatistics.parts_from_data(z, y, w, budget=2 * 32**2))
+    with pytest.raises(ValueError, match="consecutive slices"):  # a gap, after a first slice
+        sliced.push_parts([parts[0], parts[2]], E)
+    assert len(sliced) == 0  # the half-updated total is forgotten, not kept
