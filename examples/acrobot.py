@@ -6,8 +6,9 @@
 
 A chaotic four-dimensional system observed through (θ₁, θ₂): the velocities must be read
 from the history. ESN_lr (thesis Algorithm 3) reads (θ₁, θ₂, a, b) into 400 leaky units
-(Δt = 0.2) and fits its readout on finite-horizon returns (h = 200) every 1000 steps over a
-40k-step window (the thesis's is 20k). The goal height is shaped 0.5 → 1.0 while ε falls
+(Δt = 0.2) and fits its readout on finite-horizon returns (h = 200) every 1000 steps over an
+exponential window: the older rows weigh λ = 0.933 less at every refit, 15k rows in all (the
+thesis slides a 20k-step window). The goal height is shaped 0.5 → 1.0 while ε falls
 0.8 → 0 (ch. 6.2.4); the final ε = 0 segment at height 1 is scored in steps per goal and
 against the minimum time of the same dynamics (a beam search over torque sequences,
 ``rl.optimal``).
@@ -17,10 +18,10 @@ energy into the pendulum and it swings itself up, so the default is semi-implici
 Beyond the thesis (as in chapter 5): random actions held U{1..5} steps, the echo state
 started at rest, random-action rows kept, ridge 1e-6 on standardised features, and a
 spectral radius of 0.5 and an input scale of 0.07 (the thesis: 0.9 and 0.14; chosen by
-``experiments.reservoir_screen`` on tuning seeds), and twice the thesis's window (screened on
-tuning seeds with ``experiments.chapter6 --change window=…``; chapter 5's Mountain Car critic
-fits on 50k); the window's blocks are stored as float32 upper triangles (a quarter of the
-memory).
+``experiments.reservoir_screen`` on tuning seeds), and the exponential window (screened on
+tuning seeds with ``experiments.chapter6 --change window_shape=… --change window=…``: ahead
+of a sliding 40k window, itself ahead of the thesis's 20k), which keeps one float64 total per
+trial instead of the window's blocks (5.3 MB instead of 53 MB packed).
 ``python -m experiments.chapter6 acrobot`` runs the thesis's literal recipe and baselines.
 
 ``--components K`` makes the readout a mixture of K readouts gated on the echo state (ch.
@@ -84,12 +85,12 @@ def esn_lr(
         critic,
         Exploration(ACROBOT_EPSILON.scaled(scale), hold=5),
         horizon=200,
-        window=40_000,  # the thesis's 20k learns worse (RESULTS.md, round 17)
+        window=15_000,  # weights summing to 15k rows: λ = 1 − 1000 / 15000 per refit
+        window_shape="exponential",  # ahead of sliding windows (RESULTS.md, round 19)
         fit_every=1000,
         ridge=1e-6,
         standardize=True,
         fit_random=True,
-        statistics="packed",  # 53 MB of window per trial instead of 210
         seed=seed,
         writer=writer,
     )

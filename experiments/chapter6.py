@@ -114,7 +114,7 @@ LEAKY = {"modified-mountain-car": 0.05, "acrobot": 0.2}
 def thesis_esn_lr(problem: str, hidden_size: int, horizon: int) -> Recipe:
     """ESN_lr as chapter 6 describes it: the chapter-5 reservoir (leaky, C = 0.44, a = 0.9,
     Δt of the problem), features [u, x, u², x²], per-step random actions, random-action rows
-    left out, plain least squares, refit every 1000 steps on a 20k window."""
+    left out, plain least squares, refit every 1000 steps on a sliding 20k window."""
     return Recipe(
         critic="esn",
         trainer="finite-horizon",
@@ -124,7 +124,9 @@ def thesis_esn_lr(problem: str, hidden_size: int, horizon: int) -> Recipe:
         critic_kwargs=dict(
             hidden_size=hidden_size, time_constant=0.44, decay=0.9, dt=LEAKY[problem]
         ),
-        trainer_kwargs=dict(horizon=horizon, window=20_000, fit_every=1000, ridge=0.0),
+        trainer_kwargs=dict(
+            horizon=horizon, window=20_000, window_shape="sliding", fit_every=1000, ridge=0.0
+        ),
     )
 
 
@@ -182,13 +184,20 @@ MMCP_ESN_LR = MMCP_ESN_LR_W20K.but(trainer_kwargs=dict(window=40_000))
 # 5's Mountain Car critic already fits on 50k), +1.5 goals per 1000 steps on 24 trials of
 # tuning seed 6000 (80k level with 40k). Before round 14 every Acrobot recipe below ran at
 # 0.9 (``esn-lr-r0.9``), in round 14 at 0.6, before round 17 on the 20k window
-# (``esn-lr-w20k``; RESULTS.md says which rows ran which).
+# (``esn-lr-w20k``; RESULTS.md says which rows ran which). Round 19: an exponential window
+# instead of the sliding one — every refit weighs the older statistics by λ = 0.9333, the
+# weights summing to 15k rows (``window_shape="exponential"``) — +0.6 and +1.8 goals per 1000
+# steps on 24 trials each of tuning seeds 6000 and 7000 (λ of 10k, 20k and 25k rows behind,
+# 40k worse than sliding), and a seventh of the memory; round 17's is ``esn-lr-w40k``.
 ACROBOT_ESN_LR_R09 = our_esn_lr("acrobot", 400, 200).but(trainer_kwargs=PACKED)
 ACROBOT_ESN_LR_R06 = ACROBOT_ESN_LR_R09.but(critic_kwargs=dict(spectral_radius=0.6))
 ACROBOT_ESN_LR_W20K = ACROBOT_ESN_LR_R09.but(
     critic_kwargs=dict(spectral_radius=0.5, input_scale=0.07)
 )
-ACROBOT_ESN_LR = ACROBOT_ESN_LR_W20K.but(trainer_kwargs=dict(window=40_000))
+ACROBOT_ESN_LR_W40K = ACROBOT_ESN_LR_W20K.but(trainer_kwargs=dict(window=40_000))
+ACROBOT_ESN_LR = ACROBOT_ESN_LR_W20K.but(
+    trainer_kwargs=dict(window=15_000, window_shape="exponential")
+)
 
 
 # Acrobot's voting members of N = 100 on the single critic's reservoir. Round 16 screened
@@ -243,9 +252,10 @@ RECIPES = {
         "nn-full": nn_sarsa("full", 2),
     },
     "acrobot": {
-        # 808 features and a 20k window: float32-packed blocks and float32 rows keep 150
-        # trials in memory
+        # 808 features: an exponential window (or, for a sliding one, float32-packed blocks)
+        # and float32 rows keep 150 trials in memory
         "esn-lr": ACROBOT_ESN_LR,
+        "esn-lr-w40k": ACROBOT_ESN_LR_W40K,
         "esn-lr-r0.9": ACROBOT_ESN_LR_R09,
         "esn-lr-r0.6": ACROBOT_ESN_LR_R06,
         "esn-lr-w20k": ACROBOT_ESN_LR_W20K,
@@ -266,7 +276,8 @@ RECIPES = {
         # members of a quarter of the size (N = 100, 208 features), ten or twenty of them:
         # 1.28x and 1.99x the cost of one critic; 150 agents of ten 121.5 steps per goal
         # against one critic's 141.8, twenty no better than ten (RESULTS.md, round 11)
-        "esn-lr-vote10-n100": vote(ACROBOT_ESN_LR.but(hold=2), 10, hidden_size=100),
+        # (on round 17's sliding 40k window, where it was screened and scored)
+        "esn-lr-vote10-n100": vote(ACROBOT_ESN_LR_W40K.but(hold=2), 10, hidden_size=100),
         "esn-lr-vote10-n100-w20k": vote(ACROBOT_ESN_LR_W20K, 10, hidden_size=100),
         "esn-lr-vote20-n100": vote(ACROBOT_ESN_LR, 20, hidden_size=100),
         "esn-lr-vote10-n100-r0.7": vote(
@@ -639,7 +650,8 @@ def main() -> None:
         default=[],
         metavar="NAME=VALUE",
         help="change every recipe's exploration hold or trainer setting (hold, window, "
-        "horizon, fit_every, ridge), e.g. --change window=40000; repeatable",
+        "window_shape (sliding or exponential), horizon, fit_every, ridge), e.g. --change "
+        "window=40000; repeatable",
     )
     parser.add_argument("--json", default=None)
     parser.add_argument("--plots", default=None, help="write learning-curve figures here")

@@ -73,11 +73,19 @@ class Recipe:
 
 
 # What a harness's ``--change NAME=VALUE`` may change in a recipe, and the type of its value:
-# the exploration's hold, and those of the trainer's settings the recipe itself sets.
-CHANGEABLE = {"hold": int, "window": int, "horizon": int, "fit_every": int, "ridge": float}
+# the exploration's hold, and those of the trainer's settings the recipe itself sets; a
+# tuple lists a setting's words.
+CHANGEABLE = {
+    "hold": int,
+    "window": int,
+    "window_shape": ("sliding", "exponential"),
+    "horizon": int,
+    "fit_every": int,
+    "ridge": float,
+}
 
 
-def parse_change(text: str) -> tuple[str, int | float]:
+def parse_change(text: str) -> tuple[str, int | float | str]:
     """``"window=40000"`` → ``("window", 40000)``, over :data:`CHANGEABLE`."""
     name, sep, value = text.partition("=")
     if not sep or name not in CHANGEABLE:
@@ -85,6 +93,10 @@ def parse_change(text: str) -> tuple[str, int | float]:
             f"--change takes NAME=VALUE with NAME one of {sorted(CHANGEABLE)}, got {text!r}"
         )
     kind = CHANGEABLE[name]
+    if isinstance(kind, tuple):
+        if value not in kind:
+            raise ValueError(f"--change {name}: needs one of {list(kind)}, got {value!r}")
+        return name, value
     try:
         number = kind(value)
     except ValueError:

@@ -31,8 +31,8 @@ def settings(trainer):
     for name in ("horizon", "fit_every", "ridge", "standardize", "fit_random", "rate", "gamma"):
         if hasattr(trainer, name):
             out[name] = getattr(trainer, name)
-    if hasattr(trainer, "window"):
-        out["window_blocks"] = trainer.window.blocks
+    if hasattr(trainer, "window"):  # a sliding window's blocks, or an exponential one's λ
+        out["window"] = getattr(trainer.window, "blocks", None) or trainer.window.decay
     if hasattr(critic, "reservoir"):
         res = critic.reservoir
         out.update(
@@ -89,7 +89,8 @@ def test_the_chapter6_examples_build_the_harness_recipe(problem, example, extra)
     res, other = trainer.critic.reservoir, run.trainer.critic.reservoir
     assert torch.equal(res.leak_rate, other.leak_rate) and torch.equal(res.decay, other.decay)
     assert torch.equal(res.weight_hh.to_dense(), other.weight_hh.to_dense())
-    assert type(trainer.window.store) is type(run.trainer.window.store)
+    stores = (getattr(t.window, "store", None) for t in (trainer, run.trainer))
+    assert type(next(stores)) is type(next(stores))
     assert (steps, scored) == (run.problem.steps, run.problem.scored)
     every = range(0, steps, 250)
     assert [trainer.exploration.epsilon(s) for s in every] == [
@@ -192,11 +193,19 @@ def test_chapter6_change_sets_the_hold_and_trainer_settings_of_every_row(monkeyp
     with pytest.raises(ValueError, match="ridge: needs a non-negative value"):
         parse_change("ridge=-1e-6")
     assert parse_change("ridge=0") == ("ridge", 0.0)
-    recipe = chapter6.RECIPES["acrobot"]["esn-lr"]
+    assert parse_change("window_shape=exponential") == ("window_shape", "exponential")
+    with pytest.raises(
+        ValueError, match=r"window_shape: needs one of \['sliding', 'exponential'\]"
+    ):
+        parse_change("window_shape=box")
+    recipe = chapter6.RECIPES["acrobot"]["esn-lr-w40k"]
     before = (recipe.trainer_kwargs["window"], recipe.hold)
     run = chapter6.build("acrobot", changed(recipe, dict(window=10_000, hold=2)), 1, scale=0.02)
     assert run.trainer.window.blocks == 10 and run.trainer.exploration.hold == 2
     assert (recipe.trainer_kwargs["window"], recipe.hold) == before != (10_000, 2)
+    exponential = changed(recipe, dict(window_shape="exponential", window=10_000))
+    run = chapter6.build("acrobot", exponential, 1, scale=0.02)
+    assert run.trainer.window.decay == pytest.approx(0.9)  # 1 − fit_every / window
     with pytest.raises(ValueError, match="no setting 'window'"):
         changed(chapter6.RECIPES["acrobot"]["cmac"], dict(window=1_000))
 
