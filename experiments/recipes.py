@@ -224,6 +224,12 @@ RECIPES.update(
         "esn-lstd-mor-delay": ESN_LR.but(
             critic="mixture", critic_kwargs=dict(components=3, gate_input="delay")
         ).with_trainer("lstd", **LSTD),
+        # ... on an exponential window of 20k rows (λ = 0.95 a refit) instead of the sliding
+        # 50k: +0.50 and +0.23 EPT on 30 trials each of tuning seeds 0 and 200 (15k +0.34,
+        # 30k −0.03 on seed 0; RESULTS.md, round 19)
+        "esn-lstd-mor-delay-exp": ESN_LR.but(
+            critic="mixture", critic_kwargs=dict(components=3, gate_input="delay")
+        ).with_trainer("lstd", **dict(LSTD, window=20_000, window_shape="exponential")),
         "esn-td-precond": RECIPES["esn-td"].with_trainer("sarsa", **PRECONDITIONED),
         "esn-sarsa-lambda": RECIPES["esn-td"].with_trainer(
             "sarsa", trace_decay=0.9, **PRECONDITIONED

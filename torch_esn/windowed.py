@@ -21,7 +21,27 @@ from . import _checks
 from .statistics import RidgeStatistics, _instance_chunks, _mirror_upper
 
 
-class WindowedStatistics:
+class _RunningTotal:
+    """What both windows keep: the running total of their blocks' statistics, of ``kind``,
+    and the number of pushes since the last clear."""
+
+    kind: type
+    _total = None
+    _pushes = 0
+
+    @property
+    def total(self):
+        if self._total is None:
+            raise ValueError("no block has been pushed yet")
+        return self._total
+
+    def _load_total(self, state: dict) -> None:
+        total = state["total"]
+        self._total = None if total is None else self.kind(**_clone(total))
+        self._pushes = int(state["pushes"])
+
+
+class WindowedStatistics(_RunningTotal):
     """Statistics of the last ``blocks`` pushed row blocks (a sliding window).
 
     ``push`` adds the newest block's statistics and subtracts the one that leaves the
@@ -163,18 +183,10 @@ class WindowedStatistics:
         # copies: this window recycles its blocks' memory and must not share it
         self._window = deque(_clone(stored) for stored in state["window"])
         self._spare = []
-        total = state["total"]
-        self._total = None if total is None else self.kind(**_clone(total))
-        self._pushes = int(state["pushes"])
-
-    @property
-    def total(self):
-        if self._total is None:
-            raise ValueError("no block has been pushed yet")
-        return self._total
+        self._load_total(state)
 
 
-class DecayingStatistics:
+class DecayingStatistics(_RunningTotal):
     r"""Statistics of every pushed block, the older weighted less: an exponential window.
 
     Each push multiplies the total by ``decay`` (λ) before adding the newest block, so
@@ -259,15 +271,7 @@ class DecayingStatistics:
     def load_state_dict(self, state: dict) -> None:
         if float(state["decay"]) != self.decay:
             raise ValueError(f"the state was saved with decay {state['decay']}, not {self.decay}")
-        total = state["total"]
-        self._total = None if total is None else self.kind(**_clone(total))
-        self._pushes = int(state["pushes"])
-
-    @property
-    def total(self):
-        if self._total is None:
-            raise ValueError("no block has been pushed yet")
-        return self._total
+        self._load_total(state)
 
 
 class _Exact:
