@@ -215,6 +215,10 @@ LSTD = dict(gamma=1.0, trace_decay=0.9, window=50_000, fit_every=1000, ridge=1e-
 RECIPES.update(
     {
         "esn-lstd": ESN_LR.with_trainer("lstd", **LSTD),
+        # the same on an exponential window of 20k rows: the mixture's control (round 19)
+        "esn-lstd-exp": ESN_LR.with_trainer(
+            "lstd", **dict(LSTD, window=20_000, window_shape="exponential")
+        ),
         # the K = 3 echo-gated mixture under LSTD: one coupled system of 3 × 207 unknowns
         # per trial; its 50 blocks of (621²) statistics take 150 MB a trial
         "esn-lstd-mor": ESN_LR.but(critic="mixture", critic_kwargs=dict(components=3)).with_trainer(
