@@ -44,6 +44,7 @@ import numpy as np
 import torch
 
 import rl.envs.gym  # noqa: F401  (registers the TorchESN environments)
+from rl.metrics import compare
 from rl.schedules import ACROBOT_HEIGHT, MODIFIED_MOUNTAIN_CAR_GOAL_STEPS
 
 PROBLEMS = {
@@ -295,9 +296,7 @@ def against_esn(results: list[dict], harness_json: str) -> None:
     against the RecurrentPPO seeds, in goals per 1000 steps: the difference of the means
     with Welch's 95 % interval and p, and the Mann–Whitney U test's p; for each of the
     seeds' scores, and for each seed's better of its deterministic and sampled scores (a
-    choice made after the fact, in RecurrentPPO's favour)."""
-    from scipy import stats
-
+    choice made after the fact, in RecurrentPPO's favour) — :func:`rl.metrics.compare`."""
     with open(harness_json) as f:
         row = json.load(f)["results"][0]
     esn = np.asarray(row["ept"], dtype=float)
@@ -314,14 +313,12 @@ def against_esn(results: list[dict], harness_json: str) -> None:
         if len(ppo) < 2:
             print(f"{name}: one seed gives no spread to test against")
             continue
-        welch = stats.ttest_ind(esn, ppo, equal_var=False)
-        low, high = welch.confidence_interval(0.95)
-        mann_whitney = stats.mannwhitneyu(esn, ppo, alternative="two-sided")
+        c = compare(torch.from_numpy(esn), torch.from_numpy(ppo))
         print(
             f"{name}: {row['recipe']} {esn.mean():.2f} ± {esn.std(ddof=1):.2f} ({len(esn)} "
             f"trials) − RecurrentPPO {ppo.mean():.2f} ± {ppo.std(ddof=1):.2f} ({len(ppo)} "
-            f"seeds) = {esn.mean() - ppo.mean():+.2f} [{low:+.2f}, {high:+.2f}] goals/1000 "
-            f"steps, Welch p = {welch.pvalue:.2g}, Mann–Whitney p = {mann_whitney.pvalue:.2g}"
+            f"seeds) = {c['difference']:+.2f} [{c['low']:+.2f}, {c['high']:+.2f}] goals/1000 "
+            f"steps, Welch p = {c['welch_p']:.2g}, Mann–Whitney p = {c['mann_whitney_p']:.2g}"
         )
 
 

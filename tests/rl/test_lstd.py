@@ -117,37 +117,49 @@ class RecordingRows(LSTDTrainer):
         return next_obs, reward, terminated, done
 
 
-@pytest.mark.parametrize("trace_decay, standardize", [(0.0, False), (0.8, True)])
-def test_windowed_lstd_equals_a_fresh_accumulation_over_the_same_rows(trace_decay, standardize):
-    B, window, every, steps, gamma = 2, 600, 200, 1400, 0.98
+B, WINDOW, EVERY, STEPS, GAMMA = 2, 600, 200, 1400, 0.98
+
+
+def recorded_lstd_run(trace_decay: float, **kwargs):
+    """A short LSTD run on Mountain Car that keeps its rows, and those rows' TD terms as a
+    fresh accumulation needs them: (trainer, z̃, next z̃, rewards, weights, traces), (B, T − 1, ·)
+    except z̃ (B, T, F')."""
     trainer = RecordingRows(
         MountainCar(B, seed=1),
         ESNCritic(B, 15, density=0.3, seed=1),
         Exploration(lambda s: 0.4, hold=4),
-        gamma=gamma,
+        gamma=GAMMA,
         trace_decay=trace_decay,
-        window=window,
-        fit_every=every,
+        window=WINDOW,
+        fit_every=EVERY,
         ridge=1e-3,
-        standardize=standardize,
         seed=1,
+        **kwargs,
     )
-    trainer.run(steps)
+    trainer.run(STEPS)
     z, reward, goal, done = (
         torch.stack(x).transpose(0, 1) for x in zip(*trainer.rows, strict=True)
     )
     z = torch.cat([z, torch.ones_like(z[..., :1])], -1)
-    # the window after the last fit: the rows whose successors were known at the last
-    # three fits, i.e. rows [steps − window − 1, steps − 1)
-    rows = slice(steps - window - 1, steps - 1)
     starts = torch.cat([torch.ones(B, 1, dtype=torch.bool), done[:, :-1]], 1)
     traces = eligibility(
-        z, starts, torch.zeros(B, z.shape[-1], dtype=torch.float64), gamma * trace_decay
+        z, starts, torch.zeros(B, z.shape[-1], dtype=torch.float64), GAMMA * trace_decay
     )
     next_z = torch.where(goal[:, :-1, None], 0.0, z[:, 1:])
     weights = (~(done & ~goal)).double()[:, :-1]
+    return trainer, z, next_z, reward, weights, traces
+
+
+@pytest.mark.parametrize("trace_decay, standardize", [(0.0, False), (0.8, True)])
+def test_windowed_lstd_equals_a_fresh_accumulation_over_the_same_rows(trace_decay, standardize):
+    trainer, z, next_z, reward, weights, traces = recorded_lstd_run(
+        trace_decay, standardize=standardize
+    )
+    # the window after the last fit: the rows whose successors were known at the last
+    # three fits, i.e. rows [steps − window − 1, steps − 1)
+    rows = slice(STEPS - WINDOW - 1, STEPS - 1)
     fresh = td_statistics(
-        z[:, rows], next_z[:, rows], reward[:, rows], weights[:, rows], traces[:, rows], gamma
+        z[:, rows], next_z[:, rows], reward[:, rows], weights[:, rows], traces[:, rows], GAMMA
     )
     expected = fresh.solve(1e-3, standardize=standardize)
     torch.testing.assert_close(
@@ -158,33 +170,13 @@ def test_windowed_lstd_equals_a_fresh_accumulation_over_the_same_rows(trace_deca
 def test_exponential_lstd_weighs_each_row_by_the_age_of_its_fit():
     """window_shape="exponential": the fit at step (j + 1)·every takes the rows whose
     successors it knows, and at the last fit n they weigh λ^(n − j)."""
-    B, window, every, steps, gamma = 2, 600, 200, 1400, 0.98
-    trainer = RecordingRows(
-        MountainCar(B, seed=1),
-        ESNCritic(B, 15, density=0.3, seed=1),
-        Exploration(lambda s: 0.4, hold=4),
-        gamma=gamma,
-        trace_decay=0.8,
-        window=window,
-        fit_every=every,
-        window_shape="exponential",
-        ridge=1e-3,
-        seed=1,
-    )
-    trainer.run(steps)
-    z, reward, goal, done = (
-        torch.stack(x).transpose(0, 1) for x in zip(*trainer.rows, strict=True)
-    )
-    z = torch.cat([z, torch.ones_like(z[..., :1])], -1)
-    starts = torch.cat([torch.ones(B, 1, dtype=torch.bool), done[:, :-1]], 1)
-    traces = eligibility(z, starts, torch.zeros(B, z.shape[-1], dtype=torch.float64), gamma * 0.8)
-    next_z = torch.where(goal[:, :-1, None], 0.0, z[:, 1:])
-    fit = (torch.arange(steps - 1) + 1) // every  # the fit that pushed row t
-    age = (steps // every - 1 - fit).double()
-    weights = (~(done & ~goal)).double()[:, :-1] * (1 - every / window) ** age
-    rows = slice(0, steps - 1)
+    trainer, z, next_z, reward, weights, traces = recorded_lstd_run(0.8, window_shape="exponential")
+    fit = (torch.arange(STEPS - 1) + 1) // EVERY  # the fit that pushed row t
+    age = (STEPS // EVERY - 1 - fit).double()
+    weights = weights * (1 - EVERY / WINDOW) ** age
+    rows = slice(0, STEPS - 1)
     fresh = td_statistics(
-        z[:, rows], next_z[:, rows], reward[:, rows], weights, traces[:, rows], gamma
+        z[:, rows], next_z[:, rows], reward[:, rows], weights, traces[:, rows], GAMMA
     )
     torch.testing.assert_close(
         trainer.critic.readout.coefficients().detach(), fresh.solve(1e-3), rtol=1e-7, atol=1e-8

@@ -204,34 +204,47 @@ class RecordingTrainer(FiniteHorizonTrainer):
         return next_obs, reward, terminated, done
 
 
-@pytest.mark.parametrize("fit_random, standardize", [(False, False), (True, True)])
-def test_the_readout_is_the_regression_on_the_window_of_complete_horizons(fit_random, standardize):
-    B, horizon, window, steps = 2, 5, 1000, 2000
+B, HORIZON, WINDOW, EVERY, STEPS = 2, 5, 1000, 250, 2000
+
+
+def recorded_finite_horizon_run(**kwargs):
+    """A short ESN_lr run on Mountain Car that keeps its rows: (trainer, z (T, B, F), the
+    finite-horizon targets (T, B), the random flags (T, B))."""
     trainer = RecordingTrainer(
         MountainCar(B, seed=0),
         ESNCritic(B, 20, density=0.2, seed=0),
         Exploration(lambda s: 0.5, hold=5),
-        horizon=horizon,
-        window=window,
-        fit_every=250,
+        horizon=HORIZON,
+        window=WINDOW,
+        fit_every=EVERY,
         ridge=1e-3,
-        fit_random=fit_random,
-        standardize=standardize,
         seed=0,
+        **kwargs,
     )
-    trainer.run(steps)
+    trainer.run(STEPS)
     z, rewards, dones, random = (torch.stack(t) for t in zip(*trainer.rows, strict=True))
-    targets, _ = finite_horizon_targets(rewards, dones, horizon)  # (T, B)
+    targets, _ = finite_horizon_targets(rewards, dones, HORIZON)
+    return trainer, z, targets, random
+
+
+def refit_of(trainer, z, targets, weight, standardize=False):
+    """A fresh readout fitted on rows z (T, B, F) and targets (T, B), weights (B, T) or None."""
+    fresh = Readout(trainer.critic.num_features, 1, instances=B, ridge=1e-3, dtype=torch.float64)
+    stats = fresh.statistics(z.transpose(0, 1), targets.mT.unsqueeze(-1), weight)
+    fresh.fit_statistics(stats, standardize=standardize)
+    return fresh
+
+
+@pytest.mark.parametrize("fit_random, standardize", [(False, False), (True, True)])
+def test_the_readout_is_the_regression_on_the_window_of_complete_horizons(fit_random, standardize):
+    trainer, z, targets, random = recorded_finite_horizon_run(
+        fit_random=fit_random, standardize=standardize
+    )
     # after the fit at step T the readout has seen the last `window` steps whose h
     # following rewards are observed: rows [T − window − h + 1, T − h + 1)
-    rows = slice(steps - window - horizon + 1, steps - horizon + 1)
-    fresh = Readout(trainer.critic.num_features, 1, instances=B, ridge=1e-3, dtype=torch.float64)
-    stats = fresh.statistics(
-        z[rows].transpose(0, 1),
-        targets[rows].mT.unsqueeze(-1),
-        None if fit_random else (~random[rows]).double().mT,
-    )
-    fresh.fit_statistics(stats, standardize=standardize)
+    rows = slice(STEPS - WINDOW - HORIZON + 1, STEPS - HORIZON + 1)
+    weight = None if fit_random else (~random[rows]).double().mT
+    fresh = refit_of(trainer, z[rows], targets[rows], weight, standardize)
     assert bool(random[rows].any())  # random rows were there to be left out or kept
     torch.testing.assert_close(trainer.critic.readout.weight, fresh.weight, rtol=1e-7, atol=1e-9)
 
@@ -239,32 +252,14 @@ def test_the_readout_is_the_regression_on_the_window_of_complete_horizons(fit_ra
 def test_an_exponential_window_is_the_regression_on_every_complete_horizon_weighted_by_age():
     """window_shape="exponential": refit j pushes the rows completed since refit j − 1, and
     at the last refit n they weigh λ^(n − j), λ = 1 − fit_every / window."""
-    B, horizon, window, fit_every, steps = 2, 5, 1000, 250, 2000
-    trainer = RecordingTrainer(
-        MountainCar(B, seed=0),
-        ESNCritic(B, 20, density=0.2, seed=0),
-        Exploration(lambda s: 0.5, hold=5),
-        horizon=horizon,
-        window=window,
-        fit_every=fit_every,
-        window_shape="exponential",
-        ridge=1e-3,
-        seed=0,
-    )
-    trainer.run(steps)
-    z, rewards, dones, random = (torch.stack(t) for t in zip(*trainer.rows, strict=True))
-    targets, _ = finite_horizon_targets(rewards, dones, horizon)  # (T, B)
-    complete = steps - horizon + 1  # rows [0, complete) have all h rewards observed
+    trainer, z, targets, random = recorded_finite_horizon_run(window_shape="exponential")
+    complete = STEPS - HORIZON + 1  # rows [0, complete) have all h rewards observed
     # the refit at step (j + 1) · fit_every pushes rows up to (j + 1) · fit_every − h + 1
-    refit = (torch.arange(complete) + horizon - 1) // fit_every  # the refit j taking row t
-    age = (steps // fit_every - 1 - refit).double()
-    decay = 1 - fit_every / window
+    refit = (torch.arange(complete) + HORIZON - 1) // EVERY  # the refit j taking row t
+    age = (STEPS // EVERY - 1 - refit).double()
+    decay = 1 - EVERY / WINDOW
     weight = (decay**age)[None, :] * (~random[:complete]).double().mT
-    fresh = Readout(trainer.critic.num_features, 1, instances=B, ridge=1e-3, dtype=torch.float64)
-    stats = fresh.statistics(
-        z[:complete].transpose(0, 1), targets[:complete].mT.unsqueeze(-1), weight
-    )
-    fresh.fit_statistics(stats)
+    fresh = refit_of(trainer, z[:complete], targets[:complete], weight)
     torch.testing.assert_close(trainer.critic.readout.weight, fresh.weight, rtol=1e-7, atol=1e-9)
     with pytest.raises(ValueError, match="window_shape must be 'sliding' or 'exponential'"):
         FiniteHorizonTrainer(
