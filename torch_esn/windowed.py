@@ -35,6 +35,27 @@ class _RunningTotal:
             raise ValueError("no block has been pushed yet")
         return self._total
 
+    def _take_parts(self, first, parts, instances: int, update, after=None) -> None:
+        """Take a block given as consecutive ``(slice, block)`` parts (``first``, then the
+        rest of ``parts``) into the total a slice at a time: copied into a new total, else
+        ``update(total slice, block)``; then ``after(part, block, total slice)`` if given.
+        Parts that do not cover the instances leave a partial total: it is forgotten."""
+        fresh = self._total is None
+        if fresh:
+            self._total = _empty_like(first[1], instances)
+        try:
+            for part, block in itertools.chain([first], parts):
+                total = _instances(self._total, part)
+                if fresh:
+                    _copy_into(total, block)
+                else:
+                    update(total, block)
+                if after is not None:
+                    after(part, block, total)
+        except ValueError:
+            self.clear()
+            raise
+
     def _load_total(self, state: dict) -> None:
         total = state["total"]
         self._total = None if total is None else self.kind(**_clone(total))
@@ -56,7 +77,7 @@ class WindowedStatistics(_RunningTotal):
     a leaving block, and the periodic re-sum, see the stored copies). A store has
     ``pack(block)``, ``unpack(stored)`` and ``add_into(total, stored, alpha)``; optionally
     ``resum(total, stored_blocks)`` (a faster re-sum than block by block), and
-    ``reserve(block, count, instances)`` with ``pack_part(block, part, into)``:
+    ``reserve(block, count, instances)`` with ``pack_part(block, part, into)`` (filling ``into``):
     then the window takes memory for all its blocks at the first push, stores each block
     in a leaving one's memory, and accepts blocks a slice of instances at a time
     (:meth:`push_parts`).
@@ -121,22 +142,13 @@ class WindowedStatistics(_RunningTotal):
         stored = leaving if leaving is not None or not self._spare else self._spare.pop()
         if stored is None:  # past the memory reserved before a clear()
             stored = self.store.reserve(first[1], 1, instances)[0]
-        fresh = self._total is None
-        if fresh:
-            self._total = _empty_like(first[1], instances)
-        try:
-            for part, block in itertools.chain([first], parts):
-                total = _instances(self._total, part)
-                if fresh:
-                    _copy_into(total, block)
-                else:
-                    _add_into(total, block)
-                if leaving is not None:  # its slice is consumed before the new block takes it
-                    self.store.add_into(total, _stored_instances(leaving, part), alpha=-1.0)
-                stored = pack_part(block, part, stored)
-        except ValueError:  # parts that do not cover the instances: the total is partial
-            self.clear()
-            raise
+
+        def leave_and_store(part, block, total):
+            if leaving is not None:  # its slice is consumed before the new block takes it
+                self.store.add_into(total, _stored_instances(leaving, part), alpha=-1.0)
+            pack_part(block, part, stored)  # fills ``stored`` in place
+
+        self._take_parts(first, parts, instances, _add_into, leave_and_store)
         self._window.append(stored)
         self._after_push()
 
@@ -225,25 +237,17 @@ class DecayingStatistics(_RunningTotal):
         part, so no whole block need exist at once; the result is :meth:`push`'s bit for bit."""
         parts = _consecutive(parts, instances)
         first = next(parts)
-        fresh = self._total is None
-        if fresh:
-            self._total = _empty_like(first[1], instances)
-        elif self._total.count.shape[0] != instances:
+        if self._total is not None and self._total.count.shape[0] != instances:
             raise ValueError(
                 f"a block of {instances} instances cannot join statistics of "
                 f"{self._total.count.shape[0]}"
             )
-        try:
-            for part, block in itertools.chain([first], parts):
-                total = _instances(self._total, part)
-                if fresh:
-                    _copy_into(total, block)
-                else:
-                    for name, tensor in _tensor_fields(total):
-                        tensor.mul_(self.decay).add_(getattr(block, name))
-        except ValueError:  # parts that do not cover the instances: the total is partial
-            self.clear()
-            raise
+
+        def decay_and_add(total, block):
+            for name, tensor in _tensor_fields(total):
+                tensor.mul_(self.decay).add_(getattr(block, name))
+
+        self._take_parts(first, parts, instances, decay_and_add)
         self._pushes += 1
 
     def __len__(self) -> int:
