@@ -26,7 +26,7 @@ from pathlib import Path
 
 import torch
 
-from rl.analysis import greedy_episodes
+from rl.analysis import action_runs, greedy_episodes
 from rl.critics import ESNCritic, FNNCritic, TileCoder, TileCodingCritic, VotingCritic
 from rl.envs import Acrobot, ModifiedMountainCar
 from rl.metrics import compare
@@ -414,7 +414,10 @@ def yardstick(problem_name: str, env_kwargs: dict) -> dict:
         return dict(steps=report.mean_steps, method=f"value iteration 150², T_goal {final}")
     # measured: 63 steps (semi-implicit), 60 (RK4), the least of five grid × beam settings
     report = acrobot_minimum_time(1.0, beam=10_000, resolution=0.1, **env_kwargs)
-    return dict(steps=report.steps, method="beam search (cells 0.1 rad, beam 10⁴)")
+    runs = action_runs(torch.tensor(report.actions)[:, None])  # its half swings
+    return dict(
+        steps=report.steps, method="beam search (cells 0.1 rad, beam 10⁴)", runs=int(runs[0])
+    )
 
 
 # greedy episodes from the start after training, for the policy trees (Fig. 6.4, 6.7)
@@ -621,6 +624,21 @@ def print_row(r: dict, minimum: float) -> None:
     )
 
 
+def print_greedy_episodes(r: dict, minimum: dict) -> None:
+    """The best trials' greedy episodes after training: their steps and runs of one action
+    (a bang-bang swing-up makes a run per half swing), beside the yardstick's path."""
+    found = r["episodes"]
+    lengths = torch.tensor(found["lengths"])
+    runs = action_runs(torch.tensor(found["actions"]), lengths)
+    best = ", ".join(
+        f"trial {b} {int(lengths[b])} steps in {int(runs[b])} runs" for b in found["best_trials"]
+    )
+    path = ""
+    if "runs" in minimum:  # a search's path (value iteration has none)
+        path = f"; the yardstick's path {minimum['steps']} steps in {minimum['runs']} runs"
+    print(f"{r['recipe']}: greedy episodes of the best trials: {best}{path}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("problem", choices=list(PROBLEMS))
@@ -719,6 +737,8 @@ def main() -> None:
         print(f"figure: {path}")
         for path in policy_figures(args.problem, results, args.plots):
             print(f"figure: {path}")
+        for r in results:
+            print_greedy_episodes(r, minimum)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(

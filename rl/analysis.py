@@ -637,16 +637,22 @@ class PolicyTree:
         return torch.bincount(self.depth)
 
 
-def policy_tree(actions: torch.Tensor, lengths: torch.Tensor | None = None) -> PolicyTree:
-    """Build the tree of B action sequences (T, B) (sequence b uses its first
-    ``lengths[b]`` actions; all T by default), one depth at a time over all sequences."""
+def _check_sequences(actions, lengths) -> tuple[torch.Tensor, torch.Tensor]:
+    """B action sequences (T, B) and their lengths (B,), all T by default; on the CPU."""
     if not isinstance(actions, torch.Tensor) or actions.dim() != 2:
         raise ValueError("actions must be a (T, B) tensor of action indices")
     T, B = actions.shape
-    lengths = torch.full((B,), T) if lengths is None else torch.as_tensor(lengths).long()
+    lengths = torch.full((B,), T) if lengths is None else torch.as_tensor(lengths).long().cpu()
     if lengths.shape != (B,) or bool((lengths < 0).any()) or bool((lengths > T).any()):
         raise ValueError(f"lengths must be (B,) = ({B},) values in [0, {T}]")
-    actions = actions.long().cpu()
+    return actions.long().cpu(), lengths
+
+
+def policy_tree(actions: torch.Tensor, lengths: torch.Tensor | None = None) -> PolicyTree:
+    """Build the tree of B action sequences (T, B) (sequence b uses its first
+    ``lengths[b]`` actions; all T by default), one depth at a time over all sequences."""
+    actions, lengths = _check_sequences(actions, lengths)
+    T, B = actions.shape
     C = int(actions.max()) + 1 if actions.numel() else 1
     depth, parent, action, count = [0], [-1], [-1], [B]
     node = torch.zeros(B, dtype=torch.long)  # each sequence's current node
@@ -665,6 +671,20 @@ def policy_tree(actions: torch.Tensor, lengths: torch.Tensor | None = None) -> P
     return PolicyTree(
         torch.tensor(depth), torch.tensor(parent), torch.tensor(action), torch.tensor(count), node
     )
+
+
+def action_runs(actions: torch.Tensor, lengths: torch.Tensor | None = None) -> torch.Tensor:
+    """How many maximal runs of one repeated action each of B sequences (T, B) is made of,
+    over its first ``lengths[b]`` actions (all T by default), (B,); 0 for an empty one.
+
+    A bang-bang swing-up is a run per half swing: Acrobot's shortest swing-up on the
+    default integrator (63 steps) is ten runs, ``++++------…``, and a policy that takes
+    one half swing more needs eleven."""
+    actions, lengths = _check_sequences(actions, lengths)
+    T = actions.shape[0]
+    inside = torch.arange(1, T)[:, None] < lengths  # (T − 1, B): step t + 1 is in the sequence
+    changes = ((actions[1:] != actions[:-1]) & inside).sum(0)
+    return torch.where(lengths > 0, changes + 1, 0)
 
 
 @dataclass

@@ -229,6 +229,21 @@ def test_chapter6_change_sets_the_hold_and_trainer_settings_of_every_row(monkeyp
     assert "--recipe cmac: its 'sarsa' trainer has no setting 'window'" in capsys.readouterr().err
 
 
+def test_the_best_trials_greedy_episodes_are_reported_with_their_runs(capsys):
+    from experiments.chapter6 import print_greedy_episodes
+
+    # trial 0 "+ + − −" (2 runs), trial 1 "+ − + −" cut at 3 (3 runs), trial 2 "− − − −"
+    actions = [[2, 2, 0], [2, 0, 0], [0, 2, 0], [0, 0, 0]]
+    r = dict(recipe="esn-lr", episodes=dict(actions=actions, lengths=[4, 3, 4], best_trials=[1, 0]))
+    print_greedy_episodes(r, dict(steps=63, runs=10))
+    assert capsys.readouterr().out == (
+        "esn-lr: greedy episodes of the best trials: trial 1 3 steps in 3 runs, "
+        "trial 0 4 steps in 2 runs; the yardstick's path 63 steps in 10 runs\n"
+    )
+    print_greedy_episodes(r, dict(steps=78.0))  # value iteration: no path to count
+    assert capsys.readouterr().out.endswith("trial 0 4 steps in 2 runs\n")
+
+
 def test_more_shards_than_workers_report_the_row_wall_time_and_a_resident_bound():
     """Shards run two at a time: the row's time is its wall time, not the slowest shard's,
     and its memory the two largest peaks, not all four."""

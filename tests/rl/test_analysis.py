@@ -1,3 +1,4 @@
+import itertools
 import math
 
 import pytest
@@ -443,6 +444,28 @@ def test_a_policy_tree_shares_the_prefixes_its_sequences_share():
     assert tree.branching().tolist() == [1, 2, 1, 2]
     with pytest.raises(ValueError, match="lengths"):
         analysis.policy_tree(actions, torch.tensor([4, 1, 1]))
+
+
+def test_action_runs_count_the_maximal_runs_of_each_sequence_within_its_length():
+    # "0 0 2 2 2", "1 1 1 1 1", "2 0 2 0 0" cut at 3 ("2 0 2"), "1 …" cut at 0
+    actions = torch.tensor([[0, 1, 2, 1], [0, 1, 0, 1], [2, 1, 2, 0], [2, 1, 0, 0], [2, 1, 0, 2]])
+    runs = analysis.action_runs(actions, torch.tensor([5, 5, 3, 0]))
+    assert runs.tolist() == [2, 1, 3, 0]
+    # against itertools.groupby on random sequences of random lengths
+    generator = torch.Generator().manual_seed(0)
+    actions = torch.randint(0, 3, (40, 25), generator=generator)
+    lengths = torch.randint(0, 41, (25,), generator=generator)
+    expected = [
+        len(list(itertools.groupby(actions[: int(n), b].tolist()))) for b, n in enumerate(lengths)
+    ]
+    assert analysis.action_runs(actions, lengths).tolist() == expected
+    assert analysis.action_runs(actions).tolist() == [
+        len(list(itertools.groupby(actions[:, b].tolist()))) for b in range(25)
+    ]
+    with pytest.raises(ValueError, match="lengths"):
+        analysis.action_runs(actions, torch.full((25,), 41))
+    with pytest.raises(ValueError, match="actions"):
+        analysis.action_runs(actions[:, 0])
 
 
 def test_greedy_episodes_stop_each_trial_at_its_goal():
