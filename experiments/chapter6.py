@@ -633,10 +633,16 @@ def print_greedy_episodes(r: dict, minimum: dict) -> None:
     best = ", ".join(
         f"trial {b} {int(lengths[b])} steps in {int(runs[b])} runs" for b in found["best_trials"]
     )
+    fewest = runs[lengths > 0].min()
+    few = lengths[runs == fewest]
     path = ""
     if "runs" in minimum:  # a search's path (value iteration has none)
         path = f"; the yardstick's path {minimum['steps']} steps in {minimum['runs']} runs"
-    print(f"{r['recipe']}: greedy episodes of the best trials: {best}{path}")
+    print(
+        f"{r['recipe']}: greedy episodes of the best trials: {best}; the fewest runs, "
+        f"{int(fewest)}, in {len(few)} of {len(lengths)} trials ({int(few.min())}–"
+        f"{int(few.max())} steps){path}"
+    )
 
 
 def main() -> None:

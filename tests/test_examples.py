@@ -238,10 +238,11 @@ def test_the_best_trials_greedy_episodes_are_reported_with_their_runs(capsys):
     print_greedy_episodes(r, dict(steps=63, runs=10))
     assert capsys.readouterr().out == (
         "esn-lr: greedy episodes of the best trials: trial 1 3 steps in 3 runs, "
-        "trial 0 4 steps in 2 runs; the yardstick's path 63 steps in 10 runs\n"
+        "trial 0 4 steps in 2 runs; the fewest runs, 1, in 1 of 3 trials (4–4 steps); "
+        "the yardstick's path 63 steps in 10 runs\n"
     )
     print_greedy_episodes(r, dict(steps=78.0))  # value iteration: no path to count
-    assert capsys.readouterr().out.endswith("trial 0 4 steps in 2 runs\n")
+    assert capsys.readouterr().out.endswith("the fewest runs, 1, in 1 of 3 trials (4–4 steps)\n")
 
 
 def test_more_shards_than_workers_report_the_row_wall_time_and_a_resident_bound():
