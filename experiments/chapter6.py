@@ -188,7 +188,11 @@ MMCP_ESN_LR = MMCP_ESN_LR_W20K.but(trainer_kwargs=dict(window=40_000))
 # instead of the sliding one — every refit weighs the older statistics by λ = 0.9333, the
 # weights summing to 15k rows (``window_shape="exponential"``) — +0.6 and +1.8 goals per 1000
 # steps on 24 trials each of tuning seeds 6000 and 7000 (λ of 10k, 20k and 25k rows behind,
-# 40k worse than sliding), and a seventh of the memory; round 17's is ``esn-lr-w40k``.
+# 40k worse than sliding), and a seventh of the memory; round 17's is ``esn-lr-w40k``. Round
+# 20 screened eleven one-knob changes on the same tuning trials (refits every 500 steps,
+# horizon 100, radius 0.4, hold U{1..10}, the action's input ×4 and ×0.5, dense input
+# weights, recurrent density 0.1, normal weights, leak rates 0.3 and 0.7): none ahead on both
+# seeds, six behind on both (RESULTS.md).
 ACROBOT_ESN_LR_R09 = our_esn_lr("acrobot", 400, 200).but(trainer_kwargs=PACKED)
 ACROBOT_ESN_LR_R06 = ACROBOT_ESN_LR_R09.but(critic_kwargs=dict(spectral_radius=0.6))
 ACROBOT_ESN_LR_W20K = ACROBOT_ESN_LR_R09.but(
@@ -414,7 +418,7 @@ def yardstick(problem_name: str, env_kwargs: dict) -> dict:
         return dict(steps=report.mean_steps, method=f"value iteration 150², T_goal {final}")
     # measured: 63 steps (semi-implicit), 60 (RK4), the least of five grid × beam settings
     report = acrobot_minimum_time(1.0, beam=10_000, resolution=0.1, **env_kwargs)
-    runs = action_runs(torch.tensor(report.actions)[:, None])  # its half swings
+    runs = action_runs(torch.tensor(report.actions)[:, None])  # its runs of one torque
     return dict(
         steps=report.steps, method="beam search (cells 0.1 rad, beam 10⁴)", runs=int(runs[0])
     )
@@ -626,7 +630,7 @@ def print_row(r: dict, minimum: float) -> None:
 
 def print_greedy_episodes(r: dict, minimum: dict) -> None:
     """The best trials' greedy episodes after training: their steps and runs of one action
-    (a bang-bang swing-up makes a run per half swing), beside the yardstick's path."""
+    (a bang-bang swing-up makes about one per half swing), beside the yardstick's path."""
     found = r["episodes"]
     lengths = torch.tensor(found["lengths"])
     runs = action_runs(torch.tensor(found["actions"]), lengths)
