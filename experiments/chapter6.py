@@ -628,25 +628,29 @@ def print_row(r: dict, minimum: float) -> None:
     )
 
 
-def print_greedy_episodes(r: dict, minimum: dict) -> None:
+def print_greedy_episodes(r: dict, minimum: dict, cap: int) -> None:
     """The best trials' greedy episodes after training: their steps and runs of one action
-    (a bang-bang swing-up makes about one per half swing), beside the yardstick's path."""
+    (a bang-bang swing-up makes about one per half swing), and the fewest runs of the
+    episodes that reached the goal within ``cap`` steps, beside the yardstick's path."""
     found = r["episodes"]
     lengths = torch.tensor(found["lengths"])
     runs = action_runs(torch.tensor(found["actions"]), lengths)
     best = ", ".join(
         f"trial {b} {int(lengths[b])} steps in {int(runs[b])} runs" for b in found["best_trials"]
     )
-    fewest = runs[lengths > 0].min()
-    few = lengths[runs == fewest]
+    reached = lengths < cap
+    fewest = ""
+    if bool(reached.any()):
+        least = runs[reached].min()
+        few = lengths[reached & (runs == least)]
+        fewest = (
+            f"; of the {int(reached.sum())} at the goal, the fewest runs, {int(least)}, in "
+            f"{len(few)} ({int(few.min())}–{int(few.max())} steps)"
+        )
     path = ""
     if "runs" in minimum:  # a search's path (value iteration has none)
         path = f"; the yardstick's path {minimum['steps']} steps in {minimum['runs']} runs"
-    print(
-        f"{r['recipe']}: greedy episodes of the best trials: {best}; the fewest runs, "
-        f"{int(fewest)}, in {len(few)} of {len(lengths)} trials ({int(few.min())}–"
-        f"{int(few.max())} steps){path}"
-    )
+    print(f"{r['recipe']}: greedy episodes of the best trials: {best}{fewest}{path}")
 
 
 def main() -> None:
@@ -748,7 +752,7 @@ def main() -> None:
         for path in policy_figures(args.problem, results, args.plots):
             print(f"figure: {path}")
         for r in results:
-            print_greedy_episodes(r, minimum)
+            print_greedy_episodes(r, minimum, EPISODE_CAP[args.problem])
     if args.json:
         with open(args.json, "w") as f:
             json.dump(

@@ -232,17 +232,22 @@ def test_chapter6_change_sets_the_hold_and_trainer_settings_of_every_row(monkeyp
 def test_the_best_trials_greedy_episodes_are_reported_with_their_runs(capsys):
     from experiments.chapter6 import print_greedy_episodes
 
-    # trial 0 "+ + − −" (2 runs), trial 1 "+ − + −" cut at 3 (3 runs), trial 2 "− − − −"
+    # trial 0 "+ + − −" (2 runs), trial 1 "+ − +" (3 runs, the 4th step not in it), trial 2
+    # "− − − −" (1 run); an episode as long as the cap timed out (greedy_episodes' lengths)
     actions = [[2, 2, 0], [2, 0, 0], [0, 2, 0], [0, 0, 0]]
     r = dict(recipe="esn-lr", episodes=dict(actions=actions, lengths=[4, 3, 4], best_trials=[1, 0]))
-    print_greedy_episodes(r, dict(steps=63, runs=10))
+    print_greedy_episodes(r, dict(steps=63, runs=10), cap=4)
     assert capsys.readouterr().out == (
         "esn-lr: greedy episodes of the best trials: trial 1 3 steps in 3 runs, "
-        "trial 0 4 steps in 2 runs; the fewest runs, 1, in 1 of 3 trials (4–4 steps); "
+        "trial 0 4 steps in 2 runs; of the 1 at the goal, the fewest runs, 3, in 1 (3–3 steps); "
         "the yardstick's path 63 steps in 10 runs\n"
     )
-    print_greedy_episodes(r, dict(steps=78.0))  # value iteration: no path to count
-    assert capsys.readouterr().out.endswith("the fewest runs, 1, in 1 of 3 trials (4–4 steps)\n")
+    print_greedy_episodes(r, dict(steps=78.0), cap=5)  # value iteration: no path to count
+    assert capsys.readouterr().out.endswith(
+        "of the 3 at the goal, the fewest runs, 1, in 1 (4–4 steps)\n"
+    )
+    print_greedy_episodes(r, dict(steps=78.0), cap=3)  # none at the goal
+    assert capsys.readouterr().out.endswith("trial 0 4 steps in 2 runs\n")
 
 
 def test_more_shards_than_workers_report_the_row_wall_time_and_a_resident_bound():
