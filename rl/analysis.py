@@ -677,9 +677,9 @@ def action_runs(actions: torch.Tensor, lengths: torch.Tensor | None = None) -> t
     """How many maximal runs of one repeated action each of B sequences (T, B) is made of,
     over its first ``lengths[b]`` actions (all T by default), (B,); 0 for an empty one.
 
-    A bang-bang swing-up is a run per half swing: Acrobot's shortest swing-up on the
-    default integrator (63 steps) is ten runs, ``++++------…``, and a policy that takes
-    one half swing more needs eleven."""
+    A bang-bang swing-up is about a run per half swing: the shortest Acrobot swing-up the
+    beam search finds on the default integrator (63 steps) is ten runs, ``++++------…``,
+    and a policy that takes one half swing more needs eleven."""
     actions, lengths = _check_sequences(actions, lengths)
     T = actions.shape[0]
     inside = torch.arange(1, T)[:, None] < lengths  # (T − 1, B): step t + 1 is in the sequence
