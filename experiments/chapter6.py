@@ -174,6 +174,7 @@ MMCP_ESN_LR_W20K = MMCP_ESN_LR_R09.but(
     critic_kwargs=dict(spectral_radius=0.4, input_scale=0.07, time_constant=0.125)
 )
 MMCP_ESN_LR = MMCP_ESN_LR_W20K.but(trainer_kwargs=dict(window=40_000))
+MMCP_ESN_LR_EXP = MMCP_ESN_LR.but(trainer_kwargs=dict(window=15_000, window_shape="exponential"))
 
 
 # Spectral radius 0.5 and input scale 0.07 instead of the thesis's 0.9 and 0.14. Round 14
@@ -229,6 +230,10 @@ RECIPES = {
         "esn-lr-r0.9": MMCP_ESN_LR_R09,
         "esn-lr-r0.5": MMCP_ESN_LR_R05,
         "esn-lr-w20k": MMCP_ESN_LR_W20K,
+        # an exponential window of 15k rows (Acrobot's): screened +1.41 ± 1.01 and +0.39 ± 0.74
+        # on 24 tuning trials each of seeds 6000 and 7000 (round 19, not significant); scored
+        # in round 20, +1.6 goals per 1000 steps over ``esn-lr`` (RESULTS.md)
+        "esn-lr-exp": MMCP_ESN_LR_EXP,
         "esn-lr-thesis": thesis_esn_lr("modified-mountain-car", 200, 150),
         # agents of P ESN_lr critics voting on each action (ch. 4.7's proposal)
         "esn-lr-vote5": vote(MMCP_ESN_LR, 5),
@@ -239,6 +244,10 @@ RECIPES = {
         # the same on the 20k window (scored in round 16; the 40k window screened level for
         # the members, +0.46 ± 0.59 on 24 tuning agents)
         "esn-lr-vote10-n100-w20k": vote(MMCP_ESN_LR_W20K, 10, hidden_size=100),
+        # the members on an exponential window of 15k rows (Acrobot's single critic's):
+        # +0.77 ± 0.59 on 24 tuning agents (p = 0.21) and a fifth of the memory (round 19);
+        # scored in round 20 (RESULTS.md)
+        "esn-lr-vote10-n100-exp": vote(MMCP_ESN_LR_EXP, 10, hidden_size=100),
         # twenty such members: no better than ten (30 agents, paired, p = 0.52; RESULTS.md)
         "esn-lr-vote20-n100": vote(MMCP_ESN_LR, 20, hidden_size=100),
         # the same agents acting on their members' mean Q, or on the majority of the k
