@@ -7,8 +7,9 @@ through the car's position only.
 The car must hold 0.373 < x < 0.673 for T_goal consecutive steps: a hidden counter on top
 of the hidden velocity, so no fixed number of past frames makes the problem Markov. ESN_lr
 (thesis Algorithm 3) reads (x, a, b) into 200 leaky-integrator units and fits its readout
-on finite-horizon returns (h = 150) every 1000 steps over a 40k-step window (the thesis's
-is 20k). The goal is
+on finite-horizon returns (h = 150) every 1000 steps over an exponential window: the older
+rows weigh λ = 0.933 less at every refit, 15k rows in all (the thesis slides a 20k-step
+window). The goal is
 shaped T_goal = 3 → 10 while ε falls 0.8 → 0 (ch. 6.1.3); the final ε = 0 segment at
 T_goal = 10 is scored in steps per goal and against the minimum time of the same dynamics
 (value iteration with the goal counter as a state).
@@ -17,8 +18,9 @@ Beyond the thesis (as in chapter 5): random actions held U{1..5} steps, the echo
 started at rest under x₀, random-action rows kept, ridge 1e-6 on standardised features, and
 a reservoir of shorter memory and smaller input — spectral radius 0.4, input scale 0.07 and
 leak rate Δt / C = 0.4 (the thesis: 0.9, 0.14 and 0.114), chosen by
-``experiments.reservoir_screen`` on tuning seeds, and twice the thesis's window (screened on
-tuning seeds with ``experiments.chapter6 --change window=…``).
+``experiments.reservoir_screen`` on tuning seeds, and the exponential window (screened on
+tuning seeds with ``experiments.chapter6 --change window_shape=… --change window=…``: ahead
+of a sliding 40k window, itself ahead of the thesis's 20k).
 ``python -m experiments.chapter6 modified-mountain-car`` runs the thesis's literal recipe
 and the feed-forward baselines beside it.
 
@@ -68,7 +70,8 @@ def esn_lr(trials: int, scale: float, seed: int, device: str, writer=None, compo
         critic,
         Exploration(MODIFIED_MOUNTAIN_CAR_EPSILON.scaled(scale), hold=5),
         horizon=150,
-        window=40_000,  # the thesis's 20k learns worse (RESULTS.md, round 17)
+        window=15_000,  # weights summing to 15k rows: λ = 1 − 1000 / 15000 per refit
+        window_shape="exponential",  # ahead of sliding windows (RESULTS.md, round 20)
         fit_every=1000,
         ridge=1e-6,
         standardize=True,

@@ -165,16 +165,20 @@ def nn_sarsa(observe: str, observation_size: int) -> Recipe:
 # 1000 steps at α = 0.5, C = 0.2 (``esn-lr-r0.5``); round 15 the input scale with them, on 72
 # draws of seeds 6000 … 9000, +1.4 over that. Round 17: a 40k window instead of the
 # thesis's 20k, +1.0 and +1.6 goals per 1000 steps on 48 trials each of tuning seeds 6000 and
-# 7000 (10k and 80k worse). Before round 14 every MMCP recipe below ran the thesis's
-# reservoir (``esn-lr-r0.9``), in round 14 ``esn-lr-r0.5``'s, before round 17 the 20k window
-# (``esn-lr-w20k``; RESULTS.md says which rows ran which).
+# 7000 (10k and 80k worse). Round 20: an exponential window of 15k rows (λ = 0.933, as
+# Acrobot's) instead of the sliding 40k, ahead on 24 tuning trials each of seeds 6000 and 7000
+# (+1.41, +0.39; round 19) and on 48 each of fresh tuning seeds 8000 and 9000 (+1.05, +1.10;
+# together +1.08 ± 0.47, p = 0.025), and a sixth of the memory. Before round 14 every MMCP
+# recipe below ran the thesis's reservoir (``esn-lr-r0.9``), in round 14 ``esn-lr-r0.5``'s,
+# before round 17 the 20k window (``esn-lr-w20k``), in rounds 17–19 the sliding 40k
+# (``esn-lr-w40k``; RESULTS.md says which rows ran which).
 MMCP_ESN_LR_R09 = our_esn_lr("modified-mountain-car", 200, 150)
 MMCP_ESN_LR_R05 = MMCP_ESN_LR_R09.but(critic_kwargs=dict(spectral_radius=0.5, time_constant=0.2))
 MMCP_ESN_LR_W20K = MMCP_ESN_LR_R09.but(
     critic_kwargs=dict(spectral_radius=0.4, input_scale=0.07, time_constant=0.125)
 )
-MMCP_ESN_LR = MMCP_ESN_LR_W20K.but(trainer_kwargs=dict(window=40_000))
-MMCP_ESN_LR_EXP = MMCP_ESN_LR.but(trainer_kwargs=dict(window=15_000, window_shape="exponential"))
+MMCP_ESN_LR_W40K = MMCP_ESN_LR_W20K.but(trainer_kwargs=dict(window=40_000))
+MMCP_ESN_LR = MMCP_ESN_LR_W20K.but(trainer_kwargs=dict(window=15_000, window_shape="exponential"))
 
 
 # Spectral radius 0.5 and input scale 0.07 instead of the thesis's 0.9 and 0.14. Round 14
@@ -230,10 +234,7 @@ RECIPES = {
         "esn-lr-r0.9": MMCP_ESN_LR_R09,
         "esn-lr-r0.5": MMCP_ESN_LR_R05,
         "esn-lr-w20k": MMCP_ESN_LR_W20K,
-        # an exponential window of 15k rows (Acrobot's): screened +1.41 ± 1.01 and +0.39 ± 0.74
-        # on 24 tuning trials each of seeds 6000 and 7000 (round 19, not significant); scored
-        # in round 20, +1.6 goals per 1000 steps over ``esn-lr`` (RESULTS.md)
-        "esn-lr-exp": MMCP_ESN_LR_EXP,
+        "esn-lr-w40k": MMCP_ESN_LR_W40K,
         "esn-lr-thesis": thesis_esn_lr("modified-mountain-car", 200, 150),
         # agents of P ESN_lr critics voting on each action (ch. 4.7's proposal)
         "esn-lr-vote5": vote(MMCP_ESN_LR, 5),
@@ -244,10 +245,8 @@ RECIPES = {
         # the same on the 20k window (scored in round 16; the 40k window screened level for
         # the members, +0.46 ± 0.59 on 24 tuning agents)
         "esn-lr-vote10-n100-w20k": vote(MMCP_ESN_LR_W20K, 10, hidden_size=100),
-        # the members on an exponential window of 15k rows (Acrobot's single critic's):
-        # +0.77 ± 0.59 on 24 tuning agents (p = 0.21) and a fifth of the memory (round 19);
-        # scored in round 20 (RESULTS.md)
-        "esn-lr-vote10-n100-exp": vote(MMCP_ESN_LR_EXP, 10, hidden_size=100),
+        # the same on the sliding 40k window (the recipe in rounds 17–19, screened only)
+        "esn-lr-vote10-n100-w40k": vote(MMCP_ESN_LR_W40K, 10, hidden_size=100),
         # twenty such members: no better than ten (30 agents, paired, p = 0.52; RESULTS.md)
         "esn-lr-vote20-n100": vote(MMCP_ESN_LR, 20, hidden_size=100),
         # the same agents acting on their members' mean Q, or on the majority of the k
