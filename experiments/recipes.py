@@ -212,28 +212,25 @@ RECIPES = {
 # TD fixed point in closed form, and preconditioned TD steps; traces for every TD learner.
 PRECONDITIONED = dict(precondition="full", normalize=True, rate=0.3, gamma=0.99, skip_random=False)
 LSTD = dict(gamma=1.0, trace_decay=0.9, window=50_000, fit_every=1000, ridge=1e-6, standardize=True)
+# the same on an exponential window of 20k rows (λ = 0.95 a refit) instead of the sliding 50k
+LSTD_EXP = dict(LSTD, window=20_000, window_shape="exponential")
+# the K = 3 mixture gated on a delay embedding of the observation (ch. 7.3)
+DELAY_MIXTURE = ESN_LR.but(critic="mixture", critic_kwargs=dict(components=3, gate_input="delay"))
 RECIPES.update(
     {
         "esn-lstd": ESN_LR.with_trainer("lstd", **LSTD),
         # the same on an exponential window of 20k rows: the mixture's control (round 19)
-        "esn-lstd-exp": ESN_LR.with_trainer(
-            "lstd", **dict(LSTD, window=20_000, window_shape="exponential")
-        ),
+        "esn-lstd-exp": ESN_LR.with_trainer("lstd", **LSTD_EXP),
         # the K = 3 echo-gated mixture under LSTD: one coupled system of 3 × 207 unknowns
         # per trial; its 50 blocks of (621²) statistics take 150 MB a trial
         "esn-lstd-mor": ESN_LR.but(critic="mixture", critic_kwargs=dict(components=3)).with_trainer(
             "lstd", **LSTD
         ),
         # the same gated on the delay embedding (x_t, x_{t−1}) of the position
-        "esn-lstd-mor-delay": ESN_LR.but(
-            critic="mixture", critic_kwargs=dict(components=3, gate_input="delay")
-        ).with_trainer("lstd", **LSTD),
-        # ... on an exponential window of 20k rows (λ = 0.95 a refit) instead of the sliding
-        # 50k: +0.50 and +0.23 EPT on 30 trials each of tuning seeds 0 and 200 (15k +0.34,
-        # 30k −0.03 on seed 0; RESULTS.md, round 19)
-        "esn-lstd-mor-delay-exp": ESN_LR.but(
-            critic="mixture", critic_kwargs=dict(components=3, gate_input="delay")
-        ).with_trainer("lstd", **dict(LSTD, window=20_000, window_shape="exponential")),
+        "esn-lstd-mor-delay": DELAY_MIXTURE.with_trainer("lstd", **LSTD),
+        # ... on the exponential window: +0.50 and +0.23 EPT on 30 trials each of tuning seeds
+        # 0 and 200 (15k +0.34, 30k −0.03 on seed 0; RESULTS.md, round 19)
+        "esn-lstd-mor-delay-exp": DELAY_MIXTURE.with_trainer("lstd", **LSTD_EXP),
         "esn-td-precond": RECIPES["esn-td"].with_trainer("sarsa", **PRECONDITIONED),
         "esn-sarsa-lambda": RECIPES["esn-td"].with_trainer(
             "sarsa", trace_decay=0.9, **PRECONDITIONED
