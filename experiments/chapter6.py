@@ -142,6 +142,9 @@ def our_esn_lr(problem: str, hidden_size: int, horizon: int) -> Recipe:
 
 
 PACKED = dict(statistics="packed", row_dtype=torch.float32)
+# both problems' window since round 20 (Acrobot's since round 19): every refit weighs the older
+# statistics by λ = 1 − 1000 / 15000, the weights summing to 15k rows
+EXPONENTIAL_15K = dict(window=15_000, window_shape="exponential")
 
 
 def nn_sarsa(observe: str, observation_size: int) -> Recipe:
@@ -178,7 +181,7 @@ MMCP_ESN_LR_W20K = MMCP_ESN_LR_R09.but(
     critic_kwargs=dict(spectral_radius=0.4, input_scale=0.07, time_constant=0.125)
 )
 MMCP_ESN_LR_W40K = MMCP_ESN_LR_W20K.but(trainer_kwargs=dict(window=40_000))
-MMCP_ESN_LR = MMCP_ESN_LR_W20K.but(trainer_kwargs=dict(window=15_000, window_shape="exponential"))
+MMCP_ESN_LR = MMCP_ESN_LR_W20K.but(trainer_kwargs=EXPONENTIAL_15K)
 
 
 # Spectral radius 0.5 and input scale 0.07 instead of the thesis's 0.9 and 0.14. Round 14
@@ -204,9 +207,7 @@ ACROBOT_ESN_LR_W20K = ACROBOT_ESN_LR_R09.but(
     critic_kwargs=dict(spectral_radius=0.5, input_scale=0.07)
 )
 ACROBOT_ESN_LR_W40K = ACROBOT_ESN_LR_W20K.but(trainer_kwargs=dict(window=40_000))
-ACROBOT_ESN_LR = ACROBOT_ESN_LR_W20K.but(
-    trainer_kwargs=dict(window=15_000, window_shape="exponential")
-)
+ACROBOT_ESN_LR = ACROBOT_ESN_LR_W20K.but(trainer_kwargs=EXPONENTIAL_15K)
 
 
 # Acrobot's voting members of N = 100 on the single critic's reservoir. Round 16 screened
