@@ -5,6 +5,7 @@ through positions and angles only.
     python -m experiments.chapter6 acrobot --recipe esn-lr esn-lr-thesis --trials 150
     python -m experiments.chapter6 acrobot --integrator rk4 --plots figures/
     python -m experiments.chapter6 acrobot --trials 24 --seed 6000 --change window=20000
+    python -m experiments.chapter6 acrobot --trials 24 --seed 6000 --change spectral_radius=0.4
 
 A :class:`Problem` fixes the environment, the ε schedule, the goal shaping, the run length
 and the final ε = 0 segment that is scored; a :class:`~experiments.recipes.Recipe` fixes the
@@ -690,9 +691,10 @@ def main() -> None:
         action="append",
         default=[],
         metavar="NAME=VALUE",
-        help="change every recipe's exploration hold or trainer setting (hold, window, "
-        "window_shape (sliding or exponential), horizon, fit_every, ridge), e.g. --change "
-        "window=40000; repeatable",
+        help="change every recipe's exploration hold, trainer setting (window, window_shape "
+        "(sliding or exponential), horizon, fit_every, ridge) or reservoir setting "
+        "(spectral_radius, input_scale, time_constant, density, input_density, distribution "
+        "(binary, uniform or normal)), e.g. --change window=40000; repeatable",
     )
     parser.add_argument("--json", default=None)
     parser.add_argument("--plots", default=None, help="write learning-curve figures here")

@@ -73,8 +73,17 @@ class Recipe:
 
 
 # What a harness's ``--change NAME=VALUE`` may change in a recipe, and the type of its value:
-# the exploration's hold, and those of the trainer's settings the recipe itself sets; a
-# tuple lists a setting's words.
+# the exploration's hold, those of the trainer's settings the recipe itself sets, and the
+# reservoir's settings of an echo-state critic (a voting agent's members); a tuple lists a
+# setting's words.
+RESERVOIR_CHANGEABLE = {
+    "spectral_radius": float,
+    "input_scale": float,
+    "time_constant": float,
+    "density": float,
+    "input_density": float,
+    "distribution": ("binary", "uniform", "normal"),
+}
 CHANGEABLE = {
     "hold": int,
     "window": int,
@@ -82,6 +91,7 @@ CHANGEABLE = {
     "horizon": int,
     "fit_every": int,
     "ridge": float,
+    **RESERVOIR_CHANGEABLE,
 }
 
 
@@ -111,11 +121,18 @@ def parse_change(text: str) -> tuple[str, int | float | str]:
 
 def changed(recipe: Recipe, changes: dict, name: str = "the recipe") -> Recipe:
     """``recipe`` with ``changes`` (:func:`parse_change`'s pairs) applied: ``hold`` to its
-    exploration, the others to its trainer's settings — only to settings it already has, so
-    that a change cannot silently do nothing."""
+    exploration, the reservoir's settings (:data:`RESERVOIR_CHANGEABLE`) to an echo-state
+    critic's settings, the others to its trainer's settings — only to settings it already
+    has, so that a change cannot silently do nothing."""
     if not changes:
         return recipe
-    trainer = {k: v for k, v in changes.items() if k != "hold"}
+    reservoir = {k: v for k, v in changes.items() if k in RESERVOIR_CHANGEABLE}
+    if reservoir and recipe.critic not in RESERVOIR_CRITICS:
+        raise ValueError(
+            f"{name}: its {recipe.critic!r} critic has no reservoir setting "
+            f"{next(iter(reservoir))!r} to change"
+        )
+    trainer = {k: v for k, v in changes.items() if k != "hold" and k not in reservoir}
     missing = [k for k in trainer if k not in recipe.trainer_kwargs]
     if missing:
         raise ValueError(
@@ -123,7 +140,7 @@ def changed(recipe: Recipe, changes: dict, name: str = "the recipe") -> Recipe:
             f"(it sets {sorted(recipe.trainer_kwargs)})"
         )
     hold = {"hold": changes["hold"]} if "hold" in changes else {}
-    return recipe.but(trainer_kwargs=trainer, **hold)
+    return recipe.but(critic_kwargs=reservoir, trainer_kwargs=trainer, **hold)
 
 
 def change_label(name: str, changes: dict) -> str:

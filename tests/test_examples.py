@@ -177,7 +177,7 @@ def test_chapter6_shards_merge_into_the_unsplit_row():
 
 @pytest.mark.usefixtures("one_thread")
 def test_chapter6_change_sets_the_hold_and_trainer_settings_of_every_row(monkeypatch, capsys):
-    """``--change`` gives a recipe another hold or trainer setting, names the row by it,
+    """``--change`` gives a recipe another hold, trainer or reservoir setting, names the row by it,
     travels with the row's shards, and refuses names or recipes it cannot change."""
     from experiments import chapter6
     from experiments.recipes import changed, parse_change
@@ -208,6 +208,27 @@ def test_chapter6_change_sets_the_hold_and_trainer_settings_of_every_row(monkeyp
     assert run.trainer.window.decay == pytest.approx(0.9)  # 1 − fit_every / window
     with pytest.raises(ValueError, match="no setting 'window'"):
         changed(chapter6.RECIPES["acrobot"]["cmac"], dict(window=1_000))
+    # the reservoir's settings go to the critic (a voting agent's members), nowhere else
+    assert parse_change("spectral_radius=0.4") == ("spectral_radius", 0.4)
+    assert parse_change("distribution=normal") == ("distribution", "normal")
+    with pytest.raises(ValueError, match=r"distribution: needs one of \['binary'"):
+        parse_change("distribution=cauchy")
+    reservoir = dict(spectral_radius=0.25, input_density=1.0)
+    radius = changed(recipe, reservoir)
+    assert (radius.critic_kwargs["spectral_radius"], radius.trainer_kwargs) == (
+        0.25,
+        recipe.trainer_kwargs,
+    )
+    critic = chapter6.build("acrobot", radius, 1, scale=0.02).trainer.critic
+    assert float(critic.reservoir.spectral_radius[0]) == 0.25
+    dense = chapter6.build("acrobot", recipe, 1, scale=0.02).trainer.critic
+    sparse_in = int((dense.reservoir.weight_ih != 0).sum())
+    assert int((critic.reservoir.weight_ih != 0).sum()) > sparse_in  # input density 1, not 0.5
+    voters = changed(chapter6.RECIPES["modified-mountain-car"]["esn-lr-vote10-n100"], reservoir)
+    members = chapter6.build("modified-mountain-car", voters, 1, scale=0.02).trainer.critic.members
+    assert members.reservoir.spectral_radius.tolist() == [0.25] * 10
+    with pytest.raises(ValueError, match="'tiles' critic has no reservoir setting 'density'"):
+        changed(chapter6.RECIPES["acrobot"]["cmac"], dict(density=0.1))
 
     built, build = [], chapter6.build
     monkeypatch.setattr(
