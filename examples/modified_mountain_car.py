@@ -14,8 +14,9 @@ shaped T_goal = 3 → 10 while ε falls 0.8 → 0 (ch. 6.1.3); the final ε = 0 
 T_goal = 10 is scored in steps per goal and against the minimum time of the same dynamics
 (value iteration with the goal counter as a state).
 
-Beyond the thesis (as in chapter 5): random actions held U{1..5} steps, the echo state
-started at rest under x₀, random-action rows kept, ridge 1e-6 on standardised features, and
+Beyond the thesis (as in chapter 5): random actions held U{1..10} steps (with U{1..5}, as
+on Mountain Car, a quarter of the trials never find the goal), the echo state started at
+rest under x₀, random-action rows kept, ridge 1e-6 on standardised features, and
 a reservoir of shorter memory and smaller input — spectral radius 0.4, input scale 0.07 and
 leak rate Δt / C = 0.4 (the thesis: 0.9, 0.14 and 0.114), chosen by
 ``experiments.reservoir_screen`` on tuning seeds, and the exponential window (screened on
@@ -68,7 +69,7 @@ def esn_lr(trials: int, scale: float, seed: int, device: str, writer=None, compo
     trainer = FiniteHorizonTrainer(
         env,
         critic,
-        Exploration(MODIFIED_MOUNTAIN_CAR_EPSILON.scaled(scale), hold=5),
+        Exploration(MODIFIED_MOUNTAIN_CAR_EPSILON.scaled(scale), hold=10),  # RESULTS.md, round 21
         horizon=150,
         window=15_000,  # weights summing to 15k rows: λ = 1 − 1000 / 15000 per refit
         window_shape="exponential",  # ahead of sliding windows (RESULTS.md, round 20)

@@ -172,17 +172,23 @@ def nn_sarsa(observe: str, observation_size: int) -> Recipe:
 # 7000 (10k and 80k worse). Round 20: an exponential window of 15k rows (λ = 0.933, as
 # Acrobot's) instead of the sliding 40k, ahead on 24 tuning trials each of seeds 6000 and 7000
 # (+1.41, +0.39; round 19) and on 48 each of fresh tuning seeds 8000 and 9000 (+1.05, +1.10;
-# together +1.08 ± 0.47, p = 0.025), and a sixth of the memory. Before round 14 every MMCP
-# recipe below ran the thesis's reservoir (``esn-lr-r0.9``), in round 14 ``esn-lr-r0.5``'s,
-# before round 17 the 20k window (``esn-lr-w20k``), in rounds 17–19 the sliding 40k
-# (``esn-lr-w40k``; RESULTS.md says which rows ran which).
+# together +1.08 ± 0.47, p = 0.025), and a sixth of the memory. Round 21: random actions
+# held U{1 … 10} steps instead of U{1 … 5} (held ones are what finds the goal), +2.54 ± 0.70
+# and +1.33 ± 0.70 goals per 1000 steps on 48 trials each of tuning seeds 8000 and 9000:
+# with the shorter hold 13 of each 48 never reached the goal, with the longer none did
+# (U{1 … 20} level with U{1 … 10}; horizons 100 and 300 and ridges 1e-4 and 1e-8 not ahead).
+# Before round 14 every MMCP recipe below ran the thesis's reservoir (``esn-lr-r0.9``), in
+# round 14 ``esn-lr-r0.5``'s, before round 17 the 20k window (``esn-lr-w20k``), in rounds
+# 17–19 the sliding 40k (``esn-lr-w40k``), before round 21 the hold U{1 … 5}
+# (``esn-lr-hold5``; RESULTS.md says which rows ran which).
 MMCP_ESN_LR_R09 = our_esn_lr("modified-mountain-car", 200, 150)
 MMCP_ESN_LR_R05 = MMCP_ESN_LR_R09.but(critic_kwargs=dict(spectral_radius=0.5, time_constant=0.2))
 MMCP_ESN_LR_W20K = MMCP_ESN_LR_R09.but(
     critic_kwargs=dict(spectral_radius=0.4, input_scale=0.07, time_constant=0.125)
 )
 MMCP_ESN_LR_W40K = MMCP_ESN_LR_W20K.but(trainer_kwargs=dict(window=40_000))
-MMCP_ESN_LR = MMCP_ESN_LR_W20K.but(trainer_kwargs=EXPONENTIAL_15K)
+MMCP_ESN_LR_HOLD5 = MMCP_ESN_LR_W20K.but(trainer_kwargs=EXPONENTIAL_15K)
+MMCP_ESN_LR = MMCP_ESN_LR_HOLD5.but(hold=10)
 
 
 # Spectral radius 0.5 and input scale 0.07 instead of the thesis's 0.9 and 0.14. Round 14
@@ -237,6 +243,7 @@ RECIPES = {
         "esn-lr-r0.5": MMCP_ESN_LR_R05,
         "esn-lr-w20k": MMCP_ESN_LR_W20K,
         "esn-lr-w40k": MMCP_ESN_LR_W40K,
+        "esn-lr-hold5": MMCP_ESN_LR_HOLD5,
         "esn-lr-thesis": thesis_esn_lr("modified-mountain-car", 200, 150),
         # agents of P ESN_lr critics voting on each action (ch. 4.7's proposal)
         "esn-lr-vote5": vote(MMCP_ESN_LR, 5),
@@ -244,6 +251,9 @@ RECIPES = {
         # ten members of half the size (N = 100, 206 features): a quarter of the statistics
         # and refits each, for issue 16's cost target
         "esn-lr-vote10-n100": vote(MMCP_ESN_LR, 10, hidden_size=100),
+        # the same with random actions held U{1 … 5} (scored in round 20; U{1 … 10} screened
+        # level for the members, −0.15 ± 0.64 on 24 tuning agents)
+        "esn-lr-vote10-n100-hold5": vote(MMCP_ESN_LR_HOLD5, 10, hidden_size=100),
         # the same on the 20k window (scored in round 16; the 40k window screened level for
         # the members, +0.46 ± 0.59 on 24 tuning agents)
         "esn-lr-vote10-n100-w20k": vote(MMCP_ESN_LR_W20K, 10, hidden_size=100),
