@@ -25,6 +25,7 @@ from rl.schedules import (
     StagedSchedule,
 )
 from rl.trainers import Exploration, FiniteHorizonTrainer, LSTDTrainer, SarsaTrainer
+from torch_esn.weights import DISTRIBUTIONS
 
 CRITICS = {"table": TableCritic, "fnn": FNNCritic, "esn": ESNCritic, "mixture": MixtureCritic}
 TRAINERS = {"sarsa": SarsaTrainer, "finite-horizon": FiniteHorizonTrainer, "lstd": LSTDTrainer}
@@ -82,7 +83,7 @@ RESERVOIR_CHANGEABLE = {
     "time_constant": float,
     "density": float,
     "input_density": float,
-    "distribution": ("binary", "uniform", "normal"),
+    "distribution": DISTRIBUTIONS,
 }
 CHANGEABLE = {
     "hold": int,
@@ -131,6 +132,18 @@ def changed(recipe: Recipe, changes: dict, name: str = "the recipe") -> Recipe:
         raise ValueError(
             f"{name}: its {recipe.critic!r} critic has no reservoir setting "
             f"{next(iter(reservoir))!r} to change"
+        )
+    # a voting recipe's per-member values replace one value for all (VotingCritic.of_esn_critics)
+    per_member = set(recipe.critic_kwargs.get("member_settings") or ())
+    clash = [
+        k
+        for k in reservoir
+        if k in per_member or (k == "time_constant" and "leak_rate" in per_member)
+    ]
+    if clash:
+        raise ValueError(
+            f"{name}: its members' {clash[0]!r} is set per member (member_settings), so one "
+            "value for all would change nothing"
         )
     trainer = {k: v for k, v in changes.items() if k != "hold" and k not in reservoir}
     missing = [k for k in trainer if k not in recipe.trainer_kwargs]

@@ -176,7 +176,9 @@ def test_chapter6_shards_merge_into_the_unsplit_row():
 
 
 @pytest.mark.usefixtures("one_thread")
-def test_chapter6_change_sets_the_hold_and_trainer_settings_of_every_row(monkeypatch, capsys):
+def test_chapter6_change_sets_the_hold_trainer_and_reservoir_settings_of_every_row(
+    monkeypatch, capsys
+):
     """``--change`` gives a recipe another hold, trainer or reservoir setting, names the row by it,
     travels with the row's shards, and refuses names or recipes it cannot change."""
     from experiments import chapter6
@@ -221,14 +223,18 @@ def test_chapter6_change_sets_the_hold_and_trainer_settings_of_every_row(monkeyp
     )
     critic = chapter6.build("acrobot", radius, 1, scale=0.02).trainer.critic
     assert float(critic.reservoir.spectral_radius[0]) == 0.25
-    dense = chapter6.build("acrobot", recipe, 1, scale=0.02).trainer.critic
-    sparse_in = int((dense.reservoir.weight_ih != 0).sum())
-    assert int((critic.reservoir.weight_ih != 0).sum()) > sparse_in  # input density 1, not 0.5
+    unchanged = chapter6.build("acrobot", recipe, 1, scale=0.02).trainer.critic
+    inputs = int((unchanged.reservoir.weight_ih != 0).sum())  # input density 0.5
+    assert int((critic.reservoir.weight_ih != 0).sum()) > inputs
     voters = changed(chapter6.RECIPES["modified-mountain-car"]["esn-lr-vote10-n100"], reservoir)
     members = chapter6.build("modified-mountain-car", voters, 1, scale=0.02).trainer.critic.members
     assert members.reservoir.spectral_radius.tolist() == [0.25] * 10
     with pytest.raises(ValueError, match="'tiles' critic has no reservoir setting 'density'"):
         changed(chapter6.RECIPES["acrobot"]["cmac"], dict(density=0.1))
+    mixed = chapter6.RECIPES["acrobot"]["esn-lr-vote10-n100-mixed"]  # radii set per member
+    with pytest.raises(ValueError, match="'spectral_radius' is set per member"):
+        changed(mixed, dict(spectral_radius=0.3))
+    assert changed(mixed, dict(input_scale=0.1)).critic_kwargs["input_scale"] == 0.1
 
     built, build = [], chapter6.build
     monkeypatch.setattr(
