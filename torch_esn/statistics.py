@@ -523,7 +523,9 @@ def _upper_panels_product(m: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
     """
     W = m.shape[-1]
     if W <= 2 * PANEL_WIDTH:
-        return torch.matmul(m.mT, m, out=out)
+        # one product; its triangles need not agree to the last bit either (they do not on
+        # an AMD EPYC's MKL path), so the upper one is mirrored as below
+        return _mirror_upper(torch.matmul(m.mT, m, out=out))
     for start in range(0, W, PANEL_WIDTH):
         stop = min(W, start + PANEL_WIDTH)
         out[:, start:stop, start:] = m[..., start:stop].mT @ m[..., start:]

@@ -263,9 +263,10 @@ def test_batch_invariant_statistics_equal_a_one_instance_call_bit_for_bit(weight
             torch.testing.assert_close(getattr(batch, name), getattr(reference, name))
 
 
-@pytest.mark.parametrize("features", [138, 203, 406, 809])
+@pytest.mark.parametrize("features", [37, 138, 203, 406, 809])
 def test_wide_batch_invariant_statistics_and_solves_equal_one_instance_bit_for_bit(features):
-    """Panelled products (odd and even widths, past two panels) and Cholesky solves: an
+    """One product (37 features: within two panels) and panelled products (odd and even
+    widths, past two panels) and Cholesky solves: an
     instance of a batch of 5 (odd ones at another memory offset) gets exactly what it gets
     alone, and the Gram matrix is exactly symmetric and equal to the plain product. On one
     thread, as the learners fit (torch splits a batched product among threads by batch)."""
