@@ -133,13 +133,12 @@ def changed(recipe: Recipe, changes: dict, name: str = "the recipe") -> Recipe:
             f"{name}: its {recipe.critic!r} critic has no reservoir setting "
             f"{next(iter(reservoir))!r} to change"
         )
-    # a voting recipe's per-member values replace one value for all (VotingCritic.of_esn_critics)
+    # a voting recipe's per-member values replace one value for all, a per-member leak rate
+    # the time constant too (VotingCritic.of_esn_critics, torch_esn.reservoir.coefficient_changes)
     per_member = set(recipe.critic_kwargs.get("member_settings") or ())
-    clash = [
-        k
-        for k in reservoir
-        if k in per_member or (k == "time_constant" and "leak_rate" in per_member)
-    ]
+    if "leak_rate" in per_member:
+        per_member.add("time_constant")
+    clash = [k for k in reservoir if k in per_member]
     if clash:
         raise ValueError(
             f"{name}: its members' {clash[0]!r} is set per member (member_settings), so one "

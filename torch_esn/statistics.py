@@ -519,20 +519,19 @@ def _upper_panels_product(m: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
     upper triangle is computed in column panels, each panel's rows against the columns
     from its own on (≈ W²/2 + 32·W products per row instead of W²), and mirrored. Every
     panel is one batched product whose shape and strides depend on W and the rows, never
-    on E, so an instance's result does not depend on the instances beside it.
+    on E, so an instance's result does not depend on the instances beside it. Within two
+    panels (W ≤ 128) it is one product, mirrored the same way.
     """
     W = m.shape[-1]
     if W <= 2 * PANEL_WIDTH:
-        # one product; its triangles need not agree to the last bit either (they do not on
-        # an AMD EPYC's MKL path), so the upper one is mirrored as below
-        return _mirror_upper(torch.matmul(m.mT, m, out=out))
-    for start in range(0, W, PANEL_WIDTH):
-        stop = min(W, start + PANEL_WIDTH)
-        out[:, start:stop, start:] = m[..., start:stop].mT @ m[..., start:]
-    # the product's diagonal blocks need not be symmetric to the last bit: their lower
-    # triangles are mirrored too
-    _mirror_upper(out)
-    return out
+        torch.matmul(m.mT, m, out=out)
+    else:
+        for start in range(0, W, PANEL_WIDTH):
+            stop = min(W, start + PANEL_WIDTH)
+            out[:, start:stop, start:] = m[..., start:stop].mT @ m[..., start:]
+    # a product's two triangles need not agree to the last bit (a single product's do not on
+    # an AMD EPYC's MKL path, nor the panels' diagonal blocks): the upper one is mirrored
+    return _mirror_upper(out)
 
 
 def _mirror_upper(square: torch.Tensor) -> torch.Tensor:
