@@ -11,6 +11,9 @@ A :class:`Problem` fixes the environment, the ε schedule, the goal shaping, the
 and the final ε = 0 segment that is scored; a :class:`~experiments.recipes.Recipe` fixes the
 learner. :func:`build` makes a trainer of both, :func:`score` turns its goal records into
 the thesis's figures (goals per 1000 steps over the final segment, and steps per goal).
+Each row also says where its steps per goal went: what they would be had every goal
+episode of a trial taken its median length (the policy it settled on, without the refits
+that broke it for a while) and its shortest (the best policy it held).
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ import torch
 from rl.analysis import action_runs, greedy_episodes
 from rl.critics import ESNCritic, FNNCritic, TileCoder, TileCodingCritic, VotingCritic
 from rl.envs import Acrobot, ModifiedMountainCar
-from rl.metrics import compare
+from rl.metrics import compare, settled_steps_per_goal
 from rl.optimal import acrobot_minimum_time, modified_mountain_car_optimum
 from rl.schedules import (
     ACROBOT_EPSILON,
@@ -460,12 +463,14 @@ def run_row(
     changes=(),
     threads=None,
 ):
-    """One recipe's whole schedule; the shortest goal episode is measured over the scored
-    segment only. Peak resident memory is this process's (one row per process). With
-    ``episodes``, each trained trial then runs one greedy episode from the start state
-    (its actions, and the states of the three best trials, go into the result).
-    ``changes``: ``(name, value)`` pairs applied to the recipe (``--change``,
-    :func:`experiments.recipes.changed`); the row is then named by them too."""
+    """One recipe's whole schedule; the shortest goal episode and every goal episode's length
+    (``goal_episodes``, per trial, and what they make of the steps per goal: ``settled``,
+    :func:`rl.metrics.settled_steps_per_goal`) are measured over the scored segment only.
+    Peak resident memory is this process's (one row per process). With ``episodes``, each
+    trained trial then runs one greedy episode from the start state (its actions, and the
+    states of the three best trials, go into the result). ``changes``: ``(name, value)``
+    pairs applied to the recipe (``--change``, :func:`experiments.recipes.changed`); the
+    row is then named by them too."""
     if threads is not None:
         torch.set_num_threads(threads)
     recipe = changed(RECIPES[problem_name][recipe_name], dict(changes), recipe_name)
@@ -474,10 +479,12 @@ def run_row(
     start = time.perf_counter()
     run.trainer.run(problem.steps - problem.scored, (), problem.shaping)
     run.trainer.shortest_goal_episode.zero_()
+    segment = run.trainer.record_episodes()
     records = run.trainer.run(problem.steps, (), problem.shaping)
     seconds = time.perf_counter() - start
     result = score(records, problem)
     shortest = run.trainer.shortest_goal_episode
+    goal_episodes = segment.per_trial(goals_only=True)
     greedy = None
     if episodes:
         found = greedy_episodes(run.trainer.critic, run.trainer.env, EPISODE_CAP[problem_name])
@@ -494,6 +501,8 @@ def run_row(
         trials=trials,
         seed=seed,
         episodes=greedy,
+        goal_episodes=goal_episodes,
+        settled=settled_steps_per_goal(goal_episodes),
         ept=result.ept.tolist(),
         records=records.tolist(),
         mean=result.mean,
@@ -586,11 +595,14 @@ def merge_shards(parts: list[dict], workers: int | None = None, wall: float = 0.
     ept = torch.tensor([e for r in parts for e in r["ept"]], dtype=torch.float64)
     result = Score(ept)
     episodes = [r["best_episode"] for r in parts if r["best_episode"] is not None]
+    goal_episodes = [lengths for r in parts for lengths in r["goal_episodes"]]
     merged = dict(
         parts[0],
         trials=len(ept),
         ept=ept.tolist(),
         records=torch.cat([torch.tensor(r["records"]) for r in parts], 1).tolist(),
+        goal_episodes=goal_episodes,
+        settled=settled_steps_per_goal(goal_episodes),
         mean=result.mean,
         best_tenth=result.best_tenth,
         best=result.best,
@@ -645,6 +657,16 @@ def print_row(r: dict, minimum: float) -> None:
         f"{spg[2]:>6.1f}   {'':>9} {spg[0] / minimum:>5.2f} {spg[1] / minimum:>5.2f} "
         f"{spg[2] / minimum:>5.2f}  {episode:>7} {r['seconds']:>8.0f} {r['peak_rss_gb']:>6.2f}",
         flush=True,
+    )
+
+
+def print_settled(r: dict) -> None:
+    """Where the row's steps per goal went (:func:`rl.metrics.settled_steps_per_goal`)."""
+    settled = r["settled"]
+    print(
+        f"{r['recipe']}: {Score.steps_per_goal(r['mean']):.1f} steps per goal; had every goal "
+        f"episode taken its trial's median length, {settled['median']:.1f}; its shortest, "
+        f"{settled['shortest']:.1f}"
     )
 
 
@@ -752,6 +774,8 @@ def main() -> None:
         print_row(r, minimum["steps"])
         results.append(r)
     results.sort(key=lambda r: labels.index(r["recipe"]))
+    for r in results:
+        print_settled(r)
     for a, b in itertools.pairwise(results):
         c = compare(torch.tensor(a["ept"]), torch.tensor(b["ept"]))
         print(

@@ -43,6 +43,81 @@ class EscapeRecorder:
         self._records = list(state["records"].unbind(0))
 
 
+class EpisodeRecorder:
+    """The length of every episode that ends, and whether it reached the goal, per trial.
+
+    ``update(done, terminated, lengths)`` once per step with the (B,) episode-end and goal
+    flags and the (B,) steps each trial's episode has taken, this step included. Goal
+    records (:class:`EscapeRecorder`) say how often a trial reached the goal; these say how:
+    a greedy policy on a deterministic start repeats one episode until a refit changes it,
+    so a trial's episodes show its settled policies and the refits that broke them
+    (:func:`settled_steps_per_goal`).
+    """
+
+    def __init__(self, num_trials: int) -> None:
+        self.num_trials = num_trials
+        self._trial: list[torch.Tensor] = []
+        self._length: list[torch.Tensor] = []
+        self._goal: list[torch.Tensor] = []
+
+    def update(self, done: torch.Tensor, terminated: torch.Tensor, lengths: torch.Tensor) -> None:
+        if done.shape != (self.num_trials,):
+            raise ValueError(f"done must have shape ({self.num_trials},), got {tuple(done.shape)}")
+        ended = done.nonzero().flatten()
+        if len(ended) == 0:
+            return
+        self._trial.append(ended.cpu())
+        self._length.append(lengths[ended].to("cpu", torch.int64))
+        self._goal.append(terminated[ended].cpu())
+
+    def _columns(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        if not self._trial:
+            empty = torch.zeros(0, dtype=torch.int64)
+            return empty, empty, torch.zeros(0, dtype=torch.bool)
+        return torch.cat(self._trial), torch.cat(self._length), torch.cat(self._goal)
+
+    def per_trial(self, goals_only: bool = False) -> list[list[int]]:
+        """Each trial's episode lengths in the order they ended (those that reached the
+        goal only, with ``goals_only``)."""
+        trial, length, goal = self._columns()
+        keep = goal if goals_only else torch.ones_like(goal)
+        return [length[(trial == b) & keep].tolist() for b in range(self.num_trials)]
+
+    def state_dict(self) -> dict:
+        trial, length, goal = self._columns()
+        return {"num_trials": self.num_trials, "trial": trial, "length": length, "goal": goal}
+
+    def load_state_dict(self, state: dict) -> None:
+        if int(state["num_trials"]) != self.num_trials:
+            raise ValueError(
+                f"the state records {int(state['num_trials'])} trials, this recorder "
+                f"{self.num_trials}"
+            )
+        self._trial, self._length, self._goal = [state["trial"]], [state["length"]], [state["goal"]]
+
+
+def settled_steps_per_goal(goal_lengths: list[list[int]]) -> dict[str, float]:
+    """Where a segment's steps per goal went: the mean over trials of goals per 1000 steps
+    (EPT) had every goal episode of a trial taken its median length (the lower middle one:
+    the policy it settled on, without the refits that broke it for a while) and its
+    shortest (the best policy it held), as steps per goal 1000 / mean EPT.
+    ``goal_lengths``: per trial, the lengths of its goal episodes
+    (:meth:`EpisodeRecorder.per_trial` with ``goals_only``); a trial without one counts 0
+    goals.
+
+    Returns ``{"median": ..., "shortest": ...}`` in steps per goal (inf if no trial reached
+    the goal)."""
+    if not goal_lengths:
+        raise ValueError("goal_lengths must hold at least one trial, got none")
+    lengths = [torch.tensor(t, dtype=torch.float64) for t in goal_lengths]
+    result = {}
+    for name, pick in (("median", torch.median), ("shortest", torch.min)):
+        ept = [1000.0 / float(pick(t)) if len(t) else 0.0 for t in lengths]
+        mean = sum(ept) / len(ept)
+        result[name] = 1000.0 / mean if mean > 0 else float("inf")
+    return result
+
+
 def final_five(records: torch.Tensor) -> torch.Tensor:
     """Per trial, the mean of the last five records (R, B) → (B,) float64."""
     if records.shape[0] < 5:

@@ -164,7 +164,8 @@ def test_chapter6_shards_merge_into_the_unsplit_row():
     parts = shard_row(row, 2)
     assert [(p[2], p[3]) for p in parts] == [(1, 5), (2, 6)]
     merged = merge_shards([run_row(*p) for p in reversed(parts)])
-    for key in ("trials", "ept", "records", "mean", "best_tenth", "best", "best_episode"):
+    keys = ("trials", "ept", "records", "mean", "best_tenth", "best", "best_episode")
+    for key in (*keys, "goal_episodes", "settled"):
         assert merged[key] == whole[key], key
     assert merged["shards"] == 2
     assert merged["episodes"]["lengths"] == whole["episodes"]["lengths"]
@@ -291,11 +292,15 @@ def test_more_shards_than_workers_report_the_row_wall_time_and_a_resident_bound(
             peak_rss_gb=g,
             best_episode=None,
             episodes=None,
+            goal_episodes=[[100 + s] * s],
         )
         for s, g in zip((0, 1, 2, 3), (1.0, 4.0, 2.0, 3.0), strict=True)
     ]
     merged = merge_shards(parts[::-1], workers=2, wall=30.0)
     assert merged["ept"] == [0.0, 1.0, 2.0, 3.0]
+    assert merged["goal_episodes"] == [[], [101], [102, 102], [103, 103, 103]]
+    expected = 4000 / (1000 / 101 + 1000 / 102 + 1000 / 103)  # four trials, one without a goal
+    assert merged["settled"]["median"] == pytest.approx(expected, rel=1e-12)
     assert merged["seconds"] == 30.0
     assert merged["peak_rss_gb"] == 7.0
     side_by_side = merge_shards(parts, workers=4, wall=99.0)

@@ -11,7 +11,7 @@ import torch
 from torch_esn import DecayingStatistics, RidgeStatistics, WindowedStatistics
 from torch_esn.threads import threads
 
-from ..metrics import EscapeRecorder
+from ..metrics import EpisodeRecorder, EscapeRecorder
 from ..streams import StreamRNG
 from .exploration import Exploration, ExplorationDraws
 
@@ -67,6 +67,8 @@ class TrainingLoop:
         # per trial, the fewest steps an episode took to reach the goal (0: none yet);
         # zero it to measure from a later step on
         self.shortest_goal_episode = torch.zeros(B, dtype=torch.int64, device=env.device)
+        # every ended episode's length and outcome, once :meth:`record_episodes` is called
+        self.episodes: EpisodeRecorder | None = None
         self.step_count = 0  # steps trained so far: a resumed run continues from here
         self.step_threads = step_threads
         self.large_threads: int | None = None  # torch's thread count outside the step loop
@@ -101,6 +103,8 @@ class TrainingLoop:
             shorter = terminated & ((best == 0) | (self.episode_steps < best))
             self.shortest_goal_episode = torch.where(shorter, self.episode_steps, best)
         if bool(done.any()):
+            if self.episodes is not None:
+                self.episodes.update(done, terminated, self.episode_steps)
             if self.writer is not None:  # kept for the next log line only
                 self.episode_lengths.append(self.episode_steps[done].cpu())
             self.episode_steps = torch.where(done, 0, self.episode_steps)
@@ -125,6 +129,13 @@ class TrainingLoop:
             step,
         )
         self._clock = time.perf_counter()
+
+    def record_episodes(self) -> EpisodeRecorder:
+        """From the next step on, record every episode that ends (its trial, length and
+        whether it reached the goal) in a fresh :class:`rl.metrics.EpisodeRecorder`,
+        ``self.episodes``, which is returned; e.g. before a scored segment."""
+        self.episodes = EpisodeRecorder(self.env.num_envs)
+        return self.episodes
 
     def restart(self) -> torch.Tensor:
         """Re-initialise every trial's episode (the start of a stage repetition)."""
@@ -211,6 +222,7 @@ class TrainingLoop:
             "episode_lengths": list(self.episode_lengths),
             "shortest_goal_episode": self.shortest_goal_episode.clone(),
             "recorder": self.recorder.state_dict(),
+            "episodes": None if self.episodes is None else self.episodes.state_dict(),
             "trainer": self._trainer_state(),
         }
 
@@ -225,6 +237,9 @@ class TrainingLoop:
         self.episode_lengths = list(state["episode_lengths"])
         self.shortest_goal_episode.copy_(state["shortest_goal_episode"])
         self.recorder.load_state_dict(state["recorder"])
+        self.episodes = None
+        if state.get("episodes") is not None:
+            self.record_episodes().load_state_dict(state["episodes"])
         self._load_trainer_state(state["trainer"])
         self.step_count = int(state["step"])
 

@@ -49,3 +49,35 @@ def test_compare_paired_names_mismatched_shapes():
 
     with pytest.raises(ValueError, match=r"shapes \(3,\) and \(2,\)"):
         compare_paired(torch.ones(3), torch.ones(2))
+
+
+def test_episode_recorder_and_settled_steps_per_goal_by_hand():
+    import math
+
+    import pytest
+
+    from rl.metrics import EpisodeRecorder, settled_steps_per_goal
+
+    recorder = EpisodeRecorder(3)
+    lengths = torch.tensor([80, 7, 5])
+    recorder.update(torch.tensor([True, False, True]), torch.tensor([True, False, False]), lengths)
+    recorder.update(torch.tensor([False, False, False]), torch.tensor([False] * 3), lengths)
+    recorder.update(torch.tensor([True, True, False]), torch.tensor([True, True, False]), lengths)
+    assert recorder.per_trial() == [[80, 80], [7], [5]]
+    assert recorder.per_trial(goals_only=True) == [[80, 80], [7], []]
+    copy = EpisodeRecorder(3)
+    copy.load_state_dict(recorder.state_dict())
+    assert copy.per_trial() == recorder.per_trial()
+    with pytest.raises(ValueError, match="state records 3 trials"):
+        EpisodeRecorder(2).load_state_dict(recorder.state_dict())
+    with pytest.raises(ValueError, match=r"done must have shape \(3,\)"):
+        recorder.update(torch.tensor([True]), torch.tensor([True]), lengths)
+
+    # trial 0 settled at 80 steps with one broken episode, trial 1 at 100, trial 2 never
+    # at the goal: median EPT (12.5 + 10 + 0) / 3, shortest (1000 / 78 + 1000 / 90) / 3
+    settled = settled_steps_per_goal([[80, 900, 80, 78], [100, 90, 100], []])
+    assert math.isclose(settled["median"], 1000 / (22.5 / 3))
+    assert math.isclose(settled["shortest"], 3000 / (1000 / 78 + 1000 / 90))
+    assert settled_steps_per_goal([[], []])["median"] == math.inf
+    with pytest.raises(ValueError, match="at least one trial"):
+        settled_steps_per_goal([])

@@ -413,3 +413,39 @@ def test_single_precision_block_products_keep_the_windows_statistics_double():
     assert not torch.equal(double.gram, single.gram)
     with pytest.raises(ValueError, match=r"product_dtype must be None, torch\.float32"):
         trained(torch.float16)
+
+
+def test_recorded_episodes_are_the_ones_the_environment_ended():
+    """Every episode that ends after ``record_episodes`` — at the goal or cut at the cap —
+    with the environment's own step count, in order, per trial; and a checkpoint keeps them."""
+    env = Line(5, start=4, goal=9, max_steps=12, seed=1)
+    ended = [[] for _ in range(5)]
+    step = env.step
+
+    def counting_step(action):
+        out = step(action)
+        if trainer.episodes is not None:
+            done = out[2] | out[3]
+            for b in done.nonzero().flatten().tolist():
+                ended[b].append((int(env.steps[b]), bool(out[2][b])))
+        return out
+
+    env.step = counting_step
+    trainer = SarsaTrainer(env, TableCritic(5), Exploration(lambda s: 1.0), rate=0.1, seed=0)
+    trainer.run(200)
+    recorder = trainer.record_episodes()
+    trainer.run(900)
+    assert recorder.per_trial() == [[n for n, _ in e] for e in ended]
+    assert recorder.per_trial(goals_only=True) == [[n for n, g in e if g] for e in ended]
+    assert any(not g for e in ended for _, g in e) and any(g for e in ended for _, g in e)
+
+    state = trainer.state_dict()
+    again = SarsaTrainer(
+        Line(5, start=4, goal=9, max_steps=12, seed=1),
+        TableCritic(5),
+        Exploration(lambda s: 1.0),
+        rate=0.1,
+        seed=0,
+    )
+    again.load_state_dict(state)
+    assert again.episodes.per_trial() == recorder.per_trial()
