@@ -359,11 +359,15 @@ def build(
     env_kwargs: dict | None = None,
     scale: float = 1.0,
     reservoir_seed: int | list[int] | None = None,
+    stream_seed: list[int] | None = None,
 ) -> Run:
     """The trainer of ``recipe`` on ``problem_name`` for ``trials`` trials; ``scale``
     shortens the schedule (:meth:`Problem.scaled`). ESN critics' reservoirs are seeded by
     ``reservoir_seed`` where it is given (an int, or one seed per trial; a voting agent's
-    seed gives its members' seeds), by ``seed`` otherwise."""
+    seed gives its members' seeds), by ``seed`` otherwise. ``stream_seed`` (one per trial)
+    seeds the trainer's streams (exploration and tie-breaks) instead of ``seed``: trial b's
+    are then those of a trial seeded ``stream_seed[b]`` (the environment's stay ``seed``'s;
+    both problems start from one fixed state, so they draw nothing that matters)."""
     problem = PROBLEMS[problem_name].scaled(scale)
     env = problem.make(trials, seed, recipe.observe, **(env_kwargs or {}))
     kwargs = dict(recipe.critic_kwargs)
@@ -388,7 +392,7 @@ def build(
         env,
         critic,
         Exploration(epsilon, hold=recipe.hold),
-        seed=seed,
+        seed=seed if stream_seed is None else stream_seed,
         writer=writer,
         **recipe.trainer_kwargs,
     )

@@ -80,8 +80,11 @@ class EpisodeRecorder:
         """Each trial's episode lengths in the order they ended (those that reached the
         goal only, with ``goals_only``)."""
         trial, length, goal = self._columns()
-        keep = goal if goals_only else torch.ones_like(goal)
-        return [length[(trial == b) & keep].tolist() for b in range(self.num_trials)]
+        if goals_only:
+            trial, length = trial[goal], length[goal]
+        order = torch.argsort(trial, stable=True)  # by trial, each in the order they ended
+        counts = torch.bincount(trial, minlength=self.num_trials).tolist()
+        return [part.tolist() for part in length[order].split(counts)]
 
     def state_dict(self) -> dict:
         trial, length, goal = self._columns()
@@ -115,6 +118,62 @@ def settled_steps_per_goal(goal_lengths: list[list[int]]) -> dict[str, float]:
         ept = [1000.0 / float(pick(t)) if len(t) else 0.0 for t in lengths]
         mean = sum(ept) / len(ept)
         result[name] = 1000.0 / mean if mean > 0 else float("inf")
+    return result
+
+
+def two_way_variance(table: torch.Tensor, confidence: float = 0.95) -> dict[str, dict]:
+    """How much of a score's variance each of two crossed factors explains: the two-way
+    analysis of variance without replication of an (R, E) table whose entry (r, e) is the
+    one unit run at level r of the row factor and level e of the column factor (e.g.
+    reservoir draw × exploration stream; each pair a deterministic trial).
+
+    With grand mean m, row means r̄ and column means ē, the sums of squares
+    SS_rows = E Σ (r̄ − m)², SS_columns = R Σ (ē − m)², SS_pair = SS_total − SS_rows −
+    SS_columns (what neither factor explains additively: their interaction), on R − 1,
+    E − 1 and (R − 1)(E − 1) degrees of freedom; F = MS_factor / MS_pair (scipy's F
+    distribution for p). Variance components (method of moments, clipped at 0):
+    σ²_rows = (MS_rows − MS_pair) / E, σ²_columns = (MS_columns − MS_pair) / R, σ²_pair =
+    MS_pair; each factor's share is its component over their sum, with an upper bound at
+    ``confidence`` (from the F distribution of F / (1 + E σ²_rows / σ²_pair), the share
+    that bound's ratio would give alone beside the pair).
+
+    Returns ``{"rows": ..., "columns": ..., "pair": ...}``; the factors' entries hold
+    ``F``, ``df``, ``p``, ``share`` and ``share_upper``, the pair's ``share`` and ``df``.
+    """
+    from scipy import stats
+
+    y = torch.as_tensor(table, dtype=torch.float64)
+    if y.ndim != 2 or min(y.shape) < 2 or not bool(torch.isfinite(y).all()):
+        raise ValueError(
+            f"table must be a finite (R, E) table with R, E >= 2, got shape {tuple(y.shape)}"
+        )
+    R, E = y.shape
+    m = y.mean()
+    ss = {"rows": E * ((y.mean(1) - m) ** 2).sum(), "columns": R * ((y.mean(0) - m) ** 2).sum()}
+    ss_pair = ((y - m) ** 2).sum() - ss["rows"] - ss["columns"]
+    df = {"rows": R - 1, "columns": E - 1}
+    df_pair = (R - 1) * (E - 1)
+    ms_pair = float(ss_pair) / df_pair
+    if ms_pair <= 1e-12 * float(((y - m) ** 2).mean()):
+        raise ValueError("the table is additive to rounding: no variance is left to test against")
+    per_unit = {"rows": E, "columns": R}  # units behind one level's mean
+    components, result = {}, {}
+    for name in ("rows", "columns"):
+        ms = float(ss[name]) / df[name]
+        F = ms / ms_pair
+        low = stats.f.ppf(1 - confidence, df[name], df_pair)
+        ratio_upper = max(0.0, (F / low - 1) / per_unit[name])
+        components[name] = max(0.0, (ms - ms_pair) / per_unit[name])
+        result[name] = dict(
+            F=F,
+            df=(df[name], df_pair),
+            p=float(stats.f.sf(F, df[name], df_pair)),
+            share_upper=float(ratio_upper / (1 + ratio_upper)),
+        )
+    total = components["rows"] + components["columns"] + ms_pair
+    for name in ("rows", "columns"):
+        result[name]["share"] = components[name] / total
+    result["pair"] = dict(share=ms_pair / total, df=df_pair)
     return result
 
 

@@ -423,3 +423,48 @@ def test_mountain_car_set_names_a_critic_without_a_reservoir(monkeypatch, capsys
     with pytest.raises(SystemExit):
         mountain_car.main()
     assert "'radius' is not one of" in capsys.readouterr().err
+
+
+@pytest.mark.usefixtures("one_thread")
+def test_the_crossed_design_runs_the_harness_trials_and_analyses_every_pair():
+    """The pair (s, s) is the harness's trial seeded s (its reservoir and its streams); a
+    reservoir draw under another stream keeps its reservoir; the analysis sees every pair."""
+    from experiments import chapter6, crossed
+
+    blocks = [
+        crossed.run_block("modified-mountain-car", "esn-lr", [r], [1, 3], scale=0.02)
+        for r in (1, 3)
+    ]
+    assert blocks[0]["pairs"] == [(1, 1), (1, 3)]
+    whole = chapter6.run_row("modified-mountain-car", "esn-lr", 3, 1, {}, 0.02)
+    ept = {tuple(p): v for b in blocks for p, v in zip(b["pairs"], b["ept"], strict=True)}
+    assert ept[(1, 1)] == whole["ept"][0] and ept[(3, 3)] == whole["ept"][2]
+    assert whole["goal_episodes"][0] == blocks[0]["goal_episodes"][0]
+    build = chapter6.build(
+        "modified-mountain-car",
+        chapter6.RECIPES["modified-mountain-car"]["esn-lr"],
+        2,
+        seed=1,
+        reservoir_seed=[3, 3],
+        stream_seed=[1, 3],
+        scale=0.02,
+    )
+    one = chapter6.build(
+        "modified-mountain-car", chapter6.RECIPES["modified-mountain-car"]["esn-lr"], 1, seed=3
+    )
+    w = build.trainer.critic.reservoir.weight_hh
+    assert torch.equal(w[0], w[1]) and torch.equal(w[0], one.trainer.critic.reservoir.weight_hh[0])
+
+    # the analysis, on hand-made blocks: a reservoir row ahead under every stream
+    made = [
+        dict(pairs=[(r, e) for e in (0, 1, 2)], ept=ept, goal_episodes=[[100], [90, 80, 95], []])
+        for r, ept in ((0, [9.0, 7.0, 8.5]), (1, [4.0, 3.0, 5.0]), (2, [6.0, 6.5, 4.0]))
+    ]
+    result = crossed.analyse(made[::-1])
+    assert result["ept"]["table"][0] == [9.0, 7.0, 8.5]  # rows in seed order
+    assert result["settled"]["table"][0] == [10.0, 1000 / 90, 0.0]  # the lower median
+    assert result["ept"]["analysis"]["rows"]["p"] < 0.05
+    # every row's settled policies alike: additive, so no analysis, and the reason kept
+    assert result["settled"]["analysis"] is None and "additive" in result["settled"]["reason"]
+    with pytest.raises(ValueError, match=r"every \(reservoir, stream\) pair exactly once"):
+        crossed.analyse(made[:1] + made[:1])

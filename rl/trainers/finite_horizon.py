@@ -3,6 +3,8 @@ finite-horizon returns, refitted every ``fit_every`` steps from sufficient stati
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 
 from torch_esn import PackedGram, RidgeStatistics
@@ -110,7 +112,7 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
         window_shape: str = "sliding",
         row_dtype: torch.dtype | None = None,
         product_dtype: torch.dtype | None = None,
-        seed: int = 0,
+        seed: int | Sequence[int] = 0,
         writer=None,
         step_threads: int | None = 1,
     ) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import torch
@@ -25,7 +26,9 @@ class TrainingLoop:
     ``critic.commit``, ``env.step``, learning (:meth:`step`, per trainer), masked resets of
     finished episodes, and goal counting every ``log_every`` steps. Each trial has its own
     random streams (:class:`rl.streams.StreamRNG`), so trial b of a batched run equals a
-    one-trial run seeded ``seed + b``.
+    one-trial run seeded ``seed + b``; ``seed`` may also be B ints, trial b's streams then
+    those of a one-trial run seeded ``seed[b]`` (several trials may share one, e.g. to run
+    one exploration stream on several reservoirs).
 
     The per-step loop runs on ``step_threads`` torch threads (default 1): its tensors are
     small, and extra threads only wait on each other — by an order of magnitude when another
@@ -42,7 +45,7 @@ class TrainingLoop:
         env,
         critic,
         exploration: Exploration,
-        seed: int,
+        seed: int | Sequence[int],
         writer=None,
         log_every: int = 1000,
         step_threads: int | None = 1,
@@ -56,7 +59,13 @@ class TrainingLoop:
             )
         self.env, self.critic, self.exploration = env, critic, exploration
         B = env.num_envs
-        self.rng = StreamRNG(B, seed + _STREAM_OFFSET, env.device)
+        if isinstance(seed, int):
+            keys = seed + _STREAM_OFFSET
+        else:
+            keys = [int(s) + _STREAM_OFFSET for s in seed]
+            if len(keys) != B:
+                raise ValueError(f"seed must be an int or {B} ints (one per trial), got {seed!r}")
+        self.rng = StreamRNG(B, keys, env.device)
         self.draws = ExplorationDraws(self.rng, num_actions, exploration)
         self.recorder = EscapeRecorder(B, log_every)
         self.writer, self.log_every = writer, log_every

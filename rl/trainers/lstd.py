@@ -26,6 +26,7 @@ are not penalised.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
@@ -158,7 +159,7 @@ class LSTDTrainer(WindowedFitTrainer):
         ridge: float = 0.0,
         standardize: bool = False,
         fit_random: bool = True,
-        seed: int = 0,
+        seed: int | Sequence[int] = 0,
         writer=None,
         step_threads: int | None = 1,
     ) -> None:

@@ -3,6 +3,8 @@ ESN_td), with eligibility traces as an option."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 
 from .exploration import Exploration
@@ -67,7 +69,7 @@ class SarsaTrainer(TrainingLoop):
         precondition_window: int = 20_000,
         precondition_every: int = 1000,
         precondition_ridge: float = 1e-3,
-        seed: int = 0,
+        seed: int | Sequence[int] = 0,
         writer=None,
         step_threads: int | None = 1,
     ) -> None:

@@ -81,3 +81,50 @@ def test_episode_recorder_and_settled_steps_per_goal_by_hand():
     assert settled_steps_per_goal([[], []])["median"] == math.inf
     with pytest.raises(ValueError, match="at least one trial"):
         settled_steps_per_goal([])
+
+
+def _residual_sum(design: torch.Tensor, y: torch.Tensor) -> float:
+    solution = torch.linalg.lstsq(design, y.unsqueeze(-1), driver="gelsd").solution
+    return float(((design @ solution).squeeze(-1) - y).pow(2).sum())
+
+
+def test_two_way_variance_against_nested_least_squares_models():
+    """F of each factor is the extra sum of squares its indicator columns explain beyond the
+    other factor's, over the additive model's residual mean square (regressions fitted by
+    torch.linalg.lstsq, not the table's means)."""
+    import pytest
+    from scipy import stats
+
+    from rl.metrics import two_way_variance
+
+    g = torch.Generator().manual_seed(3)
+    R, E = 6, 5
+    rows = torch.randn(R, 1, generator=g, dtype=torch.float64)  # a real row effect
+    table = 2.0 * rows + torch.randn(R, E, generator=g, dtype=torch.float64)
+    result = two_way_variance(table)
+
+    y = table.flatten()
+    r_of = torch.arange(R).repeat_interleave(E)
+    e_of = torch.arange(E).repeat(R)
+    one = torch.ones(R * E, 1, dtype=torch.float64)
+    row_columns = torch.nn.functional.one_hot(r_of, R)[:, 1:].double()
+    col_columns = torch.nn.functional.one_hot(e_of, E)[:, 1:].double()
+    full = _residual_sum(torch.cat([one, row_columns, col_columns], 1), y)
+    df_pair = (R - 1) * (E - 1)
+    for name, without, df in (
+        ("rows", torch.cat([one, col_columns], 1), R - 1),
+        ("columns", torch.cat([one, row_columns], 1), E - 1),
+    ):
+        F = (_residual_sum(without, y) - full) / df / (full / df_pair)
+        assert result[name]["F"] == pytest.approx(F, rel=1e-9)
+        assert result[name]["p"] == pytest.approx(stats.f.sf(F, df, df_pair), rel=1e-9)
+        assert result[name]["df"] == (df, df_pair)
+    shares = result["rows"]["share"] + result["columns"]["share"] + result["pair"]["share"]
+    assert shares == pytest.approx(1.0)
+    assert result["rows"]["p"] < 0.01 and result["rows"]["share"] > 0.5  # the planted effect
+    assert result["rows"]["share"] <= result["rows"]["share_upper"] < 1
+    with pytest.raises(ValueError, match=r"R, E >= 2, got shape \(1, 5\)"):
+        two_way_variance(table[:1])
+    additive = rows + torch.arange(E, dtype=torch.float64)
+    with pytest.raises(ValueError, match="additive"):
+        two_way_variance(additive)

@@ -449,3 +449,25 @@ def test_recorded_episodes_are_the_ones_the_environment_ended():
     )
     again.load_state_dict(state)
     assert again.episodes.per_trial() == recorder.per_trial()
+
+
+def test_trials_seeded_one_by_one_draw_the_streams_of_trials_seeded_so():
+    """seed=[s₀, s₁, …]: trial b explores as a trial seeded s_b, so two trials may share one
+    stream; a list of the wrong length is refused."""
+
+    def run(n, seed):
+        trainer = SarsaTrainer(
+            Line(n, start=4, goal=9, max_steps=12, seed=1),
+            TableCritic(n),
+            Exploration(lambda s: 1.0),
+            rate=0.1,
+            seed=seed,
+        )
+        return trainer.run(2000)
+
+    shared = run(3, [7, 7, 2])
+    assert torch.equal(shared[:, 0], shared[:, 1]) and int(shared.sum()) > 0
+    assert not torch.equal(shared[:, 0], shared[:, 2])
+    assert torch.equal(shared[:, 2], run(1, 2)[:, 0]) and torch.equal(shared[:, 0], run(1, 7)[:, 0])
+    with pytest.raises(ValueError, match=r"seed must be an int or 3 ints \(one per trial\)"):
+        run(3, [1, 2])
