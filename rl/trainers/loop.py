@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numbers
 import os
 import time
 from collections.abc import Sequence
@@ -59,8 +60,8 @@ class TrainingLoop:
             )
         self.env, self.critic, self.exploration = env, critic, exploration
         B = env.num_envs
-        if isinstance(seed, int):
-            keys = seed + _STREAM_OFFSET
+        if isinstance(seed, numbers.Integral):  # numpy's integers too
+            keys = int(seed) + _STREAM_OFFSET
         else:
             keys = [int(s) + _STREAM_OFFSET for s in seed]
             if len(keys) != B:
