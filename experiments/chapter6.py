@@ -456,6 +456,20 @@ EPISODE_CAP = {"modified-mountain-car": 1000, "acrobot": 2000}
 STATE_NAMES = {"modified-mountain-car": ("x", "ẋ"), "acrobot": ("θ₁", "θ₂")}
 
 
+def train_and_score(run: Run) -> tuple[Score, torch.Tensor, list[list[int]], float]:
+    """A run's whole schedule, its shortest goal episode (``trainer.shortest_goal_episode``)
+    and its goal episodes measured over the scored segment only: (the segment's
+    :class:`Score`, the goal records, each trial's goal-episode lengths there, seconds)."""
+    trainer, problem = run.trainer, run.problem
+    start = time.perf_counter()
+    trainer.run(problem.steps - problem.scored, (), problem.shaping)
+    trainer.shortest_goal_episode.zero_()
+    segment = trainer.record_episodes()
+    records = trainer.run(problem.steps, (), problem.shaping)
+    seconds = time.perf_counter() - start
+    return score(records, problem), records, segment.per_trial(goals_only=True), seconds
+
+
 def run_row(
     problem_name,
     recipe_name,
@@ -479,16 +493,8 @@ def run_row(
         torch.set_num_threads(threads)
     recipe = changed(RECIPES[problem_name][recipe_name], dict(changes), recipe_name)
     run = build(problem_name, recipe, trials, seed=seed, env_kwargs=env_kwargs, scale=scale)
-    problem = run.problem
-    start = time.perf_counter()
-    run.trainer.run(problem.steps - problem.scored, (), problem.shaping)
-    run.trainer.shortest_goal_episode.zero_()
-    segment = run.trainer.record_episodes()
-    records = run.trainer.run(problem.steps, (), problem.shaping)
-    seconds = time.perf_counter() - start
-    result = score(records, problem)
+    result, records, goal_episodes, seconds = train_and_score(run)
     shortest = run.trainer.shortest_goal_episode
-    goal_episodes = segment.per_trial(goals_only=True)
     greedy = None
     if episodes:
         found = greedy_episodes(run.trainer.critic, run.trainer.env, EPISODE_CAP[problem_name])

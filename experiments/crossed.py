@@ -11,7 +11,7 @@ one trial, R·E trials in all, and the two-way analysis of variance of their sco
 (:func:`rl.metrics.two_way_variance`) says how much each factor explains alone and how much
 only the pair does. Ch. 4.7's proposal — a vote of reservoirs — presumes that some draws are
 good and others not, a row effect. The scores: goals per 1000 steps over the scored segment,
-and the settled policy's (1000 / the median goal episode, :mod:`rl.metrics`).
+and the settled policy's (1000 / the median goal episode, :func:`rl.metrics.settled_ept`).
 
 The pair (s, s) is the harness's trial seeded s. Use seeds that are not reported (the
 harnesses report 0 … 149).
@@ -21,15 +21,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import time
 from concurrent.futures import as_completed
 
 import torch
 
-from rl.metrics import two_way_variance
+from rl.metrics import settled_ept, two_way_variance
 
-from .chapter6 import PROBLEMS, RECIPES, build, score
+from .chapter6 import PROBLEMS, RECIPES, build, train_and_score
 from .workers import cores, worker_pool
 
 
@@ -56,28 +55,15 @@ def run_block(
         reservoir_seed=[r for r, _ in pairs],
         stream_seed=[e for _, e in pairs],
     )
-    problem = run.problem
-    start = time.perf_counter()
-    run.trainer.run(problem.steps - problem.scored, (), problem.shaping)
-    segment = run.trainer.record_episodes()
-    records = run.trainer.run(problem.steps, (), problem.shaping)
-    return dict(
-        pairs=pairs,
-        ept=score(records, problem).ept.tolist(),
-        goal_episodes=segment.per_trial(goals_only=True),
-        seconds=time.perf_counter() - start,
-    )
+    result, _, goal_episodes, seconds = train_and_score(run)
+    return dict(pairs=pairs, ept=result.ept.tolist(), goal_episodes=goal_episodes, seconds=seconds)
 
 
 def analyse(blocks: list[dict]) -> dict:
     """The blocks' trials as (R, E) tables of both scores, and each table's analysis."""
     pairs = [tuple(p) for b in blocks for p in b["pairs"]]
     ept = [v for b in blocks for v in b["ept"]]
-    settled = [
-        1000.0 / statistics.median_low(lengths) if lengths else 0.0
-        for b in blocks
-        for lengths in b["goal_episodes"]
-    ]
+    settled = settled_ept([lengths for b in blocks for lengths in b["goal_episodes"]]).tolist()
     rows = sorted({r for r, _ in pairs})
     columns = sorted({e for _, e in pairs})
     if len(pairs) != len(set(pairs)) or len(pairs) != len(rows) * len(columns):

@@ -99,25 +99,36 @@ class EpisodeRecorder:
         self._trial, self._length, self._goal = [state["trial"]], [state["length"]], [state["goal"]]
 
 
-def settled_steps_per_goal(goal_lengths: list[list[int]]) -> dict[str, float]:
-    """Where a segment's steps per goal went: the mean over trials of goals per 1000 steps
-    (EPT) had every goal episode of a trial taken its median length (the lower middle one:
-    the policy it settled on, without the refits that broke it for a while) and its
-    shortest (the best policy it held), as steps per goal 1000 / mean EPT.
+def settled_ept(goal_lengths: list[list[int]], pick: str = "median") -> torch.Tensor:
+    """Per trial, the goals per 1000 steps (EPT) had every goal episode taken its median
+    length (``pick="median"``, the lower middle one: the policy the trial settled on) or
+    its shortest (``"shortest"``: the best policy it held); 0 for a trial without one.
     ``goal_lengths``: per trial, the lengths of its goal episodes
-    (:meth:`EpisodeRecorder.per_trial` with ``goals_only``); a trial without one counts 0
-    goals.
+    (:meth:`EpisodeRecorder.per_trial` with ``goals_only``). Returns (B,) float64."""
+    choose = {"median": torch.median, "shortest": torch.min}
+    if pick not in choose:
+        raise ValueError(f"pick must be 'median' or 'shortest', got {pick!r}")
+    lengths = [torch.tensor(t, dtype=torch.float64) for t in goal_lengths]
+    return torch.tensor(
+        [1000.0 / float(choose[pick](t)) if len(t) else 0.0 for t in lengths],
+        dtype=torch.float64,
+    )
+
+
+def settled_steps_per_goal(goal_lengths: list[list[int]]) -> dict[str, float]:
+    """Where a segment's steps per goal went: 1000 / the mean over trials of
+    :func:`settled_ept` — had every goal episode of a trial taken its median length (the
+    policy it settled on, without the refits that broke it for a while) and its shortest
+    (the best policy it held). A trial without a goal episode counts 0 goals.
 
     Returns ``{"median": ..., "shortest": ...}`` in steps per goal (inf if no trial reached
     the goal)."""
     if not goal_lengths:
         raise ValueError("goal_lengths must hold at least one trial, got none")
-    lengths = [torch.tensor(t, dtype=torch.float64) for t in goal_lengths]
     result = {}
-    for name, pick in (("median", torch.median), ("shortest", torch.min)):
-        ept = [1000.0 / float(pick(t)) if len(t) else 0.0 for t in lengths]
-        mean = sum(ept) / len(ept)
-        result[name] = 1000.0 / mean if mean > 0 else float("inf")
+    for pick in ("median", "shortest"):
+        mean = float(settled_ept(goal_lengths, pick).mean())
+        result[pick] = 1000.0 / mean if mean > 0 else float("inf")
     return result
 
 

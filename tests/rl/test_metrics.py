@@ -79,6 +79,12 @@ def test_episode_recorder_and_settled_steps_per_goal_by_hand():
     assert math.isclose(settled["median"], 1000 / (22.5 / 3))
     assert math.isclose(settled["shortest"], 3000 / (1000 / 78 + 1000 / 90))
     assert settled_steps_per_goal([[], []])["median"] == math.inf
+    from rl.metrics import settled_ept
+
+    per_trial = settled_ept([[80, 900, 80, 78], [100, 90, 100], []], "shortest")
+    assert per_trial.tolist() == [1000 / 78, 1000 / 90, 0.0]
+    with pytest.raises(ValueError, match="pick must be 'median' or 'shortest', got 'mean'"):
+        settled_ept([[80]], "mean")
     with pytest.raises(ValueError, match="at least one trial"):
         settled_steps_per_goal([])
 
