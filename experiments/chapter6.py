@@ -149,6 +149,8 @@ PACKED = dict(statistics="packed", row_dtype=torch.float32)
 # both problems' window since round 20 (Acrobot's since round 19): every refit weighs the older
 # statistics by λ = 1 − 1000 / 15000, the weights summing to 15k rows
 EXPONENTIAL_15K = dict(window=15_000, window_shape="exponential")
+# greedy readout selection (FiniteHorizonTrainer(select_readouts=True))
+SELECT = dict(select_readouts=True)
 
 
 def nn_sarsa(observe: str, observation_size: int) -> Recipe:
@@ -247,6 +249,12 @@ RECIPES = {
         "esn-lr-w20k": MMCP_ESN_LR_W20K,
         "esn-lr-w40k": MMCP_ESN_LR_W40K,
         "esn-lr-hold5": MMCP_ESN_LR_HOLD5,
+        # a refit is kept only if its first greedy episode (no random action) is no longer
+        # than the readout it replaced took (rl.trainers.selection)
+        "esn-lr-select": MMCP_ESN_LR.but(trainer_kwargs=SELECT),
+        "esn-lr-vote10-n100-select": vote(MMCP_ESN_LR, 10, hidden_size=100).but(
+            trainer_kwargs=SELECT
+        ),
         "esn-lr-thesis": thesis_esn_lr("modified-mountain-car", 200, 150),
         # agents of P ESN_lr critics voting on each action (ch. 4.7's proposal)
         "esn-lr-vote5": vote(MMCP_ESN_LR, 5),
@@ -283,6 +291,7 @@ RECIPES = {
         # and float32 rows keep 150 trials in memory
         "esn-lr": ACROBOT_ESN_LR,
         "esn-lr-w40k": ACROBOT_ESN_LR_W40K,
+        "esn-lr-select": ACROBOT_ESN_LR.but(trainer_kwargs=SELECT),
         "esn-lr-r0.9": ACROBOT_ESN_LR_R09,
         "esn-lr-r0.6": ACROBOT_ESN_LR_R06,
         "esn-lr-w20k": ACROBOT_ESN_LR_W20K,
@@ -506,11 +515,16 @@ def run_row(
             best_trials=best,
             best_states=found.states[:longest, best].tolist(),
         )
+    selection = run.trainer.selection
     return dict(
         recipe=change_label(recipe_name, dict(changes)),
         trials=trials,
         seed=seed,
         episodes=greedy,
+        # per trial, the refits kept and rejected (recipes that select readouts)
+        selection=None
+        if selection is None
+        else dict(accepted=selection.accepted.tolist(), rejected=selection.rejected.tolist()),
         goal_episodes=goal_episodes,
         settled=settled_steps_per_goal(goal_episodes),
         ept=result.ept.tolist(),
@@ -621,6 +635,10 @@ def merge_shards(parts: list[dict], workers: int | None = None, wall: float = 0.
         peak_rss_gb=sum(sorted(r["peak_rss_gb"] for r in parts)[-concurrent:]),
         shards=len(parts),
     )
+    if parts[0].get("selection") is not None:
+        merged["selection"] = {
+            k: [n for r in parts for n in r["selection"][k]] for k in ("accepted", "rejected")
+        }
     if parts[0]["episodes"] is not None:
         merged["episodes"] = _merge_episodes(parts)
     return merged
@@ -677,6 +695,18 @@ def print_settled(r: dict) -> None:
         f"{r['recipe']}: {Score.steps_per_goal(r['mean']):.1f} steps per goal; had every goal "
         f"episode taken its trial's median length, {settled['median']:.1f}; its shortest, "
         f"{settled['shortest']:.1f}"
+    )
+
+
+def print_selection(r: dict) -> None:
+    """How many refits were judged by a greedy episode and kept (:mod:`rl.trainers.selection`)."""
+    if r.get("selection") is None:
+        return
+    kept, rejected = sum(r["selection"]["accepted"]), sum(r["selection"]["rejected"])
+    print(
+        f"{r['recipe']}: of the refits judged by a greedy episode, {kept} kept and {rejected} "
+        f"rejected ({kept / max(1, r['trials']):.1f} and {rejected / max(1, r['trials']):.1f} "
+        "per trial)"
     )
 
 
@@ -786,6 +816,7 @@ def main() -> None:
     results.sort(key=lambda r: labels.index(r["recipe"]))
     for r in results:
         print_settled(r)
+        print_selection(r)
     for a, b in itertools.pairwise(results):
         c = compare(torch.tensor(a["ept"]), torch.tensor(b["ept"]))
         print(

@@ -93,6 +93,17 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
     trials: 5.88 against 7.18 goals per 1000 steps): the fits are sensitive to rounding
     that the window carries for ``window / fit_every`` refits. The default, None, computes
     in the critic's dtype.
+
+    ``select_readouts=True`` makes every refit a proposal
+    (:class:`rl.trainers.selection.ReadoutSelection`): its readout is kept only if its
+    first whole greedy episode (one without a random action) reaches the goal in no more
+    steps than the readout it replaced took, and is replaced by that one as soon as it has
+    taken more. From a fixed start with deterministic dynamics (chapter 6's two problems),
+    one greedy episode is the policy's exact cost, so the greedy policy never gets worse
+    while the goal stays; the rejected proposals' steps count as every other step does.
+    While ε > 0 only the episodes without a random action judge (at ε = 0.005 most of
+    Acrobot's do, at ε = 0.1 almost none). What is kept is forgotten whenever a shaping
+    schedule moves the goal.
     """
 
     def __init__(
@@ -112,6 +123,7 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
         window_shape: str = "sliding",
         row_dtype: torch.dtype | None = None,
         product_dtype: torch.dtype | None = None,
+        select_readouts: bool = False,
         seed: int | Sequence[int] = 0,
         writer=None,
         step_threads: int | None = 1,
@@ -159,6 +171,8 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
             **self._gate_fields(critic, dtype),
         }
         self.buffer = RowBuffer(env.num_envs, fit_every + horizon, fields, device)
+        if select_readouts:
+            self._select_readouts(critic)
 
     def _fit(self, step: int | None) -> None:
         rows = self.buffer.rows()  # (T, B, ·)

@@ -16,6 +16,7 @@ from torch_esn.threads import threads
 from ..metrics import EpisodeRecorder, EscapeRecorder
 from ..streams import StreamRNG
 from .exploration import Exploration, ExplorationDraws
+from .selection import ReadoutSelection
 
 _STREAM_OFFSET = 1_000_003  # trainer streams are keyed apart from the environment's
 
@@ -115,12 +116,22 @@ class TrainingLoop:
         if bool(done.any()):
             if self.episodes is not None:
                 self.episodes.update(done, terminated, self.episode_steps)
+            self._episodes_ended(done, terminated, self.episode_steps)
             if self.writer is not None:  # kept for the next log line only
                 self.episode_lengths.append(self.episode_steps[done].cpu())
             self.episode_steps = torch.where(done, 0, self.episode_steps)
         record = self.recorder.update(terminated)
         if record is not None and self.writer is not None:
             self._log(step + 1, record)
+
+    def _episodes_ended(
+        self, done: torch.Tensor, goal: torch.Tensor, lengths: torch.Tensor
+    ) -> None:
+        """Called when episodes end (``done`` (B,)), before their counters restart; a
+        trainer that judges its policies by their episodes overrides it."""
+
+    def _shaping_changed(self) -> None:
+        """Called when a shaping schedule changes the environment (the goal moved)."""
 
     def _log(self, step: int, record: torch.Tensor) -> None:
         ept = record.double()
@@ -205,6 +216,7 @@ class TrainingLoop:
                 value = schedule(step)
                 if getattr(self.env, name) != value:
                     setattr(self.env, name, value)
+                    self._shaping_changed()
             if step in restarts and step > 0:
                 obs = self.restart()
             obs = self.step(step, obs)
@@ -285,9 +297,42 @@ class WindowedFitTrainer(TrainingLoop):
     and refits the readout from it: ESN_lr (:class:`FiniteHorizonTrainer`) and LSTD-Q(λ)
     (:class:`LSTDTrainer`). Subclasses set ``buffer``, ``window`` and ``fit_every`` and
     write :meth:`_fit`; a subclass keeps a mixture critic's gate fields with
-    :meth:`_gate_fields`."""
+    :meth:`_gate_fields`. :meth:`_select_readouts` makes the refits proposals judged by
+    their greedy episodes (:class:`ReadoutSelection`)."""
 
     _row_gate = None  # the critic's row_gate, resolved once, if the buffer stores it
+    selection: ReadoutSelection | None = None
+
+    def _select_readouts(self, critic) -> None:
+        """Judge every refit by its first whole greedy episode (no random action) and keep
+        it only if that episode is no longer than the replaced readout's
+        (:class:`ReadoutSelection`); forget what is kept whenever the goal moves."""
+        if getattr(critic, "components", 1) > 1:
+            raise ValueError("select_readouts does not support a mixture critic's readouts")
+        if getattr(critic, "rule", None) == "fit":  # its fit records would be the proposal's
+            raise ValueError(
+                "select_readouts does not support rule='fit' voting: the members' fit records "
+                "would not follow a restored readout"
+            )
+        if not hasattr(critic, "readout") or not hasattr(critic.readout, "coefficients"):
+            raise ValueError(
+                f"select_readouts needs a critic with a linear readout, got {type(critic).__name__}"
+            )
+        population = getattr(critic, "population", 1)
+        self.selection = ReadoutSelection(self.env.num_envs, population, self.env.device)
+
+    def _restore_readouts(self, trials: torch.Tensor) -> None:
+        if bool(trials.any()):
+            readout = self.critic.readout
+            readout.set_coefficients(self.selection.restore(readout.coefficients(), trials))
+
+    def _episodes_ended(self, done, goal, lengths) -> None:
+        if self.selection is not None:
+            self._restore_readouts(self.selection.episode_ends(done, goal, lengths))
+
+    def _shaping_changed(self) -> None:
+        if self.selection is not None:
+            self.selection.forget()
 
     @staticmethod
     def _make_window(
@@ -331,18 +376,29 @@ class WindowedFitTrainer(TrainingLoop):
         # A stage repetition ends every open episode: mark the last recorded row done.
         if self.buffer.len:
             self.buffer["done"][-1] = True
+        if self.selection is not None:  # the cut episodes judge nothing
+            self.selection.forget()
         return super().restart()
 
     def step(self, step: int, obs: torch.Tensor) -> torch.Tensor:
         q = self.critic.q_values(obs)
         action, random = self.choose(q, step)
+        selecting = self.selection is not None
+        if selecting:  # before the step: an episode ending with a random action judges nothing
+            self.selection.explored(random)
         z = self.critic.commit(action)
         next_obs, reward, terminated, done = self.env_step(step, action)
+        if selecting:
+            self._restore_readouts(self.selection.overran(self.episode_steps))
         # the buffer keeps the fields it has (the finite-horizon one has no goal column)
         gate = {} if self._row_gate is None else self._row_gate()
         self.buffer.append(z=z, reward=reward, goal=terminated, done=done, random=random, **gate)
         if (step + 1) % self.fit_every == 0:
+            if selecting:
+                self.selection.before_fit(self.critic.readout.coefficients())
             self.fit(step + 1)
+            if selecting:
+                self.selection.after_fit(self.episode_steps)
         return next_obs
 
     def fit(self, step: int | None = None) -> None:
@@ -355,8 +411,13 @@ class WindowedFitTrainer(TrainingLoop):
         raise NotImplementedError
 
     def _trainer_state(self) -> dict:
-        return {"buffer": self.buffer.state_dict(), "window": self.window.state_dict()}
+        state = {"buffer": self.buffer.state_dict(), "window": self.window.state_dict()}
+        if self.selection is not None:
+            state["selection"] = self.selection.state_dict()
+        return state
 
     def _load_trainer_state(self, state: dict) -> None:
         self.buffer.load_state_dict(state["buffer"])
         self.window.load_state_dict(state["window"])
+        if self.selection is not None:
+            self.selection.load_state_dict(state["selection"])
