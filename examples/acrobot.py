@@ -55,6 +55,7 @@ def esn_lr(
     writer=None,
     components=1,
     vote=1,
+    select_readouts=False,
 ):
     """ESN_lr on the angles-only Acrobot: trainer, shaping, steps, scored."""
     env = Acrobot(
@@ -91,6 +92,7 @@ def esn_lr(
         ridge=1e-6,
         standardize=True,
         fit_random=True,
+        select_readouts=select_readouts,  # --select-readouts: keep a refit only if no worse
         seed=seed,
         writer=writer,
     )
@@ -108,6 +110,11 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--components", type=int, default=1, help="K: mixture of readouts")
     parser.add_argument("--vote", type=int, default=1, help="P: voting critics per agent")
+    parser.add_argument(
+        "--select-readouts",
+        action="store_true",
+        help="keep a refit only if its greedy episode is no longer (rl.trainers.selection)",
+    )
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--plots", default=None, help="write the learning curve here")
     parser.add_argument("--logdir", default="runs/acrobot")
@@ -126,6 +133,7 @@ def main() -> None:
         writer,
         args.components,
         args.vote,
+        args.select_readouts,
     )
     trainer.run(steps - scored, (), shaping)
     trainer.shortest_goal_episode.zero_()  # the best episode of the scored segment

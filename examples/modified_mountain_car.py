@@ -47,7 +47,16 @@ THESIS = dict(mean=500.0, best_tenth=62.5, best=28.6)  # steps per goal, its own
 STEPS, SCORED = 155_000, 15_000  # the run, and its final ε = 0, T_goal = 10 segment
 
 
-def esn_lr(trials: int, scale: float, seed: int, device: str, writer=None, components=1, vote=1):
+def esn_lr(
+    trials: int,
+    scale: float,
+    seed: int,
+    device: str,
+    writer=None,
+    components=1,
+    vote=1,
+    select_readouts=False,
+):
     """ESN_lr on the position-only Modified Mountain Car: trainer, shaping, steps, scored."""
     env = ModifiedMountainCar(trials, seed=seed, observe="position", device=device)
     x0 = float(env.observation[0, 0])  # every episode starts at (1.572, 0)
@@ -77,6 +86,7 @@ def esn_lr(trials: int, scale: float, seed: int, device: str, writer=None, compo
         ridge=1e-6,
         standardize=True,
         fit_random=True,
+        select_readouts=select_readouts,  # --select-readouts: keep a refit only if no worse
         seed=seed,
         writer=writer,
     )
@@ -93,6 +103,11 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--components", type=int, default=1, help="K: mixture of readouts")
     parser.add_argument("--vote", type=int, default=1, help="P: voting critics per agent")
+    parser.add_argument(
+        "--select-readouts",
+        action="store_true",
+        help="keep a refit only if its greedy episode is no longer (rl.trainers.selection)",
+    )
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--plots", default=None, help="write the learning curve here")
     parser.add_argument("--logdir", default="runs/modified_mountain_car")
@@ -102,7 +117,14 @@ def main() -> None:
     print(f"minimum time at T_goal = 10 (value iteration): {minimum:.0f} steps per goal")
     writer = SummaryWriter(f"{args.logdir}/esn-lr_scale{args.scale}")
     trainer, shaping, steps, scored = esn_lr(
-        args.trials, args.scale, args.seed, args.device, writer, args.components, args.vote
+        args.trials,
+        args.scale,
+        args.seed,
+        args.device,
+        writer,
+        args.components,
+        args.vote,
+        args.select_readouts,
     )
     records = trainer.run(steps, (), shaping)  # (steps // 1000, trials) goals per 1000 steps
 

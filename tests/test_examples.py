@@ -31,6 +31,7 @@ def settings(trainer):
     for name in ("horizon", "fit_every", "ridge", "standardize", "fit_random", "rate", "gamma"):
         if hasattr(trainer, name):
             out[name] = getattr(trainer, name)
+    out["select_readouts"] = getattr(trainer, "selection", None) is not None
     if hasattr(trainer, "window"):  # a sliding window's blocks, or an exponential one's λ
         out["window"] = getattr(trainer.window, "blocks", None) or trainer.window.decay
     if hasattr(critic, "reservoir"):
@@ -123,6 +124,23 @@ def test_the_chapter6_examples_vote_with_the_harness_recipes_members(problem, ex
     assert torch.equal(
         ours.members.reservoir.weight_hh.to_dense(), theirs.members.reservoir.weight_hh.to_dense()
     )
+
+
+@pytest.mark.parametrize(
+    "problem, example, extra",
+    [
+        ("modified-mountain-car", "modified_mountain_car", ()),
+        ("acrobot", "acrobot", ("semi-implicit",)),
+    ],
+)
+def test_the_chapter6_examples_select_readouts_as_the_harness_recipe(problem, example, extra):
+    from experiments.chapter6 import RECIPES as CH6
+    from experiments.chapter6 import build as build_ch6
+
+    trainer, *_ = load_example(example).esn_lr(2, 0.2, 3, "cpu", *extra, None, 1, 1, True)
+    run = build_ch6(problem, CH6[problem]["esn-lr-select"], 2, seed=3, scale=0.2)
+    assert settings(trainer) == settings(run.trainer)
+    assert settings(trainer)["select_readouts"]
 
 
 @pytest.fixture

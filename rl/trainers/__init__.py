@@ -5,7 +5,9 @@
 - :class:`FiniteHorizonTrainer` — windowed regression on finite-horizon returns (ESN_lr);
 - :class:`LSTDTrainer` — least-squares TD, LSTD-Q(λ): the TD fixed point in closed form;
 - :class:`TrainingLoop` — the loop they share, for writing others;
-- :class:`Exploration` — ε-greedy exploration with held random actions.
+- :class:`Exploration` — ε-greedy exploration with held random actions;
+- :class:`ReadoutSelection` — a refit kept only if its greedy episode is no longer
+  (``FiniteHorizonTrainer(select_readouts=True)``).
 """
 
 from .exploration import Exploration
@@ -13,12 +15,14 @@ from .finite_horizon import FiniteHorizonTrainer, finite_horizon_targets
 from .loop import TrainingLoop
 from .lstd import LSTDTrainer, TDStatistics
 from .rows import RowBuffer
+from .selection import ReadoutSelection
 from .sarsa import SarsaTrainer
 
 __all__ = [
     "Exploration",
     "FiniteHorizonTrainer",
     "LSTDTrainer",
+    "ReadoutSelection",
     "RowBuffer",
     "SarsaTrainer",
     "TDStatistics",
