@@ -15,8 +15,8 @@ from .finite_horizon import FiniteHorizonTrainer, finite_horizon_targets
 from .loop import TrainingLoop
 from .lstd import LSTDTrainer, TDStatistics
 from .rows import RowBuffer
-from .selection import ReadoutSelection
 from .sarsa import SarsaTrainer
+from .selection import ReadoutSelection
 
 __all__ = [
     "Exploration",
