@@ -252,6 +252,7 @@ RECIPES = {
         # a refit is kept only if its first greedy episode (no random action) is no longer
         # than the readout it replaced took (rl.trainers.selection)
         "esn-lr-select": MMCP_ESN_LR.but(trainer_kwargs=SELECT),
+        "esn-lr-select-backoff": MMCP_ESN_LR.but(trainer_kwargs=dict(select_readouts="backoff")),
         "esn-lr-vote10-n100-select": vote(MMCP_ESN_LR, 10, hidden_size=100).but(
             trainer_kwargs=SELECT
         ),
@@ -292,6 +293,7 @@ RECIPES = {
         "esn-lr": ACROBOT_ESN_LR,
         "esn-lr-w40k": ACROBOT_ESN_LR_W40K,
         "esn-lr-select": ACROBOT_ESN_LR.but(trainer_kwargs=SELECT),
+        "esn-lr-select-backoff": ACROBOT_ESN_LR.but(trainer_kwargs=dict(select_readouts="backoff")),
         "esn-lr-r0.9": ACROBOT_ESN_LR_R09,
         "esn-lr-r0.6": ACROBOT_ESN_LR_R06,
         "esn-lr-w20k": ACROBOT_ESN_LR_W20K,

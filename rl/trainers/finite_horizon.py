@@ -103,7 +103,9 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
     while the goal stays; the rejected proposals' steps count as every other step does.
     While ε > 0 only the episodes without a random action judge (at ε = 0.005 most of
     Acrobot's do, at ε = 0.1 almost none). What is kept is forgotten whenever a shaping
-    schedule moves the goal.
+    schedule moves the goal. ``select_readouts="backoff"``: after k proposals rejected in a
+    row, the next 2^k − 1 refits are undone unproposed (a rejected proposal costs the steps
+    it runs past the kept length; see :class:`rl.trainers.selection.ReadoutSelection`).
     """
 
     def __init__(
@@ -123,7 +125,7 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
         window_shape: str = "sliding",
         row_dtype: torch.dtype | None = None,
         product_dtype: torch.dtype | None = None,
-        select_readouts: bool = False,
+        select_readouts: bool | str = False,
         seed: int | Sequence[int] = 0,
         writer=None,
         step_threads: int | None = 1,
@@ -171,8 +173,12 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
             **self._gate_fields(critic, dtype),
         }
         self.buffer = RowBuffer(env.num_envs, fit_every + horizon, fields, device)
+        if select_readouts not in (False, True, "backoff"):
+            raise ValueError(
+                f"select_readouts must be False, True or 'backoff', got {select_readouts!r}"
+            )
         if select_readouts:
-            self._select_readouts(critic)
+            self._select_readouts(critic, backoff=select_readouts == "backoff")
 
     def _fit(self, step: int | None) -> None:
         rows = self.buffer.rows()  # (T, B, ·)

@@ -303,7 +303,7 @@ class WindowedFitTrainer(TrainingLoop):
     _row_gate = None  # the critic's row_gate, resolved once, if the buffer stores it
     selection: ReadoutSelection | None = None
 
-    def _select_readouts(self, critic) -> None:
+    def _select_readouts(self, critic, backoff: bool = False) -> None:
         """Judge every refit by its first whole greedy episode (no random action) and keep
         it only if that episode is no longer than the replaced readout's
         (:class:`ReadoutSelection`); forget what is kept whenever the goal moves."""
@@ -319,7 +319,9 @@ class WindowedFitTrainer(TrainingLoop):
                 f"select_readouts needs a critic with a linear readout, got {type(critic).__name__}"
             )
         population = getattr(critic, "population", 1)
-        self.selection = ReadoutSelection(self.env.num_envs, population, self.env.device)
+        self.selection = ReadoutSelection(
+            self.env.num_envs, population, self.env.device, backoff=backoff
+        )
 
     def _restore_readouts(self, trials: torch.Tensor) -> None:
         if bool(trials.any()):
@@ -397,8 +399,8 @@ class WindowedFitTrainer(TrainingLoop):
             if selecting:
                 self.selection.before_fit(self.critic.readout.coefficients())
             self.fit(step + 1)
-            if selecting:
-                self.selection.after_fit(self.episode_steps)
+            if selecting:  # a refit the backoff lets pass is undone at once
+                self._restore_readouts(self.selection.after_fit(self.episode_steps))
         return next_obs
 
     def fit(self, step: int | None = None) -> None:

@@ -37,14 +37,24 @@ class ReadoutSelection:
     goal is rejected there. An episode is whole if it ran under one readout from its start
     without a random action.
 
+    With ``backoff``, a trial whose last k proposals were all rejected lets the next
+    2^k − 1 refits pass unproposed (each is undone at once, :meth:`after_fit`): a proposal
+    that does not improve costs the steps it runs past the kept length, and once refits stop
+    improving on a policy, trying each of them costs more than they find. A proposal kept
+    with a shorter episode, or a move of the goal, restarts the count.
+
     Args:
         trials: B.
         instances: the readout's instances per trial (a population's members, ch. 4.7),
             kept and restored together.
+        backoff: skip refits after rejected proposals, as above.
     """
 
-    def __init__(self, trials: int, instances: int = 1, device=None) -> None:
-        self.instances = instances
+    def __init__(self, trials: int, instances: int = 1, device=None, backoff: bool = False) -> None:
+        self.instances, self.backoff = instances, backoff
+        # per trial: proposals rejected in a row, and refits still to let pass (backoff)
+        self.streak = torch.zeros(trials, dtype=torch.int64, device=device)
+        self.wait = torch.zeros(trials, dtype=torch.int64, device=device)
         self.phase = torch.zeros(trials, dtype=torch.int64, device=device)
         # the kept readout's greedy goal-episode length (0: none measured yet)
         self.kept_length = torch.zeros(trials, dtype=torch.int64, device=device)
@@ -61,6 +71,8 @@ class ReadoutSelection:
         self.phase.zero_()
         self.kept_length.zero_()
         self.whole.zero_()
+        self.streak.zero_()
+        self.wait.zero_()
 
     def before_fit(self, coefficients: torch.Tensor) -> None:
         """Before a refit: keep aside the readout in use where it is the kept one (a known
@@ -71,11 +83,16 @@ class ReadoutSelection:
         else:
             self.kept = torch.where(self._per_instance(keep), coefficients.detach(), self.kept)
 
-    def after_fit(self, episode_steps: torch.Tensor) -> None:
-        """After a refit: its readout is a proposal everywhere, on trial at once where the
-        trial is between episodes (``episode_steps`` 0)."""
-        self.whole = episode_steps == 0
-        self.phase = torch.where(self.whole, _JUDGED, _WAITING)
+    def after_fit(self, episode_steps: torch.Tensor) -> torch.Tensor:
+        """After a refit: its readout is a proposal, on trial at once where the trial is
+        between episodes (``episode_steps`` 0) — except where the backoff lets it pass;
+        returns those trials (B,), whose kept readout must be restored (:meth:`restore`)."""
+        passing = (self.wait > 0) & (self.phase == _IDLE) & (self.kept_length > 0)
+        self.wait = self.wait - passing.long()
+        between = episode_steps == 0
+        self.whole = torch.where(passing, self.whole, between)
+        self.phase = torch.where(passing, _IDLE, torch.where(between, _JUDGED, _WAITING))
+        return passing
 
     def explored(self, random: torch.Tensor) -> None:
         """The trials (B,) whose episode under way took a random action this step: it is
@@ -93,9 +110,11 @@ class ReadoutSelection:
         accept = judged & goal & (unknown | (lengths <= self.kept_length))
         reject = judged & ~accept & ~unknown
         measured = done & goal & unknown & (self.phase == _IDLE) & self.whole
+        shorter = accept & ~unknown & (lengths < self.kept_length)
         self.kept_length = torch.where(accept | measured, lengths, self.kept_length)
         self.accepted += accept
         self.rejected += reject
+        self._count(reject, shorter)
         waiting = done & (self.phase == _WAITING)
         self.phase = torch.where(judged, _IDLE, torch.where(waiting, _JUDGED, self.phase))
         self.whole = self.whole | done  # the next episode starts under the readout then in use
@@ -108,9 +127,18 @@ class ReadoutSelection:
             (self.phase == _JUDGED) & (self.kept_length > 0) & (episode_steps >= self.kept_length)
         )
         self.rejected += reject
+        self._count(reject, torch.zeros_like(reject))
         self.phase = torch.where(reject, _IDLE, self.phase)
         self.whole = self.whole & ~reject
         return reject
+
+    def _count(self, rejected: torch.Tensor, improved: torch.Tensor) -> None:
+        if not self.backoff:
+            return
+        self.streak = torch.where(improved, 0, self.streak + rejected.long())
+        self.wait = torch.where(
+            rejected, (1 << self.streak.clamp(max=30)) - 1, torch.where(improved, 0, self.wait)
+        )
 
     def restore(self, coefficients: torch.Tensor, trials: torch.Tensor) -> torch.Tensor:
         """``coefficients`` with the kept readout put back for ``trials`` (B,) bool."""
@@ -124,12 +152,14 @@ class ReadoutSelection:
             "phase": self.phase.clone(),
             "kept_length": self.kept_length.clone(),
             "whole": self.whole.clone(),
+            "streak": self.streak.clone(),
+            "wait": self.wait.clone(),
             "kept": None if self.kept is None else self.kept.clone(),
             "accepted": self.accepted.clone(),
             "rejected": self.rejected.clone(),
         }
 
     def load_state_dict(self, state: dict) -> None:
-        for name in ("phase", "kept_length", "whole", "accepted", "rejected"):
+        for name in ("phase", "kept_length", "whole", "streak", "wait", "accepted", "rejected"):
             getattr(self, name).copy_(state[name])
         self.kept = None if state["kept"] is None else state["kept"].clone()

@@ -222,3 +222,43 @@ def test_selection_refuses_a_mixture_critic_and_the_fit_vote():
     voting = VotingCritic(_critic(4, 0), 2, rule="fit")
     with pytest.raises(ValueError, match="select_readouts does not support rule='fit'"):
         FiniteHorizonTrainer(env, voting, Exploration(lambda s: 0.1), select_readouts=True)
+
+
+def test_the_backoff_lets_refits_pass_after_rejections_by_hand():
+    """After k rejections in a row, 2^k − 1 refits pass unproposed (to be undone); a
+    proposal kept with a shorter episode, or a move of the goal, restarts the count."""
+    sel = ReadoutSelection(2, backoff=True)
+    coefficients = torch.zeros(2, 3, 1)
+    both = torch.tensor([True, True])
+
+    def refit_and_judge(lengths):
+        sel.before_fit(coefficients)
+        passing = sel.after_fit(torch.tensor([0, 0]))
+        sel.episode_ends(both, both, torch.tensor(lengths))
+        return passing.tolist()
+
+    assert refit_and_judge([10, 10]) == [False, False]  # measured: 10 each
+    proposed = []
+    for _ in range(8):  # trial 0's proposals all take 12; trial 1's all 10 (ties: kept)
+        passing = refit_and_judge([12, 10])
+        proposed.append(not passing[0])
+        assert not passing[1]
+    # rejected at refit 0 (1 passes), 2 (3 pass), 6 (7 pass)
+    assert proposed == [True, False, True, False, False, False, True, False]
+    assert sel.streak.tolist() == [3, 0] and sel.rejected.tolist() == [3, 0]
+    sel.wait[0] = 0  # (as if the seven had passed) a shorter proposal restarts the count
+    assert refit_and_judge([9, 10]) == [False, False]
+    assert sel.streak.tolist() == [0, 0] and sel.kept_length.tolist() == [9, 10]
+    sel.streak[0], sel.wait[0] = 2, 3
+    sel.forget()
+    assert sel.streak.tolist() == [0, 0] and sel.wait.tolist() == [0, 0]
+
+    plain = ReadoutSelection(1)  # without backoff every refit is proposed
+    plain.before_fit(coefficients[:1])
+    plain.after_fit(torch.tensor([0]))
+    plain.episode_ends(both[:1], both[:1], torch.tensor([10]))
+    for _ in range(3):
+        plain.before_fit(coefficients[:1])
+        assert not plain.after_fit(torch.tensor([0])).any()
+        plain.episode_ends(both[:1], both[:1], torch.tensor([12]))
+    assert plain.rejected.tolist() == [3]
