@@ -253,9 +253,6 @@ RECIPES = {
         # than the readout it replaced took (rl.trainers.selection)
         "esn-lr-select": MMCP_ESN_LR.but(trainer_kwargs=SELECT),
         "esn-lr-select-backoff": MMCP_ESN_LR.but(trainer_kwargs=dict(select_readouts="backoff")),
-        "esn-lr-vote10-n100-select": vote(MMCP_ESN_LR, 10, hidden_size=100).but(
-            trainer_kwargs=SELECT
-        ),
         "esn-lr-thesis": thesis_esn_lr("modified-mountain-car", 200, 150),
         # agents of P ESN_lr critics voting on each action (ch. 4.7's proposal)
         "esn-lr-vote5": vote(MMCP_ESN_LR, 5),
