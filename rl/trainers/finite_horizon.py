@@ -130,6 +130,10 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
         writer=None,
         step_threads: int | None = 1,
     ) -> None:
+        if select_readouts not in (False, True, "backoff"):
+            raise ValueError(
+                f"select_readouts must be False, True or 'backoff', got {select_readouts!r}"
+            )
         super().__init__(env, critic, exploration, seed, writer, step_threads=step_threads)
         self.horizon, self.fit_every, self.gamma, self.ridge = horizon, fit_every, gamma, ridge
         self.standardize, self.fit_random = standardize, fit_random
@@ -173,10 +177,6 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
             **self._gate_fields(critic, dtype),
         }
         self.buffer = RowBuffer(env.num_envs, fit_every + horizon, fields, device)
-        if select_readouts not in (False, True, "backoff"):
-            raise ValueError(
-                f"select_readouts must be False, True or 'backoff', got {select_readouts!r}"
-            )
         if select_readouts:
             self._select_readouts(critic, backoff=select_readouts == "backoff")
 

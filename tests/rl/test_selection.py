@@ -219,6 +219,10 @@ def test_selection_refuses_a_mixture_critic_and_the_fit_vote():
     critic = MixtureCritic(2, 20, components=2, observation_size=2, density=0.3, seed=0)
     with pytest.raises(ValueError, match="select_readouts does not support a mixture"):
         FiniteHorizonTrainer(env, critic, Exploration(lambda s: 0.1), select_readouts=True)
+    with pytest.raises(ValueError, match="select_readouts must be False, True or 'backoff'"):
+        FiniteHorizonTrainer(
+            env, _critic(2, 0), Exploration(lambda s: 0.1), select_readouts="sometimes"
+        )
     voting = VotingCritic(_critic(4, 0), 2, rule="fit")
     with pytest.raises(ValueError, match="select_readouts does not support rule='fit'"):
         FiniteHorizonTrainer(env, voting, Exploration(lambda s: 0.1), select_readouts=True)
