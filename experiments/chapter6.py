@@ -151,6 +151,7 @@ PACKED = dict(statistics="packed", row_dtype=torch.float32)
 EXPONENTIAL_15K = dict(window=15_000, window_shape="exponential")
 # greedy readout selection (FiniteHorizonTrainer(select_readouts=True))
 SELECT = dict(select_readouts=True)
+SELECT_BACKOFF = dict(select_readouts="backoff")  # and its backoff
 
 
 def nn_sarsa(observe: str, observation_size: int) -> Recipe:
@@ -252,7 +253,7 @@ RECIPES = {
         # a refit is kept only if its first greedy episode (no random action) is no longer
         # than the readout it replaced took (rl.trainers.selection)
         "esn-lr-select": MMCP_ESN_LR.but(trainer_kwargs=SELECT),
-        "esn-lr-select-backoff": MMCP_ESN_LR.but(trainer_kwargs=dict(select_readouts="backoff")),
+        "esn-lr-select-backoff": MMCP_ESN_LR.but(trainer_kwargs=SELECT_BACKOFF),
         "esn-lr-thesis": thesis_esn_lr("modified-mountain-car", 200, 150),
         # agents of P ESN_lr critics voting on each action (ch. 4.7's proposal)
         "esn-lr-vote5": vote(MMCP_ESN_LR, 5),
@@ -290,7 +291,7 @@ RECIPES = {
         "esn-lr": ACROBOT_ESN_LR,
         "esn-lr-w40k": ACROBOT_ESN_LR_W40K,
         "esn-lr-select": ACROBOT_ESN_LR.but(trainer_kwargs=SELECT),
-        "esn-lr-select-backoff": ACROBOT_ESN_LR.but(trainer_kwargs=dict(select_readouts="backoff")),
+        "esn-lr-select-backoff": ACROBOT_ESN_LR.but(trainer_kwargs=SELECT_BACKOFF),
         "esn-lr-r0.9": ACROBOT_ESN_LR_R09,
         "esn-lr-r0.6": ACROBOT_ESN_LR_R06,
         "esn-lr-w20k": ACROBOT_ESN_LR_W20K,

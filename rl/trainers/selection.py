@@ -97,6 +97,8 @@ class ReadoutSelection:
     def explored(self, random: torch.Tensor) -> None:
         """The trials (B,) whose episode under way took a random action this step: it is
         not whole, and a proposal on trial in it waits for its next whole episode."""
+        if not bool(random.any()):  # most steps: nothing to record
+            return
         self.phase = torch.where(random & (self.phase == _JUDGED), _WAITING, self.phase)
         self.whole = self.whole & ~random
 
@@ -126,6 +128,8 @@ class ReadoutSelection:
         reject = (
             (self.phase == _JUDGED) & (self.kept_length > 0) & (episode_steps >= self.kept_length)
         )
+        if not bool(reject.any()):  # most steps: nothing to record
+            return reject
         self.rejected += reject
         self._count(reject, torch.zeros_like(reject))
         self.phase = torch.where(reject, _IDLE, self.phase)
