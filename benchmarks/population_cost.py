@@ -16,19 +16,20 @@ import time
 
 import torch
 
-from experiments import chapter6
+from experiments.problems import CHAPTER6, build
+from experiments.recipes import RECIPES
 
 
 def seconds(problem: str, recipe: str, agents: int, steps: int) -> float:
-    run = chapter6.build(problem, chapter6.RECIPES[problem][recipe], agents, seed=0)
+    run = build(problem, RECIPES[problem][recipe], agents, seed=0)
     start = time.perf_counter()
-    run.trainer.run(steps, (), run.problem.shaping)
+    run.trainer.run(steps, (), run.shaping)
     return time.perf_counter() - start
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("problem", choices=list(chapter6.PROBLEMS))
+    parser.add_argument("problem", choices=list(CHAPTER6))
     parser.add_argument("--single", default="esn-lr")
     parser.add_argument("--population", default="esn-lr-vote10")
     parser.add_argument("--agents", type=int, default=15)

@@ -20,21 +20,22 @@ import time
 
 import torch
 
-from experiments import chapter6
+from experiments.problems import CHAPTER6, build
+from experiments.recipes import RECIPES
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("problem", choices=list(chapter6.PROBLEMS))
+    parser.add_argument("problem", choices=list(CHAPTER6))
     parser.add_argument("--recipe", default="esn-lr")
     parser.add_argument("--trials", type=int, default=75)
     parser.add_argument("--at", type=int, default=20_000, help="measure from this step on")
     parser.add_argument("--refits", type=int, default=5)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    recipe = chapter6.RECIPES[args.problem][args.recipe]
-    run = chapter6.build(args.problem, recipe, args.trials, seed=0)
-    trainer, shaping = run.trainer, run.problem.shaping
+    recipe = RECIPES[args.problem][args.recipe]
+    run = build(args.problem, recipe, args.trials, seed=0)
+    trainer, shaping = run.trainer, run.shaping
     every = trainer.fit_every
     start = args.at // every * every
     trainer.run(start + every - 1, (), shaping)  # up to the step before a refit

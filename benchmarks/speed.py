@@ -1,6 +1,6 @@
 """Speed of torch_esn against peer libraries, measured in one process.
 
-    python benchmarks/speed.py                 # every section, writes benchmarks/RESULTS.md
+    python benchmarks/speed.py                 # every section, writes docs/results.md
     python benchmarks/speed.py --only harvest  # some sections (harvest, instances, fit,
                                                # gates, envs); --only may repeat
 
@@ -24,7 +24,7 @@ import torch
 from torch_esn import Readout, Reservoir, sparse_random
 
 warnings.filterwarnings("ignore")
-RESULTS = Path(__file__).with_name("RESULTS.md")
+RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results.md"
 DENSITY, LEAK, RADIUS = 0.1, 0.3, 0.9
 BEGIN, END = "<!-- speed:begin -->", "<!-- speed:end -->"
 
@@ -316,7 +316,7 @@ def main() -> None:
 
 
 def write_section(section: str) -> None:
-    """Replace the speed section of RESULTS.md, keeping everything else (the experiments)."""
+    """Replace the speed section of the results page, keeping everything else (the experiments)."""
     text = RESULTS.read_text() if RESULTS.exists() else "# Results\n\n"
     if BEGIN in text and END in text:
         head, rest = text.split(BEGIN, 1)

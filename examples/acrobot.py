@@ -70,8 +70,8 @@ def esn_lr(
         trials,
         400,  # N; input (θ₁, θ₂, a, b = 0.2); features [u, x, u², x²]: 808
         observation_size=2,
-        spectral_radius=0.5,  # the thesis's 0.9 and 0.14 learn worse here (RESULTS.md,
-        input_scale=0.07,  # rounds 14–15)
+        spectral_radius=0.5,  # the thesis's 0.9 and 0.14 learn worse here
+        input_scale=0.07,  # (docs/results.md, the chapter-6 recipes)
         time_constant=0.44,  # leaky integrator, ch. 5.1.3: C = 0.44, a = 0.9, Δt = 0.2
         decay=0.9,
         dt=0.2,
@@ -87,7 +87,7 @@ def esn_lr(
         Exploration(ACROBOT_EPSILON.scaled(scale), hold=5),
         horizon=200,
         window=15_000,  # weights summing to 15k rows: λ = 1 − 1000 / 15000 per refit
-        window_shape="exponential",  # ahead of sliding windows (RESULTS.md, round 19)
+        window_shape="exponential",  # ahead of sliding windows (docs/results.md)
         fit_every=1000,
         ridge=1e-6,
         standardize=True,

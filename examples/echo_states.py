@@ -104,7 +104,7 @@ def main() -> None:
         figure = echo_state_clusters(rollout, found, best)
         print(f"figure: {save_figure(figure, args.plots, 'echo-state-clusters')}")
         critic = trainer.critic  # the three units the final readout weights most
-        weights = critic.readout.weight[best, 0, critic._state_columns].abs()
+        weights = critic.readout.weight[best, 0, critic.state_columns].abs()
         units = weights.topk(3).indices.tolist()
         drawn = [(label, r.echo_states[:, best], r.values[:, best]) for label, r in phases]
         figure = echo_dynamics(drawn, units)

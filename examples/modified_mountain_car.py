@@ -64,7 +64,7 @@ def esn_lr(
         trials,
         200,  # N; input (x, a, b = 0.2); features [u, x, u², x²]: 406
         spectral_radius=0.4,  # the thesis's 0.9, 0.14 and C = 0.44 learn worse here
-        input_scale=0.07,  # (RESULTS.md, rounds 14–15)
+        input_scale=0.07,  # (docs/results.md, the chapter-6 recipes)
         time_constant=0.125,  # leaky integrator of ch. 5.1.3, a = 0.9, Δt = 0.05
         decay=0.9,
         dt=0.05,
@@ -78,10 +78,10 @@ def esn_lr(
     trainer = FiniteHorizonTrainer(
         env,
         critic,
-        Exploration(MODIFIED_MOUNTAIN_CAR_EPSILON.scaled(scale), hold=10),  # RESULTS.md, round 21
+        Exploration(MODIFIED_MOUNTAIN_CAR_EPSILON.scaled(scale), hold=10),  # held: finds the goal
         horizon=150,
         window=15_000,  # weights summing to 15k rows: λ = 1 − 1000 / 15000 per refit
-        window_shape="exponential",  # ahead of sliding windows (RESULTS.md, round 20)
+        window_shape="exponential",  # ahead of sliding windows (docs/results.md)
         fit_every=1000,
         ridge=1e-6,
         standardize=True,

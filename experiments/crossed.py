@@ -28,7 +28,9 @@ import torch
 
 from rl.metrics import settled_ept, two_way_variance
 
-from .chapter6 import PROBLEMS, RECIPES, build, train_and_score
+from .problems import CHAPTER6, build
+from .recipes import RECIPES
+from .scoring import train_and_score
 from .workers import cores, worker_pool
 
 
@@ -99,7 +101,7 @@ def print_analysis(name: str, entry: dict) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("problem", choices=list(PROBLEMS))
+    parser.add_argument("problem", choices=list(CHAPTER6))
     parser.add_argument("--recipe", default="esn-lr")
     parser.add_argument("--reservoirs", type=int, default=12)
     parser.add_argument("--streams", type=int, default=8)

@@ -5,20 +5,23 @@ and significance tests of ESN_lr against the networks.
     python -m experiments.mountain_car --full           # 31k…155k, then 150 trials at 155k
     python -m experiments.mountain_car --critic esn-lr --trials 150 --repeats 5
     python -m experiments.mountain_car --plots figures   # and Fig. 5.5's learning curves
+    python -m experiments.mountain_car --list                          # the recipes
     python -m experiments.mountain_car --critic esn-lstd-mor-delay --repeats 5 \
-        --set spectral_radius=0.6 --set leak_rate=0.5   # the reservoir screened, paired
+        --variant spectral_radius=0.6 --variant leak_rate=0.5   # the reservoir screened, paired
 
-Each row is a recipe of ``experiments.recipes`` (``--critic``) on one schedule; rows run
+Each row is a recipe of ``experiments.recipes.RECIPES["mountain-car"]`` (``--critic``) on
+problem ``"mountain-car"`` (:func:`experiments.problems.mountain_car`) at one schedule; rows run
 side by side in ``--workers`` processes (default: one per core with ``--full``), which
 changes no figure, only the wall time. Every trial is seeded ``seed + trial``. EPT is the
 per-trial mean of the final five records, reported as a fraction of the value-iteration
 optimum of the same dynamics.
 
-``--set`` adds rows: each critic again with those reservoir coefficients (α, σ_in, λ) in
-place of its recipe's. A trial's seed keys its reservoir draw, so trial b of every row runs
-the same unit-radius reservoir, scaled by each row's coefficients, and the same exploration
-stream: each ``--set`` row is compared with its recipe's row trial by trial (paired t-test
-and Wilcoxon's signed-rank test). Screen on seeds that are not reported.
+``--variant`` adds rows: each critic again with those reservoir coefficients (α, σ_in, λ)
+in place of its recipe's, in ``--change``'s syntax (``NAME=VALUE[,NAME=VALUE…]``). A
+trial's seed keys its reservoir draw, so trial b of every row runs the same unit-radius
+reservoir, scaled by each row's coefficients, and the same exploration stream: each
+``--variant`` row is compared with its recipe's row trial by trial (paired t-test and
+Wilcoxon's signed-rank test). Screen on seeds that are not reported.
 """
 
 from __future__ import annotations
@@ -33,11 +36,15 @@ from torch.utils.tensorboard import SummaryWriter
 
 from rl.metrics import compare, compare_paired
 from rl.optimal import mountain_car_optimum
-from torch_esn.reservoir import coefficient_changes
 
-from .recipes import RECIPES, RESERVOIR_CRITICS, build
-from .settings import describe, parse_setting
+from .problems import build
+from .progress import ProgressBar
+from .recipe import RESERVOIR_CRITICS, changed, describe, parse_variant
+from .recipes import RECIPES as ALL_RECIPES
+from .recipes import recipe_list
 from .workers import cores, worker_pool
+
+RECIPES = ALL_RECIPES["mountain-car"]
 
 THESIS = {  # Tables 5.1 / 5.2 at the 155k schedule, ch. 5.3.1: (mean, std, max) EPT
     "table": (49.9, 3.1, 56.5),
@@ -58,29 +65,38 @@ TABLE_CRITICS = ["table", "nn25", "nn50", "nn-2frame", "esn-lr"]
 
 def row_recipe(name: str, setting: tuple = ()):
     """Recipe ``name`` with the reservoir coefficients ``setting`` ((name, value) pairs)."""
-    recipe = RECIPES[name]
-    return recipe.but(critic_kwargs=coefficient_changes(dict(setting))) if setting else recipe
+    return changed(RECIPES[name], dict(setting), name)
 
 
 def run_row(
-    name: str, trials: int, repeats: int, setting: tuple, seed: int, logdir: str, threads=None
+    name: str,
+    trials: int,
+    repeats: int,
+    setting: tuple,
+    seed: int,
+    logdir: str,
+    threads=None,
+    progress: int | None = None,
 ) -> dict:
     """One row of the table: a recipe on one schedule, with the reservoir coefficients
     ``setting`` ((name, value) pairs; empty: the recipe's own), logged to its own
-    TensorBoard run. ``threads`` sets torch's thread count (in a worker process)."""
+    TensorBoard run as it trains. ``threads`` sets torch's thread count (in a worker
+    process); ``progress``: a progress bar at this terminal line (None: none)."""
     if threads is not None:
         torch.set_num_threads(threads)
     recipe = row_recipe(name, setting)
     tag = "".join(f"_{k}{v:g}" for k, v in setting)
     writer = SummaryWriter(f"{logdir}/{name}{tag}_n{repeats}_trials{trials}")
-    run = build(recipe, trials, repeats, seed=seed, writer=writer)
-    ept, seconds = run.train()
+    run = build("mountain-car", recipe, trials, repeats=repeats, seed=seed, writer=writer)
+    with ProgressBar(run, f"{name}{tag} n={repeats}", progress):
+        records, seconds = run.train()
+    ept = run.problem.score(records)
     writer.close()
     return dict(
         critic=name,
         setting=dict(setting),
         trials=trials,
-        schedule_steps=run.schedule.total_steps,
+        schedule_steps=run.problem.steps,
         repeats=repeats,
         final_five_ept=ept.tolist(),
         mean=float(ept.mean()),
@@ -91,17 +107,21 @@ def run_row(
     )
 
 
-def run_rows(rows, workers: int, seed: int, logdir: str):
+def run_rows(rows, workers: int, seed: int, logdir: str, progress: bool = True):
     """Yield the rows' results as they finish: in order in this process, or spread over
-    ``workers`` processes (each with its share of the cores), longest runs first."""
+    ``workers`` processes (each with its share of the cores), longest runs first; each
+    with a progress bar (``progress``)."""
     if workers <= 1:
         for row in rows:
-            yield run_row(*row, seed, logdir)
+            yield run_row(*row, seed, logdir, progress=0 if progress else None)
         return
     threads = max(1, cores() // workers)
     longest_first = sorted(rows, key=lambda row: -row[2] * (1 + row[1] / 60))
     with worker_pool(workers) as pool:
-        futures = [pool.submit(run_row, *row, seed, logdir, threads) for row in longest_first]
+        futures = [
+            pool.submit(run_row, *row, seed, logdir, threads, i if progress else None)
+            for i, row in enumerate(longest_first)
+        ]
         for future in as_completed(futures):
             yield future.result()
 
@@ -156,7 +176,7 @@ def significance(results: list[dict]) -> None:
 
 
 def paired_settings(results: list[dict]) -> None:
-    """Each ``--set`` row against its recipe's own row, trial by trial."""
+    """Each ``--variant`` row against its recipe's own row, trial by trial."""
     own = {(r["critic"], r["trials"], r["repeats"]): r for r in results if not r["setting"]}
     lines = []
     for r in results:
@@ -194,6 +214,7 @@ def draw_comparisons(results: list[dict], optimum: float, directory) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--critic", choices=[*RECIPES, "all"], nargs="+", default=["all"])
+    parser.add_argument("--list", action="store_true", help="print the recipes")
     parser.add_argument("--trials", type=int, default=30)
     parser.add_argument("--repeats", type=int, nargs="+", default=None, help="n: 31k·n steps")
     parser.add_argument(
@@ -202,32 +223,38 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=None, help="processes (--full: cores)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
-        "--set",
+        "--variant",
         dest="settings",
         action="append",
         default=[],
-        metavar="A=V,…",
+        metavar="NAME=VALUE[,NAME=VALUE…]",
         help="also run every critic with these reservoir coefficients (spectral_radius, "
         "input_scale, leak_rate), paired against its recipe",
     )
     parser.add_argument("--logdir", default="runs/mountain_car")
     parser.add_argument("--json", default=None)
     parser.add_argument("--plots", default=None, help="write Fig. 5.5 per schedule here")
+    parser.add_argument(
+        "--no-progress", dest="progress", action="store_false", help="no progress bars"
+    )
     args = parser.parse_args()
+    if args.list:
+        print(recipe_list("mountain-car"))
+        return
     critics = TABLE_CRITICS if "all" in args.critic or args.full else args.critic
     repeats = args.repeats or ([1, 2, 3, 4, 5] if args.full else [1])
     workers = args.workers if args.workers is not None else (cores() if args.full else 1)
     if workers < 1:
         parser.error(f"--workers must be at least 1, got {workers}")
     try:
-        settings = [()] + [tuple(parse_setting(text).items()) for text in args.settings]
+        settings = [()] + [tuple(parse_variant(text).items()) for text in args.settings]
     except ValueError as error:
         parser.error(str(error))
     if len(settings) > 1 and args.full:
-        parser.error("--set screens the critics given by --critic; it does not go with --full")
+        parser.error("--variant screens the critics of --critic; it does not go with --full")
     no_reservoir = [c for c in critics if RECIPES[c].critic not in RESERVOIR_CRITICS]
     if len(settings) > 1 and no_reservoir:
-        parser.error(f"--set changes a reservoir; --critic {' '.join(no_reservoir)} has none")
+        parser.error(f"--variant changes a reservoir; --critic {' '.join(no_reservoir)} has none")
 
     optimum = mountain_car_optimum(300)
     opt = optimum.escapes_per_1000_steps
@@ -240,7 +267,7 @@ def main() -> None:
         rows += [("esn-lr", 150, 5, ()), ("esn-td", 150, 5, ())]
     print("\n" + HEADER)
     results, start = [], time.perf_counter()
-    for r in run_rows(rows, workers, args.seed, args.logdir):
+    for r in run_rows(rows, workers, args.seed, args.logdir, args.progress):
         print_row(r, opt)
         results.append(dict(r, optimum_ept=opt))
     if workers > 1:  # rows came in the order they finished: the table again, in order

@@ -4,7 +4,7 @@
     python -m experiments.mountain_car_ablation --repeats 5     # the 155k schedule
     python -m experiments.mountain_car_ablation --only thesis ours ours-hold-1
 
-Two recipes (``experiments.recipes``) and the variants that change one thing in them:
+Two recipes (``experiments.recipes.mountain_car``) and the variants that change one thing in them:
 
 - ``thesis``: Algorithm 3 as the thesis describes it (horizon 20, random-action rows left
   out of the fit, plain least squares), plus random actions held U{1..10} steps, without
@@ -19,9 +19,9 @@ mean ± std and best, as fractions of the value-iteration optimum, and the wall 
 
 from __future__ import annotations
 
-from .recipes import ESN_LR as OURS
-from .recipes import ESN_LR_THESIS as THESIS
-from .recipes import screen
+from .recipes.mountain_car import ESN_LR as OURS
+from .recipes.mountain_car import ESN_LR_THESIS as THESIS
+from .screens import screen
 
 VARIANTS = {  # name: (what changes, recipe)
     "thesis": ("thesis recipe, random actions held U{1..10}", THESIS),

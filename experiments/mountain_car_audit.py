@@ -22,7 +22,10 @@ from rl.analysis import greedy_steps
 from rl.envs import MountainCar
 from rl.optimal import value_iteration
 
-from .recipes import RECIPES, build
+from .problems import build
+from .recipes import RECIPES as ALL_RECIPES
+
+RECIPES = ALL_RECIPES["mountain-car"]
 
 BIN_WIDTH = 0.1
 
@@ -77,8 +80,11 @@ def main() -> None:
     )
     print(f"{'critic':>20} {'trained EPT':>11} {'greedy EPT':>10} {'agree':>6} {'first':>6}  bins")
     for name in args.critic:
-        run = build(RECIPES[name], args.trials, args.repeats, seed=args.seed)
-        trained, _ = run.train()
+        run = build(
+            "mountain-car", RECIPES[name], args.trials, repeats=args.repeats, seed=args.seed
+        )
+        records, _ = run.train()
+        trained = run.problem.score(records)
         env = MountainCar(args.trials, seed=args.seed + 777, observe=RECIPES[name].observe)
         r = audit(run.trainer.critic, env, optimum.policy, args.steps)
         bins = " ".join(f"{b:.2f}" for b in r["first_push_by_start"])

@@ -4,19 +4,29 @@ critic × trainer table on position-only Mountain Car.
     python -m experiments.mountain_car_td --only esn-td esn-td-nlms      # 31k, 30 trials
     python -m experiments.mountain_car_td --table --trials 150 --repeats 5
 
-Every variant is a recipe (``experiments.recipes``) that changes one thing; rows print
-final-five EPT as mean ± std and best, as fractions of the value-iteration optimum, and
+Every variant is a recipe (``experiments.recipes.mountain_car``) that changes one thing;
+rows print final-five EPT as mean ± std and best, as fractions of the value-iteration optimum, and
 the wall time.
 """
 
 from __future__ import annotations
 
-from .recipes import RECIPES, screen
+from .recipes import RECIPES as ALL_RECIPES
+from .screens import screen
+
+RECIPES = ALL_RECIPES["mountain-car"]
 
 ESN_TD = RECIPES["esn-td"]
 NLMS = ESN_TD.but(trainer_kwargs=dict(normalize=True, rate=0.1, gamma=0.99))
 LSTD = RECIPES["esn-lr"].with_trainer(
-    "lstd", gamma=1.0, trace_decay=0.9, window=50_000, fit_every=1000, ridge=1e-6, standardize=True
+    "lstd",
+    "LSTD-Q(0.9) on ESN_lr's critic",
+    gamma=1.0,
+    trace_decay=0.9,
+    window=50_000,
+    fit_every=1000,
+    ridge=1e-6,
+    standardize=True,
 )
 
 VARIANTS = {  # name: (what changes, recipe)

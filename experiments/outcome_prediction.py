@@ -26,7 +26,8 @@ import torch
 
 from rl.analysis import natural_break, outcome_components, predict_outcomes, record_fixed_points
 
-from .recipes import RECIPES, build
+from .problems import build
+from .recipes import RECIPES
 
 THESIS = "K-means: ≈ 93 % of successful and ≈ 83 % of unsuccessful trials by 45k steps"
 
@@ -44,11 +45,12 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
 
-    run = build(RECIPES[args.recipe], args.trials, args.repeats, seed=args.seed)
-    total = run.schedule.total_steps
+    recipe = RECIPES["mountain-car"][args.recipe]
+    run = build("mountain-car", recipe, args.trials, repeats=args.repeats, seed=args.seed)
+    total = run.problem.steps
     start = time.perf_counter()
     records = record_fixed_points(
-        run.trainer, total, every=1000, restarts=run.schedule.restarts(), shaping=run.shaping
+        run.trainer, total, every=1000, restarts=run.problem.restarts, shaping=run.shaping
     )
     seconds = time.perf_counter() - start
     window = slice(round(101 / 155 * total / 1000), total // 1000)  # steps 101k–155k

@@ -2,7 +2,8 @@
 reservoir draws, paired against the recipe's own setting.
 
     python -m experiments.reservoir_screen acrobot --reservoirs 12 --seed 1000 \\
-        --set spectral_radius=0.6 --set input_scale=0.3 --set leak_rate=0.7,input_scale=0.3
+        --variant spectral_radius=0.6 --variant input_scale=0.3 \\
+        --variant leak_rate=0.7,input_scale=0.3
 
 :class:`torch_esn.Reservoir` takes the spectral radius α, the input scale σ_in and the leak
 rate λ per instance, so S settings × K reservoirs are one batch of S·K trials (nothing loops
@@ -27,18 +28,21 @@ import time
 
 import torch
 
+from rl.critics import VotingCritic
 from rl.metrics import compare_paired
 from torch_esn.reservoir import COEFFICIENTS, coefficient_changes
 
-from .chapter6 import PROBLEMS, RECIPES, build, score
-from .settings import describe, parse_setting
+from .problems import CHAPTER6, build
+from .recipe import describe, parse_variant
+from .recipes import RECIPES
+from .scoring import score
 
 
 def recipe_setting(problem_name: str, recipe_name: str) -> dict[str, float]:
     """The recipe's α, σ_in and λ, read from the reservoir it builds (so the critic's
     defaults and the thesis's λ = Δt / C are not restated here)."""
     critic = build(problem_name, RECIPES[problem_name][recipe_name], 1).trainer.critic
-    reservoir = getattr(critic, "members", critic).reservoir
+    reservoir = (critic.members if isinstance(critic, VotingCritic) else critic).reservoir
     return {name: float(getattr(reservoir, name)[0]) for name in COEFFICIENTS}
 
 
@@ -52,7 +56,7 @@ def build_screen(
     scale: float = 1.0,
 ):
     """The recipe's setting and each of ``changes`` (merged into it) on ``reservoirs`` draws
-    as one trainer of S·K trials: (the :class:`~experiments.chapter6.Run`, the S settings)."""
+    as one trainer of S·K trials: (the :class:`~experiments.problems.Run`, the S settings)."""
     recipe = RECIPES[problem_name][recipe_name]
     if recipe.critic not in ("esn", "esn-vote"):
         raise ValueError(f"recipe {recipe_name!r} has no ESN critic ({recipe.critic!r})")
@@ -84,7 +88,7 @@ def train(run, settings: list[dict[str, float]]) -> dict:
     """Train a screen's batch (:func:`build_screen`) over the whole schedule: the settings
     and the per-draw scores, (S, K) goals per 1000 steps of the scored segment."""
     start = time.perf_counter()
-    records = run.trainer.run(run.problem.steps, (), run.problem.shaping)
+    records, _ = run.train()
     return dict(
         settings=settings,
         ept=score(records, run.problem).ept.reshape(len(settings), -1).tolist(),
@@ -119,9 +123,17 @@ def report(result: dict) -> list[str]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("problem", choices=list(PROBLEMS))
+    parser.add_argument("problem", choices=list(CHAPTER6))
     parser.add_argument("--recipe", default="esn-lr")
-    parser.add_argument("--set", dest="changes", action="append", default=[], metavar="A=V,…")
+    parser.add_argument(
+        "--variant",
+        dest="changes",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE[,NAME=VALUE…]",
+        help="a row of reservoir coefficients (spectral_radius, input_scale, leak_rate), in "
+        "--change's syntax; repeatable",
+    )
     parser.add_argument("--reservoirs", type=int, default=12, help="draws per setting")
     parser.add_argument("--seed", type=int, default=1000)
     parser.add_argument("--scale", type=float, default=1.0)
@@ -133,7 +145,7 @@ def main() -> None:
     if args.reservoirs < 2:
         parser.error(f"--reservoirs must be at least 2 (to pair), got {args.reservoirs}")
     try:
-        changes = [parse_setting(text) for text in args.changes]
+        changes = [parse_variant(text) for text in args.changes]
     except ValueError as error:
         parser.error(str(error))
     torch.set_num_threads(args.threads)

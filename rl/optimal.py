@@ -48,7 +48,7 @@ class ValueFunction:
         counter = torch.zeros(len(state), dtype=torch.int64) if counter is None else counter
         out = []
         for force in ACTION_VALUES:
-            nxt = self.env._advance(state, torch.full_like(state[:, 0], force))
+            nxt = self.env.advance(state, torch.full_like(state[:, 0], force))
             done, next_counter = _terminal(self.env, nxt, counter)
             value = self.interpolate(nxt, next_counter.clamp(max=self.values.shape[0] - 1))
             out.append(1.0 + torch.where(done, 0.0, value))
@@ -62,10 +62,10 @@ class ValueFunction:
 def _terminal(env, nxt, counter):
     """Whether s' ends the episode, and the goal counter after the step."""
     if isinstance(env, ModifiedMountainCar):
-        inside = (nxt[:, 0] > env.goal_low) & (nxt[:, 0] < env.goal_high)
+        inside = env.at_goal(nxt)
         counter = torch.where(inside, counter + 1, 0)
         return counter >= env.goal_steps, counter
-    return env._terminated(nxt), counter
+    return env.at_goal(nxt), counter
 
 
 def _stencil(vf: ValueFunction, state, counter):
@@ -138,7 +138,7 @@ def value_iteration(
     for c in range(levels):
         counter = torch.full((len(grid),), c, dtype=torch.int64)
         for force in ACTION_VALUES:
-            nxt = env._advance(grid, torch.full((len(grid),), force, dtype=torch.float64))
+            nxt = env.advance(grid, torch.full((len(grid),), force, dtype=torch.float64))
             done, next_counter = _terminal(env, nxt, counter)
             index, weight = _stencil(vf, nxt, next_counter.clamp(max=levels - 1))
             stencils.append((index, torch.where(done[:, None], 0.0, weight)))
@@ -271,7 +271,7 @@ def acrobot_minimum_time(
         K = len(states)
         parents = states.repeat_interleave(3, 0)
         torque = forces.repeat(K)
-        children = env._advance(parents, torque)
+        children = env.advance(parents, torque)
         actions = torch.arange(3).repeat(K)
         paths = torch.cat([history.repeat_interleave(3, 0), actions[:, None]], 1)
         expanded += len(children)

@@ -1,12 +1,17 @@
 """The example scripts and the experiment harnesses build the same learners."""
 
+import dataclasses
 import importlib.util
 from pathlib import Path
 
 import pytest
 import torch
 
-from experiments.recipes import RECIPES, build
+from experiments.problems import build
+from experiments.recipes import RECIPES
+from experiments.rows import Row
+
+MC = RECIPES["mountain-car"]
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -50,23 +55,23 @@ def settings(trainer):
 def test_the_mountain_car_example_builds_the_harness_recipe(example, recipe):
     make = getattr(load_example("mountain_car"), example)
     trainer, schedule = make(4, 1, 0, "cpu")
-    run = build(RECIPES[recipe], 4, 1, seed=0)
+    run = build("mountain-car", MC[recipe], 4, repeats=1, seed=0)
     assert settings(trainer) == settings(run.trainer)
-    assert schedule.total_steps == run.schedule.total_steps == 31_000
+    assert schedule.total_steps == run.problem.steps == 31_000
 
 
 def test_the_mountain_car_voting_recipe_splits_into_agents_exactly():
     """Agent b of a run seeded s is the one agent of a run seeded s + b (so 150 agents run
     as chunks), and its members are ESN_lr's critics (same settings, seeds (s + b)·P + p)."""
-    batched = build(RECIPES["esn-lr-vote10"], 2, seed=3)
+    batched = build("mountain-car", MC["esn-lr-vote10"], 2, seed=3)
     members = batched.trainer.critic.members
     assert batched.trainer.critic.population == 10 and members.readout.instances == 20
-    single_lr = build(RECIPES["esn-lr"], 1, seed=(3 + 1) * 10 + 7).trainer.critic
+    single_lr = build("mountain-car", MC["esn-lr"], 1, seed=(3 + 1) * 10 + 7).trainer.critic
     assert torch.equal(
         members.reservoir.weight_hh.to_dense()[17], single_lr.reservoir.weight_hh.to_dense()[0]
     )
     records = batched.trainer.run(3000)
-    alone = build(RECIPES["esn-lr-vote10"], 1, seed=4)
+    alone = build("mountain-car", MC["esn-lr-vote10"], 1, seed=4)
     assert torch.equal(alone.trainer.run(3000)[:, 0], records[:, 1])
     assert int(records.sum()) > 0
 
@@ -79,12 +84,10 @@ def test_the_mountain_car_voting_recipe_splits_into_agents_exactly():
     ],
 )
 def test_the_chapter6_examples_build_the_harness_recipe(problem, example, extra):
-    from experiments.chapter6 import RECIPES as CH6
-    from experiments.chapter6 import build as build_ch6
 
     make = load_example(example).esn_lr
     trainer, shaping, steps, scored = make(3, 0.2, 0, "cpu", *extra)
-    run = build_ch6(problem, CH6[problem]["esn-lr"], 3, seed=0, scale=0.2)
+    run = build(problem, RECIPES[problem]["esn-lr"], 3, seed=0, scale=0.2)
     ours, theirs = settings(trainer), settings(run.trainer)
     assert ours == theirs
     res, other = trainer.critic.reservoir, run.trainer.critic.reservoir
@@ -113,11 +116,9 @@ def test_the_chapter6_examples_build_the_harness_recipe(problem, example, extra)
     ],
 )
 def test_the_chapter6_examples_vote_with_the_harness_recipes_members(problem, example, extra):
-    from experiments.chapter6 import RECIPES as CH6
-    from experiments.chapter6 import build as build_ch6
 
     trainer, *_ = load_example(example).esn_lr(2, 0.2, 3, "cpu", *extra, None, 1, 10)
-    run = build_ch6(problem, CH6[problem]["esn-lr-vote10"], 2, seed=3, scale=0.2)
+    run = build(problem, RECIPES[problem]["esn-lr-vote10"], 2, seed=3, scale=0.2)
     ours, theirs = trainer.critic, run.trainer.critic
     assert (ours.population, ours.rule) == (theirs.population, theirs.rule) == (10, "majority")
     assert settings(trainer) == settings(run.trainer)
@@ -134,11 +135,9 @@ def test_the_chapter6_examples_vote_with_the_harness_recipes_members(problem, ex
     ],
 )
 def test_the_chapter6_examples_select_readouts_as_the_harness_recipe(problem, example, extra):
-    from experiments.chapter6 import RECIPES as CH6
-    from experiments.chapter6 import build as build_ch6
 
     trainer, *_ = load_example(example).esn_lr(2, 0.2, 3, "cpu", *extra, None, 1, 1, True)
-    run = build_ch6(problem, CH6[problem]["esn-lr-select"], 2, seed=3, scale=0.2)
+    run = build(problem, RECIPES[problem]["esn-lr-select"], 2, seed=3, scale=0.2)
     assert settings(trainer) == settings(run.trainer)
     assert settings(trainer)["select_readouts"]
 
@@ -156,17 +155,15 @@ def one_thread():
 @pytest.mark.parametrize("problem", ["modified-mountain-car", "acrobot"])
 def test_chapter6_batched_trials_equal_single_runs(problem):
     """Trial b of a batch seeded s runs exactly as one trial seeded s + b."""
-    from experiments.chapter6 import RECIPES as CH6
-    from experiments.chapter6 import build as build_ch6
 
-    recipe = CH6[problem]["esn-lr"]
+    recipe = RECIPES[problem]["esn-lr"]
     seed = 1  # MMCP trials 1 and 3 reach the goal in this short run: records to compare
-    batched = build_ch6(problem, recipe, 3, seed=seed, scale=0.02)
-    records = batched.trainer.run(batched.problem.steps, (), batched.problem.shaping)
+    batched = build(problem, recipe, 3, seed=seed, scale=0.02)
+    records, _ = batched.train()
     assert int(records.sum()) > 0 or problem == "acrobot"
     for b in range(3):  # b = 1 too: an odd instance of a batch sits at another alignment
-        single = build_ch6(problem, recipe, 1, seed=seed + b, scale=0.02)
-        alone = single.trainer.run(single.problem.steps, (), single.problem.shaping)
+        single = build(problem, recipe, 1, seed=seed + b, scale=0.02)
+        alone, _ = single.train()
         assert torch.equal(alone[:, 0], records[:, b])
         w = single.trainer.critic.readout.weight[0]
         assert torch.equal(w, batched.trainer.critic.readout.weight[b])
@@ -175,13 +172,13 @@ def test_chapter6_batched_trials_equal_single_runs(problem):
 @pytest.mark.usefixtures("one_thread")
 def test_chapter6_shards_merge_into_the_unsplit_row():
     """A row's trials split over worker processes merge into exactly the row run whole."""
-    from experiments.chapter6 import merge_shards, run_row, shard_row
+    from experiments.rows import merge_shards, run_row, shard_row
 
-    row = ("modified-mountain-car", "esn-lr", 3, 5, {}, 0.02, True)
-    whole = run_row(*row)
+    row = Row("modified-mountain-car", "esn-lr", 3, 5, {}, 0.02, True)
+    whole = run_row(row)
     parts = shard_row(row, 2)
-    assert [(p[2], p[3]) for p in parts] == [(1, 5), (2, 6)]
-    merged = merge_shards([run_row(*p) for p in reversed(parts)])
+    assert [(p.trials, p.seed) for p in parts] == [(1, 5), (2, 6)]
+    merged = merge_shards([run_row(p) for p in reversed(parts)])
     keys = ("trials", "ept", "records", "mean", "best_tenth", "best", "best_episode")
     for key in (*keys, "goal_episodes", "settled"):
         assert merged[key] == whole[key], key
@@ -200,11 +197,13 @@ def test_chapter6_change_sets_the_hold_trainer_and_reservoir_settings_of_every_r
 ):
     """``--change`` gives a recipe another hold, trainer or reservoir setting, names the row by it,
     travels with the row's shards, and refuses names or recipes it cannot change."""
-    from experiments import chapter6
-    from experiments.recipes import changed, parse_change
+    from experiments import chapter6, rows
+    from experiments.recipe import changed, parse_change, parse_changes
 
-    assert parse_change("window=40000") == ("window", 40_000)
-    assert parse_change("ridge=1e-4") == ("ridge", 1e-4)
+    assert parse_change("window=40000") == dict(window=40_000)
+    assert parse_change("ridge=1e-4") == dict(ridge=1e-4)
+    assert parse_change("window=40000, ridge=0") == dict(window=40_000, ridge=0.0)
+    assert parse_changes(["window=2,hold=3", "window=4"]) == dict(window=4, hold=3)
     with pytest.raises(ValueError, match="NAME one of"):
         parse_change("radius=0.5")
     with pytest.raises(ValueError, match=r"needs an int value, got '4\.5'"):
@@ -213,25 +212,25 @@ def test_chapter6_change_sets_the_hold_trainer_and_reservoir_settings_of_every_r
         parse_change("hold=0")
     with pytest.raises(ValueError, match="ridge: needs a non-negative value"):
         parse_change("ridge=-1e-6")
-    assert parse_change("ridge=0") == ("ridge", 0.0)
-    assert parse_change("window_shape=exponential") == ("window_shape", "exponential")
+    assert parse_change("ridge=0") == dict(ridge=0.0)
+    assert parse_change("window_shape=exponential") == dict(window_shape="exponential")
     with pytest.raises(
         ValueError, match=r"window_shape: needs one of \['sliding', 'exponential'\]"
     ):
         parse_change("window_shape=box")
-    recipe = chapter6.RECIPES["acrobot"]["esn-lr-w40k"]
+    recipe = RECIPES["acrobot"]["esn-lr-sliding40k"]
     before = (recipe.trainer_kwargs["window"], recipe.hold)
-    run = chapter6.build("acrobot", changed(recipe, dict(window=10_000, hold=2)), 1, scale=0.02)
+    run = build("acrobot", changed(recipe, dict(window=10_000, hold=2)), 1, scale=0.02)
     assert run.trainer.window.blocks == 10 and run.trainer.exploration.hold == 2
     assert (recipe.trainer_kwargs["window"], recipe.hold) == before != (10_000, 2)
     exponential = changed(recipe, dict(window_shape="exponential", window=10_000))
-    run = chapter6.build("acrobot", exponential, 1, scale=0.02)
+    run = build("acrobot", exponential, 1, scale=0.02)
     assert run.trainer.window.decay == pytest.approx(0.9)  # 1 − fit_every / window
     with pytest.raises(ValueError, match="no setting 'window'"):
-        changed(chapter6.RECIPES["acrobot"]["cmac"], dict(window=1_000))
+        changed(RECIPES["acrobot"]["cmac"], dict(window=1_000))
     # the reservoir's settings go to the critic (a voting agent's members), nowhere else
-    assert parse_change("spectral_radius=0.4") == ("spectral_radius", 0.4)
-    assert parse_change("distribution=normal") == ("distribution", "normal")
+    assert parse_change("spectral_radius=0.4") == dict(spectral_radius=0.4)
+    assert parse_change("distribution=normal") == dict(distribution="normal")
     with pytest.raises(ValueError, match=r"distribution: needs one of \['binary'"):
         parse_change("distribution=cauchy")
     reservoir = dict(spectral_radius=0.25, input_density=1.0)
@@ -240,33 +239,33 @@ def test_chapter6_change_sets_the_hold_trainer_and_reservoir_settings_of_every_r
         0.25,
         recipe.trainer_kwargs,
     )
-    critic = chapter6.build("acrobot", radius, 1, scale=0.02).trainer.critic
+    critic = build("acrobot", radius, 1, scale=0.02).trainer.critic
     assert float(critic.reservoir.spectral_radius[0]) == 0.25
-    unchanged = chapter6.build("acrobot", recipe, 1, scale=0.02).trainer.critic
+    unchanged = build("acrobot", recipe, 1, scale=0.02).trainer.critic
     inputs = int((unchanged.reservoir.weight_ih != 0).sum())  # input density 0.5
     assert int((critic.reservoir.weight_ih != 0).sum()) > inputs
-    voters = changed(chapter6.RECIPES["modified-mountain-car"]["esn-lr-vote10-n100"], reservoir)
-    members = chapter6.build("modified-mountain-car", voters, 1, scale=0.02).trainer.critic.members
+    voters = changed(RECIPES["modified-mountain-car"]["esn-lr-vote10-n100"], reservoir)
+    members = build("modified-mountain-car", voters, 1, scale=0.02).trainer.critic.members
     assert members.reservoir.spectral_radius.tolist() == [0.25] * 10
     with pytest.raises(ValueError, match="'tiles' critic has no reservoir setting 'density'"):
-        changed(chapter6.RECIPES["acrobot"]["cmac"], dict(density=0.1))
-    mixed = chapter6.RECIPES["acrobot"]["esn-lr-vote10-n100-mixed"]  # radii set per member
+        changed(RECIPES["acrobot"]["cmac"], dict(density=0.1))
+    mixed = RECIPES["acrobot"]["esn-lr-vote10-n100-mixed-radii-sliding20k"]  # radii per member
     with pytest.raises(ValueError, match="'spectral_radius' is set per member"):
         changed(mixed, dict(spectral_radius=0.3))
     assert changed(mixed, dict(input_scale=0.1)).critic_kwargs["input_scale"] == 0.1
 
-    built, build = [], chapter6.build
+    built = []
     monkeypatch.setattr(
-        chapter6, "build", lambda p, r, *a, **k: built.append(r) or build(p, r, *a, **k)
+        rows, "build", lambda p, r, *a, **k: built.append(r) or build(p, r, *a, **k)
     )
-    row = ("modified-mountain-car", "esn-lr", 2, 5, {}, 0.02, False, (("window", 2000),))
-    whole = chapter6.run_row(*row)
+    row = Row("modified-mountain-car", "esn-lr", 2, 5, {}, 0.02, False, (("window", 2000),))
+    whole = rows.run_row(row)
     assert whole["recipe"] == "esn-lr+window=2000" and built[-1].trainer_kwargs["window"] == 2000
-    parts = chapter6.shard_row(row, 2)
-    assert [p[-1] for p in parts] == [row[-1]] * 2
-    assert chapter6.merge_shards([chapter6.run_row(*p) for p in parts])["ept"] == whole["ept"]
-    assert chapter6.run_row(*row[:7])["recipe"] == "esn-lr"
-    assert built[-1] is chapter6.RECIPES["modified-mountain-car"]["esn-lr"]
+    parts = rows.shard_row(row, 2)
+    assert [p.changes for p in parts] == [row.changes] * 2
+    assert rows.merge_shards([rows.run_row(p) for p in parts])["ept"] == whole["ept"]
+    assert rows.run_row(dataclasses.replace(row, changes=()))["recipe"] == "esn-lr"
+    assert built[-1] is RECIPES["modified-mountain-car"]["esn-lr"]
 
     argv = ["chapter6", "acrobot", "--recipe", "cmac", "--change", "window=1000"]
     monkeypatch.setattr("sys.argv", argv)
@@ -299,7 +298,7 @@ def test_the_best_trials_greedy_episodes_are_reported_with_their_runs(capsys):
 def test_more_shards_than_workers_report_the_row_wall_time_and_a_resident_bound():
     """Shards run two at a time: the row's time is its wall time, not the slowest shard's,
     and its memory the two largest peaks, not all four."""
-    from experiments.chapter6 import merge_shards
+    from experiments.rows import merge_shards
 
     parts = [
         dict(
@@ -345,63 +344,62 @@ def test_cartpole_scaled_observations_are_the_raw_ones_over_the_limits():
 def test_reservoir_screen_trials_equal_single_runs_of_their_setting():
     """Trial s·K + k of a screen is setting s on reservoir draw k (seed + k), with the
     streams of a trial seeded seed + s·K + k: one run of that setting alone."""
-    from experiments.chapter6 import RECIPES as CH6
-    from experiments.chapter6 import build as build_ch6
+    from experiments.recipe import parse_variant
     from experiments.reservoir_screen import build_screen
-    from experiments.settings import parse_setting
 
-    change = parse_setting("spectral_radius=0.6,input_scale=0.3")
+    change = parse_variant("spectral_radius=0.6,input_scale=0.3")
     assert change == dict(spectral_radius=0.6, input_scale=0.3)
     batch, settings = build_screen("modified-mountain-car", "esn-lr", [change], 2, 7, scale=0.05)
     assert settings[0] == dict(spectral_radius=0.4, input_scale=0.07, leak_rate=0.05 / 0.125)
     assert settings[1] == dict(spectral_radius=0.6, input_scale=0.3, leak_rate=0.05 / 0.125)
-    records = batch.trainer.run(batch.problem.steps, (), batch.problem.shaping)
-    recipe = CH6["modified-mountain-car"]["esn-lr"]
+    records, _ = batch.train()
+    recipe = RECIPES["modified-mountain-car"]["esn-lr"]
     for s, k in [(0, 1), (1, 0)]:
         alone = recipe.but(critic_kwargs=dict(settings[s], time_constant=None, dt=None))
-        run = build_ch6(
+        run = build(
             "modified-mountain-car", alone, 1, seed=7 + 2 * s + k, scale=0.05, reservoir_seed=7 + k
         )
-        mine = run.trainer.run(run.problem.steps, (), run.problem.shaping)
+        mine, _ = run.train()
         assert torch.equal(mine[:, 0], records[:, 2 * s + k])
         w = run.trainer.critic.readout.weight[0]
         assert torch.equal(w, batch.trainer.critic.readout.weight[2 * s + k])
     reservoir = batch.trainer.critic.reservoir
-    plain = build_ch6("modified-mountain-car", recipe, 1, seed=7 + 1).trainer.critic.reservoir
+    plain = build("modified-mountain-car", recipe, 1, seed=7 + 1).trainer.critic.reservoir
     for b in (1, 3):  # draw 1 under both settings: the seed-8 basis
         assert torch.equal(
             reservoir.recurrent_basis.to_dense()[b], plain.recurrent_basis.to_dense()[0]
         )
-    with pytest.raises(ValueError, match="'radius' is not one of"):
-        parse_setting("radius=0.5")
+    with pytest.raises(ValueError, match="NAME one of"):
+        parse_variant("radius=0.5")
 
 
 def test_reservoir_screen_of_voting_agents_sets_every_member():
-    from experiments.chapter6 import RECIPES as CH6
-    from experiments.chapter6 import build as build_ch6
     from experiments.reservoir_screen import build_screen
 
     batch, settings = build_screen(
-        "acrobot", "esn-lr-vote10-n100", [dict(leak_rate=0.9)], 2, 3, scale=0.02
+        "acrobot", "esn-lr-vote10-n100-sliding40k-hold2", [dict(leak_rate=0.9)], 2, 3, scale=0.02
     )
     members = batch.trainer.critic.members.reservoir
     assert members.leak_rate.tolist() == [settings[0]["leak_rate"]] * 20 + [0.9] * 20
-    agent = build_ch6("acrobot", CH6["acrobot"]["esn-lr-vote10-n100"], 1, seed=4)
+    agent = build("acrobot", RECIPES["acrobot"]["esn-lr-vote10-n100-sliding40k-hold2"], 1, seed=4)
     basis = members.recurrent_basis.to_dense()
     theirs = agent.trainer.critic.members.reservoir.recurrent_basis.to_dense()
     assert torch.equal(basis[10:20], theirs) and torch.equal(basis[30:40], theirs)
     with pytest.raises(ValueError, match="gives its members settings of their own"):
-        build_screen("acrobot", "esn-lr-vote10-n100-mixed", [dict(leak_rate=0.9)], 2, 3)
+        build_screen(
+            "acrobot", "esn-lr-vote10-n100-mixed-radii-sliding20k", [dict(leak_rate=0.9)], 2, 3
+        )
 
 
-def test_mountain_car_set_rows_rescale_the_recipes_own_reservoir_draws():
-    """A ``--set`` row of the chapter-5 harness runs trial b on the reservoir draw of the
+def test_mountain_car_variant_rows_rescale_the_recipes_own_reservoir_draws():
+    """A ``--variant`` row of the chapter-5 harness runs trial b on the reservoir draw of the
     recipe's trial b (the same unit-radius basis and input basis), with its coefficients."""
     from experiments.mountain_car import row_recipe
 
     setting = (("spectral_radius", 0.6), ("leak_rate", 0.5))
-    own = build(RECIPES["esn-lstd-mor-delay"], 2, seed=5).trainer.critic.reservoir
-    changed = build(row_recipe("esn-lstd-mor-delay", setting), 2, seed=5).trainer.critic.reservoir
+    own = build("mountain-car", MC["esn-lstd-mor-delay"], 2, seed=5).trainer.critic.reservoir
+    recipe = row_recipe("esn-lstd-mor-delay", setting)
+    changed = build("mountain-car", recipe, 2, seed=5).trainer.critic.reservoir
     assert own.spectral_radius.tolist() == [0.9, 0.9] and own.leak_rate.tolist() == [1.0, 1.0]
     assert changed.spectral_radius.tolist() == [0.6, 0.6]
     assert changed.leak_rate.tolist() == [0.5, 0.5]
@@ -412,7 +410,7 @@ def test_mountain_car_set_rows_rescale_the_recipes_own_reservoir_draws():
     assert float(eigenvalues.abs().max()) == pytest.approx(0.6, rel=1e-9)
 
 
-def test_mountain_car_set_rows_are_paired_with_their_recipes_trial_by_trial():
+def test_mountain_car_variant_rows_are_paired_with_their_recipes_trial_by_trial():
     from experiments.mountain_car import paired_settings
 
     row = dict(critic="esn-lr", trials=3, repeats=1, schedule_steps=31_000)
@@ -428,49 +426,50 @@ def test_mountain_car_set_rows_are_paired_with_their_recipes_trial_by_trial():
     assert "versus_recipe" not in results[2]  # no recipe row on its schedule to pair with
 
 
-def test_mountain_car_set_names_a_critic_without_a_reservoir(monkeypatch, capsys):
+def test_mountain_car_variant_names_a_critic_without_a_reservoir(monkeypatch, capsys):
     from experiments import mountain_car
 
     monkeypatch.setattr(
-        "sys.argv", ["mountain_car", "--critic", "table", "esn-lr", "--set", "spectral_radius=0.5"]
+        "sys.argv",
+        ["mountain_car", "--critic", "table", "esn-lr", "--variant", "spectral_radius=0.5"],
     )
     with pytest.raises(SystemExit):
         mountain_car.main()
-    assert "--set changes a reservoir; --critic table has none" in capsys.readouterr().err
-    monkeypatch.setattr("sys.argv", ["mountain_car", "--critic", "esn-lr", "--set", "radius=0.5"])
+    assert "--variant changes a reservoir; --critic table has none" in capsys.readouterr().err
+    argv = ["mountain_car", "--critic", "esn-lr", "--variant", "radius=0.5"]
+    monkeypatch.setattr("sys.argv", argv)
     with pytest.raises(SystemExit):
         mountain_car.main()
-    assert "'radius' is not one of" in capsys.readouterr().err
+    assert "NAME one of ['input_scale', 'leak_rate', 'spectral_radius']" in capsys.readouterr().err
 
 
 @pytest.mark.usefixtures("one_thread")
 def test_the_crossed_design_runs_the_harness_trials_and_analyses_every_pair():
     """The pair (s, s) is the harness's trial seeded s (its reservoir and its streams); a
     reservoir draw under another stream keeps its reservoir; the analysis sees every pair."""
-    from experiments import chapter6, crossed
+    from experiments import crossed
+    from experiments.rows import run_row
 
     blocks = [
         crossed.run_block("modified-mountain-car", "esn-lr", [r], [1, 3], scale=0.02)
         for r in (1, 3)
     ]
     assert blocks[0]["pairs"] == [(1, 1), (1, 3)]
-    whole = chapter6.run_row("modified-mountain-car", "esn-lr", 3, 1, {}, 0.02)
+    whole = run_row(Row("modified-mountain-car", "esn-lr", 3, 1, {}, 0.02))
     ept = {tuple(p): v for b in blocks for p, v in zip(b["pairs"], b["ept"], strict=True)}
     assert ept[(1, 1)] == whole["ept"][0] and ept[(3, 3)] == whole["ept"][2]
     assert whole["goal_episodes"][0] == blocks[0]["goal_episodes"][0]
-    build = chapter6.build(
+    built = build(
         "modified-mountain-car",
-        chapter6.RECIPES["modified-mountain-car"]["esn-lr"],
+        RECIPES["modified-mountain-car"]["esn-lr"],
         2,
         seed=1,
         reservoir_seed=[3, 3],
         stream_seed=[1, 3],
         scale=0.02,
     )
-    one = chapter6.build(
-        "modified-mountain-car", chapter6.RECIPES["modified-mountain-car"]["esn-lr"], 1, seed=3
-    )
-    w = build.trainer.critic.reservoir.weight_hh
+    one = build("modified-mountain-car", RECIPES["modified-mountain-car"]["esn-lr"], 1, seed=3)
+    w = built.trainer.critic.reservoir.weight_hh
     assert torch.equal(w[0], w[1]) and torch.equal(w[0], one.trainer.critic.reservoir.weight_hh[0])
 
     # the analysis, on hand-made blocks: a reservoir row ahead under every stream

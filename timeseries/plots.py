@@ -8,7 +8,9 @@ from collections.abc import Sequence
 import torch
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib.pyplot on a non-interactive backend (Agg unless a notebook's inline one is
+    active); a clear ImportError naming the ``plot`` extra without matplotlib."""
     try:
         import matplotlib
     except ImportError as error:  # pragma: no cover - depends on the environment
@@ -36,7 +38,7 @@ def closed_loop_attractor(
             f"prediction and truth must both be (T, ≥ 3), got {tuple(prediction.shape)} and "
             f"{tuple(truth.shape)}"
         )
-    plt = _pyplot()
+    plt = pyplot()
     p, t = prediction.detach().double().cpu(), truth.detach().double().cpu()
     fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.8), width_ratios=(1, 2))
     left.plot(t[:, 0], t[:, 2], lw=0.4, color="k", label="truth")
@@ -60,7 +62,7 @@ def t_closed_against_components(cells, thesis: dict | None = None):
     """Mean T_closed against the number of mixture components K, one line per reservoir
     size N, error bars the spread over reservoirs (Fig. 7.2–7.3). ``cells``: the
     :func:`~timeseries.sweep` results."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(5.5, 3.8))
     for n in sorted({c.size for c in cells}):
         row = sorted((c for c in cells if c.size == n), key=lambda c: c.components)
@@ -93,7 +95,7 @@ def open_loop_error_against_components(rows: Sequence[dict]):
             f"rows must be a non-empty list of dicts with K, train_mse and test_mse; got "
             f"{len(rows)} rows" + (f" missing {missing}" if missing else "")
         )
-    plt = _pyplot()
+    plt = pyplot()
     rows = sorted(rows, key=lambda row: row["K"])
     ks = [row["K"] for row in rows]
     fig, panels = plt.subplots(1, 2, figsize=(9, 3.6))
@@ -120,7 +122,7 @@ def echo_response(times: torch.Tensor, inputs: torch.Tensor, states: torch.Tenso
             f"states must be (2, T, N) and inputs (2, T), got {tuple(states.shape)} and "
             f"{tuple(inputs.shape)}"
         )
-    plt = _pyplot()
+    plt = pyplot()
     t = times.detach().double().cpu()
     x, u = states.detach().double().cpu(), inputs.detach().double().cpu()
     fig, axes = plt.subplots(3, 1, figsize=(7, 6.5), sharex=True)

@@ -1,6 +1,6 @@
 """torch_esn: differentiable, batched echo state networks for PyTorch."""
 
-from . import metrics, threads
+from . import checks, metrics, threads
 from ._native import NativeStatus
 from ._native import status as native_status
 from .esn import ESN, ClosedLoopState
@@ -12,8 +12,9 @@ from .operator import StepOperator
 from .readout import Readout, ReadoutProtocol
 from .reservoir import Reservoir
 from .statistics import RidgeStatistics
+from .stores import PackedGram
 from .weights import sparse_random, spectral_radius_of
-from .windowed import DecayingStatistics, PackedGram, WindowedStatistics
+from .windowed import DecayingStatistics, WindowedStatistics
 
 __all__ = [
     "ESN",
@@ -36,6 +37,7 @@ __all__ = [
     "RidgeStatistics",
     "StepOperator",
     "WindowedStatistics",
+    "checks",
     "delay_embed",
     "metrics",
     "native_status",

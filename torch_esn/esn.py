@@ -17,7 +17,7 @@ from dataclasses import dataclass, replace
 import torch
 from torch import nn
 
-from . import _checks
+from . import checks
 from .features import DelayEmbedding, EchoStateGate, EmbellishedState, GateFunction
 from .readout import Readout, ReadoutProtocol
 from .reservoir import Reservoir
@@ -84,7 +84,7 @@ class ESN(nn.Module):
         super().__init__()
         if not isinstance(reservoir, Reservoir):
             raise TypeError(f"reservoir must be a Reservoir, got {type(reservoir).__name__}")
-        self.output_size = _checks.positive_int("output_size", output_size)
+        self.output_size = checks.positive_int("output_size", output_size)
         O = self.output_size  # noqa: E741 - the thesis's name for the output size
         if reservoir.feedback_size not in (0, O):
             raise ValueError(
@@ -200,12 +200,12 @@ class ESN(nn.Module):
         """
         u, _ = _batched(u)
         y, _ = _batched(y)
-        _checks.tensor("y", y, ndim=3, last=self.output_size)
+        checks.tensor("y", y, ndim=3, last=self.output_size)
         if y.shape[:2] != u.shape[:2]:
             raise ValueError(
                 f"y must have shape (B, T) = {tuple(u.shape[:2])} in front, got {tuple(y.shape)}"
             )
-        _checks.non_negative_int("washout", washout)
+        checks.non_negative_int("washout", washout)
         if washout >= u.shape[1]:
             raise ValueError(f"washout must be smaller than T = {u.shape[1]}, got {washout}")
         y_prev = _teacher_previous(y) if self.uses_previous_output else None
@@ -241,7 +241,7 @@ class ESN(nn.Module):
         closed loop continues the series, its next input s(T)."""
         self._check_closed_loop()
         series, _ = _batched(series)
-        series = _checks.tensor("series", series, ndim=3, last=self.output_size)
+        series = checks.tensor("series", series, ndim=3, last=self.output_size)
         u = series[:, :-1]
         feedback = _teacher_previous(series[:, 1:]) if self.reservoir.feedback_size else None
         h = self.reservoir.last_state(u, h0, feedback)
@@ -275,14 +275,14 @@ class ESN(nn.Module):
         towards the target while the loop keeps running on its own (a-priori) predictions,
         which are what is fed back and returned."""
         self._check_closed_loop()
-        _checks.positive_int("steps", steps)
+        checks.positive_int("steps", steps)
         reservoir = self.reservoir
         like = reservoir.recurrent_basis
-        h = _checks.tensor("state.h", state.h, ndim=2, last=reservoir.hidden_size, like=like)
-        u = _checks.tensor("state.u", state.u, ndim=2, last=self.output_size, like=like)
+        h = checks.tensor("state.h", state.h, ndim=2, last=reservoir.hidden_size, like=like)
+        u = checks.tensor("state.u", state.u, ndim=2, last=self.output_size, like=like)
         if h.shape[0] != u.shape[0]:
             raise ValueError(f"state.h has batch size {h.shape[0]} but state.u has {u.shape[0]}")
-        _checks.batch_for_instances("state.u", u.shape[0], reservoir.instances)
+        checks.batch_for_instances("state.u", u.shape[0], reservoir.instances)
         y_prev = state.y_prev
         if self.uses_previous_output:
             if y_prev is None:
@@ -290,7 +290,7 @@ class ESN(nn.Module):
                     "state.y_prev is required: the model feeds back or reads its previous "
                     "output ŷ(t−1), and a closed loop without it would drop that term"
                 )
-            y_prev = _checks.tensor("state.y_prev", y_prev, ndim=2, last=self.output_size)
+            y_prev = checks.tensor("state.y_prev", y_prev, ndim=2, last=self.output_size)
         if self.readout.gated:
             self._check_gate_input()
         if targets is not None:
@@ -299,7 +299,7 @@ class ESN(nn.Module):
                     f"learning from targets in closed loop needs an online readout with "
                     f"update(z, y) (RLSReadout, LMSReadout), got {type(self.readout).__name__}"
                 )
-            targets = _checks.tensor("targets", targets, ndim=3, last=self.output_size, like=like)
+            targets = checks.tensor("targets", targets, ndim=3, last=self.output_size, like=like)
             if targets.shape[:2] != (u.shape[0], steps):
                 raise ValueError(
                     f"targets must have shape ({u.shape[0]}, {steps}, {self.output_size}), "

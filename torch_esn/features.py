@@ -15,7 +15,7 @@ from collections.abc import Callable
 import torch
 from torch import nn
 
-from . import _checks
+from . import checks
 
 
 class EmbellishedState(nn.Module):
@@ -93,9 +93,9 @@ def delay_embed(series: torch.Tensor, dim: int = 13, stride: int = 1) -> torch.T
     ``series`` (..., T, F) → (..., T, dim·F), newest first; steps before the start of the
     series are zero. Ch. 7.2.2 gates Mackey-Glass on a 13-dimensional embedding.
     """
-    _checks.positive_int("dim", dim)
-    _checks.positive_int("stride", stride)
-    series = _checks.tensor("series", series, ndim=(2, 3, 4))
+    checks.positive_int("dim", dim)
+    checks.positive_int("stride", stride)
+    series = checks.tensor("series", series, ndim=(2, 3, 4))
     T = series.shape[-2]
     parts = []
     for lag in range(0, dim * stride, stride):
@@ -138,8 +138,8 @@ class DelayEmbedding(nn.Module):
 
     def __init__(self, dim: int = 13, stride: int = 1) -> None:
         super().__init__()
-        self.dim = _checks.positive_int("dim", dim)
-        self.stride = _checks.positive_int("stride", stride)
+        self.dim = checks.positive_int("dim", dim)
+        self.stride = checks.positive_int("stride", stride)
 
     @property
     def span(self) -> int:
@@ -189,7 +189,7 @@ class GateFunction(nn.Module):
         super().__init__()
         if not callable(function):
             raise TypeError(f"function must be callable, got {type(function).__name__}")
-        self.function, self.size = function, _checks.positive_int("size", size)
+        self.function, self.size = function, checks.positive_int("size", size)
 
     def num_features(self, input_size: int, hidden_size: int) -> int:
         return self.size

@@ -13,7 +13,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from . import _checks
+from . import checks
 from .gates import GaussianMixtureGate, KMeansGate
 from .readout import Readout
 from .statistics import RidgeStatistics
@@ -60,9 +60,9 @@ class MixtureOfReadouts(nn.Module):
         self.gate = gate
         self.num_components = gate.num_components
         self.instances = gate.instances
-        self.in_features = _checks.positive_int("in_features", in_features)
-        self.out_features = _checks.positive_int("out_features", out_features)
-        self.weighting = _checks.choice("weighting", weighting, ("squared", "linear"))
+        self.in_features = checks.positive_int("in_features", in_features)
+        self.out_features = checks.positive_int("out_features", out_features)
+        self.weighting = checks.choice("weighting", weighting, ("squared", "linear"))
         self.min_weight = float(in_features + bias) if min_weight is None else float(min_weight)
         E, K = self.instances, self.num_components
         # One Readout with E·K instances: row block e·K + k is component k of instance e.
@@ -84,7 +84,7 @@ class MixtureOfReadouts(nn.Module):
     def expert_outputs(self, z: torch.Tensor) -> torch.Tensor:
         """Every component's prediction W_k z + c_k, (..., K, O)."""
         E, K, F = self.instances, self.num_components, self.in_features
-        rows, shape = _checks.instance_rows("z", z, E, F, self.experts.weight)
+        rows, shape = checks.instance_rows("z", z, E, F, self.experts.weight)
         w = self.experts.weight.view(E, K, self.out_features, F)
         out = torch.einsum("enf,ekof->enko", rows, w)
         if self.experts.bias is not None:
@@ -101,7 +101,7 @@ class MixtureOfReadouts(nn.Module):
                     "a MixtureOfReadouts needs its gate features v (..., D), or the gate "
                     "output m (..., K)"
                 )
-            v = _checks.tensor("v", v, ndim=(1, 2, 3, 4), last=self.gate.in_features, finite=False)
+            v = checks.tensor("v", v, ndim=(1, 2, 3, 4), last=self.gate.in_features, finite=False)
             if v.shape[:-1] != z.shape[:-1]:
                 raise ValueError(
                     f"v must have the leading shape of z {tuple(z.shape[:-1])}, "
@@ -126,11 +126,11 @@ class MixtureOfReadouts(nn.Module):
         fit_gate: bool = True,
     ) -> MixtureOfReadouts:
         """Fit the gate on v (unless ``fit_gate=False``), then the K readouts; ``self``."""
-        z = _checks.tensor("z", z, ndim=(2, 3), last=self.in_features)
-        y = _checks.tensor("y", y, ndim=(2, 3), last=self.out_features)
+        z = checks.tensor("z", z, ndim=(2, 3), last=self.in_features)
+        y = checks.tensor("y", y, ndim=(2, 3), last=self.out_features)
         if v is None:
             raise ValueError("a MixtureOfReadouts is fitted with its gate features v")
-        v = _checks.tensor("v", v, ndim=(2, 3), last=self.gate.in_features)
+        v = checks.tensor("v", v, ndim=(2, 3), last=self.gate.in_features)
         for name, t in (("y", y), ("v", v)):
             if t.shape[:-1] != z.shape[:-1]:
                 raise ValueError(
@@ -142,7 +142,7 @@ class MixtureOfReadouts(nn.Module):
         if z.shape[-2] == 0:
             raise ValueError(f"no rows to fit (z has shape {tuple(z.shape)})")
         if sample_weight is not None:
-            sample_weight = _checks.tensor("sample_weight", sample_weight, ndim=z.ndim - 1)
+            sample_weight = checks.tensor("sample_weight", sample_weight, ndim=z.ndim - 1)
             if sample_weight.shape != z.shape[:-1]:
                 raise ValueError(
                     f"sample_weight must have shape {tuple(z.shape[:-1])}, "

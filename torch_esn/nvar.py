@@ -22,7 +22,7 @@ from itertools import combinations_with_replacement
 import torch
 from torch import nn
 
-from . import _checks
+from . import checks
 from .readout import Readout
 
 
@@ -39,10 +39,10 @@ class NVAR(nn.Module):
 
     def __init__(self, input_size: int, delays: int = 2, stride: int = 1, degree: int = 2):
         super().__init__()
-        self.input_size = _checks.positive_int("input_size", input_size)
-        self.delays = _checks.positive_int("delays", delays)
-        self.stride = _checks.positive_int("stride", stride)
-        self.degree = _checks.positive_int("degree", degree)
+        self.input_size = checks.positive_int("input_size", input_size)
+        self.delays = checks.positive_int("delays", delays)
+        self.stride = checks.positive_int("stride", stride)
+        self.degree = checks.positive_int("degree", degree)
         linear = self.delays * self.input_size
         terms = [
             c
@@ -77,7 +77,7 @@ class NVAR(nn.Module):
 
     def forward(self, series: torch.Tensor) -> torch.Tensor:
         """Features (B, T, D) of a sequence (B, T, d)."""
-        series = _checks.tensor("series", series, ndim=3, last=self.input_size)
+        series = checks.tensor("series", series, ndim=3, last=self.input_size)
         T = series.shape[1]
         copies = []
         for lag in range(0, self.delays * self.stride, self.stride):
@@ -140,8 +140,8 @@ class NGRC(nn.Module):
     def fit(self, series: torch.Tensor, *, warmup: int | None = None) -> NGRC:
         """Fit one step ahead on ``series`` (B, T, d): features of s(t), target s(t+1) (or
         the increment), leaving out the first ``warmup`` steps (default (k − 1)·s)."""
-        series = _checks.tensor("series", series, ndim=3, last=self.nvar.input_size)
-        warmup = self.nvar.span if warmup is None else _checks.non_negative_int("warmup", warmup)
+        series = checks.tensor("series", series, ndim=3, last=self.nvar.input_size)
+        warmup = self.nvar.span if warmup is None else checks.non_negative_int("warmup", warmup)
         if series.shape[1] - 1 <= warmup:
             raise ValueError(f"series needs more than warmup + 1 = {warmup + 1} steps")
         features = self.nvar(series[:, :-1])
@@ -157,7 +157,7 @@ class NGRC(nn.Module):
     @torch.no_grad()
     def run(self, start: tuple[torch.Tensor, torch.Tensor], steps: int) -> torch.Tensor:
         """``steps`` closed-loop predictions (B, steps, d) from :meth:`warm_up`'s start."""
-        _checks.positive_int("steps", steps)
+        checks.positive_int("steps", steps)
         x, memory = start
         outputs = []
         for _ in range(steps):

@@ -27,7 +27,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from . import _checks
+from . import checks
 from .readout import LinearCoefficients
 
 
@@ -36,19 +36,19 @@ class _OnlineReadout(LinearCoefficients, nn.Module):
 
     def __init__(self, in_features, out_features, *, bias, instances, device, dtype) -> None:
         super().__init__()
-        self.in_features = _checks.positive_int("in_features", in_features)
-        self.out_features = _checks.positive_int("out_features", out_features)
-        self.instances = _checks.positive_int("instances", instances)
+        self.in_features = checks.positive_int("in_features", in_features)
+        self.out_features = checks.positive_int("out_features", out_features)
+        self.instances = checks.positive_int("instances", instances)
         new = dict(
-            device=_checks.device("device", device),
-            dtype=_checks.floating_dtype("dtype", dtype or torch.get_default_dtype()),
+            device=checks.device("device", device),
+            dtype=checks.floating_dtype("dtype", dtype or torch.get_default_dtype()),
         )
         self.weight = nn.Parameter(torch.zeros(instances, out_features, in_features, **new))
         self.bias = nn.Parameter(torch.zeros(instances, out_features, **new)) if bias else None
 
     def forward(self, z: torch.Tensor, v: torch.Tensor | None = None) -> torch.Tensor:
         """ŷ = W z + c for z (..., F); ``v`` is ignored (the protocol's gate features)."""
-        rows, shape = _checks.instance_rows("z", z, self.instances, self.in_features, self.weight)
+        rows, shape = checks.instance_rows("z", z, self.instances, self.in_features, self.weight)
         y = torch.bmm(rows, self.weight.mT)
         if self.bias is not None:
             y = y + self.bias[:, None]
@@ -56,11 +56,11 @@ class _OnlineReadout(LinearCoefficients, nn.Module):
 
     def _rows(self, z, y):
         """One step's rows per instance: z (B, F), y (B, O) → (E, k, F'), (E, k, O)."""
-        z = _checks.tensor("z", z, ndim=2, last=self.in_features, like=self.weight)
-        y = _checks.tensor("y", y, ndim=2, last=self.out_features, like=self.weight)
+        z = checks.tensor("z", z, ndim=2, last=self.in_features, like=self.weight)
+        y = checks.tensor("y", y, ndim=2, last=self.out_features, like=self.weight)
         if y.shape[0] != z.shape[0]:
             raise ValueError(f"y has {y.shape[0]} rows but z has {z.shape[0]}")
-        _checks.batch_for_instances("z", z.shape[0], self.instances)
+        checks.batch_for_instances("z", z.shape[0], self.instances)
         E = self.instances
         z = z.reshape(E, -1, self.in_features)
         if self.bias is not None:
@@ -83,8 +83,8 @@ class _OnlineReadout(LinearCoefficients, nn.Module):
             raise ValueError("online readouts take no sample_weight")
         if ridge is not None:
             raise ValueError("an online readout's regularisation is set at construction")
-        z = _checks.tensor("z", z, ndim=(2, 3), last=self.in_features)
-        y = _checks.tensor("y", y, ndim=(2, 3), last=self.out_features)
+        z = checks.tensor("z", z, ndim=(2, 3), last=self.in_features)
+        y = checks.tensor("y", y, ndim=(2, 3), last=self.out_features)
         if z.ndim == 2:
             z, y = z.unsqueeze(0), y.unsqueeze(0)
         if y.shape[:-1] != z.shape[:-1]:
@@ -122,10 +122,10 @@ class RLSReadout(_OnlineReadout):
         super().__init__(
             in_features, out_features, bias=bias, instances=instances, device=device, dtype=dtype
         )
-        self.alpha = _checks.finite_number("alpha", alpha)
+        self.alpha = checks.finite_number("alpha", alpha)
         if self.alpha <= 0:
             raise ValueError(f"alpha must be positive (P₀ = I/alpha), got {alpha}")
-        self.forgetting = _checks.finite_number("forgetting", forgetting)
+        self.forgetting = checks.finite_number("forgetting", forgetting)
         if not 0 < self.forgetting <= 1:
             raise ValueError(f"forgetting must lie in (0, 1], got {forgetting}")
         self.solver_dtype = solver_dtype
@@ -189,7 +189,7 @@ class LMSReadout(_OnlineReadout):
         super().__init__(
             in_features, out_features, bias=bias, instances=instances, device=device, dtype=dtype
         )
-        self.rate = _checks.finite_number("rate", rate)
+        self.rate = checks.finite_number("rate", rate)
         if self.rate <= 0:
             raise ValueError(f"rate must be positive, got {rate}")
         self.normalize = bool(normalize)

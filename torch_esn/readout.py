@@ -7,7 +7,7 @@ from typing import Protocol, runtime_checkable
 import torch
 from torch import nn
 
-from . import _checks
+from . import checks
 from .statistics import RidgeStatistics
 
 
@@ -106,15 +106,15 @@ class Readout(LinearCoefficients, nn.Module):
         dtype: torch.dtype | None = None,
     ) -> None:
         super().__init__()
-        self.in_features = _checks.positive_int("in_features", in_features)
-        self.out_features = _checks.positive_int("out_features", out_features)
-        self.instances = _checks.positive_int("instances", instances)
-        self.ridge = _checks.finite_number("ridge", ridge, minimum=0.0)
+        self.in_features = checks.positive_int("in_features", in_features)
+        self.out_features = checks.positive_int("out_features", out_features)
+        self.instances = checks.positive_int("instances", instances)
+        self.ridge = checks.finite_number("ridge", ridge, minimum=0.0)
         self.regularize_bias = bool(regularize_bias)
         self.solver_dtype = solver_dtype
         new = dict(
-            device=_checks.device("device", device),
-            dtype=_checks.floating_dtype("dtype", dtype or torch.get_default_dtype()),
+            device=checks.device("device", device),
+            dtype=checks.floating_dtype("dtype", dtype or torch.get_default_dtype()),
         )
         self.weight = nn.Parameter(torch.zeros(instances, out_features, in_features, **new))
         self.bias = nn.Parameter(torch.zeros(instances, out_features, **new)) if bias else None
@@ -123,7 +123,7 @@ class Readout(LinearCoefficients, nn.Module):
         """ŷ = W z + c for z (..., F); ``v`` is ignored (the protocol's gate features)."""
         # No finiteness check: like nn.Linear, a forward pass maps NaN to NaN (closed loops
         # that diverge must be able to say so); fit checks its data.
-        z = _checks.tensor(
+        z = checks.tensor(
             "z", z, ndim=(1, 2, 3, 4), last=self.in_features, like=self.weight, finite=False
         )
         if self.instances == 1:
@@ -134,7 +134,7 @@ class Readout(LinearCoefficients, nn.Module):
                 f"z must have a leading batch dimension of size {self.instances} (one per "
                 f"instance), got shape {tuple(z.shape)}"
             )
-        _checks.batch_for_instances("z", z.shape[0], self.instances)
+        checks.batch_for_instances("z", z.shape[0], self.instances)
         rows = z.reshape(self.instances, -1, self.in_features)
         y = torch.bmm(rows, self.weight.mT)
         if self.bias is not None:
@@ -147,8 +147,8 @@ class Readout(LinearCoefficients, nn.Module):
     ) -> RidgeStatistics:
         """Sufficient statistics of the rows (z (T, F) or (B, T, F), y (..., O))."""
         # Finiteness is checked once, in RidgeStatistics.from_data.
-        z = _checks.tensor("z", z, ndim=(2, 3), last=self.in_features, finite=False)
-        y = _checks.tensor("y", y, ndim=(2, 3), last=self.out_features, finite=False)
+        z = checks.tensor("z", z, ndim=(2, 3), last=self.in_features, finite=False)
+        y = checks.tensor("y", y, ndim=(2, 3), last=self.out_features, finite=False)
         if self.instances > 1 and z.ndim != 3:
             raise ValueError(
                 f"z must be (B, T, F) with B = instances = {self.instances}, "

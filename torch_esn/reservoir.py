@@ -7,7 +7,7 @@ from collections.abc import Iterable, Mapping, Sequence
 import torch
 from torch import nn
 
-from . import _checks
+from . import checks
 from .operator import StepOperator, build_operator
 from .rest import rest_state as _rest_state
 from .weights import DISTRIBUTIONS, draw_bases
@@ -112,30 +112,30 @@ class Reservoir(nn.Module):
         dtype: torch.dtype | None = None,
     ) -> None:
         super().__init__()
-        self.input_size = _checks.positive_int("input_size", input_size)
-        self.hidden_size = _checks.positive_int("hidden_size", hidden_size)
-        self.instances = E = _checks.positive_int("instances", instances)
-        self.feedback_size = _checks.non_negative_int("feedback_size", feedback_size)
-        self.density = _checks.density("density", density)
-        self.input_density = _checks.density("input_density", input_density)
-        self.feedback_density = _checks.density("feedback_density", feedback_density)
-        self.distribution = _checks.choice("distribution", distribution, DISTRIBUTIONS)
-        feedback_scale = _checks.finite_number("feedback_scale", feedback_scale)
-        dtype = _checks.floating_dtype("dtype", dtype or torch.get_default_dtype())
-        device = _checks.device("device", device)
+        self.input_size = checks.positive_int("input_size", input_size)
+        self.hidden_size = checks.positive_int("hidden_size", hidden_size)
+        self.instances = E = checks.positive_int("instances", instances)
+        self.feedback_size = checks.non_negative_int("feedback_size", feedback_size)
+        self.density = checks.density("density", density)
+        self.input_density = checks.density("input_density", input_density)
+        self.feedback_density = checks.density("feedback_density", feedback_density)
+        self.distribution = checks.choice("distribution", distribution, DISTRIBUTIONS)
+        feedback_scale = checks.finite_number("feedback_scale", feedback_scale)
+        dtype = checks.floating_dtype("dtype", dtype or torch.get_default_dtype())
+        device = checks.device("device", device)
         learnable = tuple(learnable)
         for name in learnable:
-            _checks.choice("learnable", name, LEARNABLE)
+            checks.choice("learnable", name, LEARNABLE)
 
-        rate = _checks.per_instance("leak_rate", _checks.leak_rate(leak_rate, time_constant, dt), E)
-        decay = _checks.per_instance("decay", decay, E)
-        _checks.leaky_coefficients(rate, decay)
+        rate = checks.per_instance("leak_rate", checks.leak_rate(leak_rate, time_constant, dt), E)
+        decay = checks.per_instance("decay", decay, E)
+        checks.leaky_coefficients(rate, decay)
         coefficients = {
-            "spectral_radius": _checks.per_instance(
+            "spectral_radius": checks.per_instance(
                 "spectral_radius", spectral_radius, E, minimum=0.0
             ),
             "leak_rate": rate,
-            "input_scale": _checks.per_instance("input_scale", input_scale, E, minimum=0.0),
+            "input_scale": checks.per_instance("input_scale", input_scale, E, minimum=0.0),
         }
         for name, value in coefficients.items():
             if name in learnable:
@@ -143,7 +143,7 @@ class Reservoir(nn.Module):
             else:
                 self.register_buffer(name, value)
         self.register_buffer("decay", decay)
-        bias = None if input_bias is None else _checks.per_instance("input_bias", input_bias, E)
+        bias = None if input_bias is None else checks.per_instance("input_bias", input_bias, E)
         self.register_buffer("input_bias", bias)
 
         bases = draw_bases(
@@ -231,15 +231,15 @@ class Reservoir(nn.Module):
     def initial_state(self, batch_size: int | None = None) -> torch.Tensor:
         """The zero state (thesis ch. 5.1.5), shape (B, N); B defaults to ``instances``."""
         batch = self.instances if batch_size is None else batch_size
-        _checks.batch_for_instances("batch_size", batch, self.instances)
+        checks.batch_for_instances("batch_size", batch, self.instances)
         return self.recurrent_basis.new_zeros(batch, self.hidden_size)
 
     def reset(self, h: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
         """Return ``h`` with the rows selected by the boolean ``mask`` (B,) set to zero."""
-        h = _checks.tensor("h", h, ndim=2, last=self.hidden_size, like=self.recurrent_basis)
+        h = checks.tensor("h", h, ndim=2, last=self.hidden_size, like=self.recurrent_basis)
         if mask is None:
             return torch.zeros_like(h)
-        mask = _checks.mask("mask", mask, h.shape[0])
+        mask = checks.mask("mask", mask, h.shape[0])
         return h.masked_fill(mask.to(h.device).unsqueeze(-1), 0.0)
 
     # ------------------------------------------------------------------ update
@@ -256,11 +256,11 @@ class Reservoir(nn.Module):
         ``check=False`` skips the argument checks, for loops that checked their inputs once
         (a diverging closed loop then yields inf/NaN rather than an error)."""
         if check:
-            u = _checks.tensor("u", u, ndim=2, last=self.input_size, like=self.recurrent_basis)
-            h = _checks.tensor("h", h, ndim=2, last=self.hidden_size, like=self.recurrent_basis)
+            u = checks.tensor("u", u, ndim=2, last=self.input_size, like=self.recurrent_basis)
+            h = checks.tensor("h", h, ndim=2, last=self.hidden_size, like=self.recurrent_basis)
             if h.shape[0] != u.shape[0]:
                 raise ValueError(f"h has batch size {h.shape[0]} but u has {u.shape[0]}")
-            _checks.batch_for_instances("u", u.shape[0], self.instances)
+            checks.batch_for_instances("u", u.shape[0], self.instances)
             feedback = self._check_feedback(feedback, u.shape[:-1])
         E = self.instances
         operator = self.operator(live=self._needs_grad(u, h, feedback))
@@ -378,14 +378,14 @@ class Reservoir(nn.Module):
     # ------------------------------------------------------------------ helpers
     def _sequence_inputs(self, u, h0, feedback):
         """u, h0 (zeros when None) and feedback checked against each other and the reservoir."""
-        u = _checks.tensor("u", u, ndim=3, last=self.input_size, like=self.recurrent_basis)
+        u = checks.tensor("u", u, ndim=3, last=self.input_size, like=self.recurrent_basis)
         B = u.shape[0]
-        _checks.batch_for_instances("u", B, self.instances)
+        checks.batch_for_instances("u", B, self.instances)
         feedback = self._check_feedback(feedback, u.shape[:-1])
         if h0 is None:
             h0 = u.new_zeros(B, self.hidden_size)
         else:
-            h0 = _checks.tensor("h0", h0, ndim=2, last=self.hidden_size, like=self.recurrent_basis)
+            h0 = checks.tensor("h0", h0, ndim=2, last=self.hidden_size, like=self.recurrent_basis)
             if h0.shape[0] != B:
                 raise ValueError(f"h0 has batch size {h0.shape[0]} but u has {B}")
         return u, h0, feedback
@@ -399,7 +399,7 @@ class Reservoir(nn.Module):
             raise ValueError(
                 f"feedback is required: the reservoir has feedback_size={self.feedback_size}"
             )
-        feedback = _checks.tensor(
+        feedback = checks.tensor(
             "feedback",
             feedback,
             ndim=len(leading) + 1,
@@ -414,7 +414,7 @@ class Reservoir(nn.Module):
         return feedback
 
     def extra_repr(self) -> str:
-        bias = None if self.input_bias is None else _checks.short(self.input_bias)
+        bias = None if self.input_bias is None else checks.short(self.input_bias)
         return (
             f"{self.input_size}, {self.hidden_size}, instances={self.instances}, "
             f"density={self.density}, distribution={self.distribution!r}, "

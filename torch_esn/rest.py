@@ -8,34 +8,31 @@ steps of the update itself. See :meth:`torch_esn.Reservoir.rest_state`.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import torch
+from torch import nn
 
-from . import _checks
-
-if TYPE_CHECKING:
-    from .reservoir import Reservoir
+from . import checks
 
 
 def rest_state(
-    reservoir: Reservoir,
+    reservoir: nn.Module,
     u: torch.Tensor,
     *,
     instances: torch.Tensor | None = None,
     iterations: int = 30,
 ) -> torch.Tensor:
-    """(B, N) fixed points for inputs ``u`` (B, M); see :meth:`Reservoir.rest_state`."""
+    """(B, N) fixed points of ``reservoir`` (a :class:`torch_esn.Reservoir`, which calls
+    this; imported by neither) for inputs ``u`` (B, M); see :meth:`Reservoir.rest_state`."""
     if reservoir.feedback_size:
         raise ValueError("rest_state needs a reservoir without output feedback")
-    iterations = _checks.non_negative_int("iterations", iterations)
+    iterations = checks.non_negative_int("iterations", iterations)
     M = reservoir.input_size
-    u = _checks.tensor("u", u, ndim=2, last=M, like=reservoir.recurrent_basis)
+    u = checks.tensor("u", u, ndim=2, last=M, like=reservoir.recurrent_basis)
     if instances is not None:  # one "instance" per row: the rows' own weights, gathered
-        instances = _checks.indices("instances", instances, u.shape[0], reservoir.instances)
+        instances = checks.indices("instances", instances, u.shape[0], reservoir.instances)
         E, k = len(instances), 1
     else:
-        _checks.batch_for_instances("u", u.shape[0], reservoir.instances)
+        checks.batch_for_instances("u", u.shape[0], reservoir.instances)
         E, k = reservoir.instances, u.shape[0] // reservoir.instances
 
     def select(t: torch.Tensor) -> torch.Tensor:

@@ -8,14 +8,23 @@ number of ridge values are solved from one pass over the data.
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
 
-from . import _checks, _native
-from .threads import threads
+from . import checks
+from .linalg import (
+    ALIGN,
+    checked_rows,
+    design,
+    design_chunks,
+    instance_chunks,
+    slices,
+    solve_chunk,
+    symmetric_product,
+    upper_panels_product,
+)
 
 # Elements per slice of instances for the new blocks' Grams and the solves' padded systems
 # and factors (32 MB in float64): each instance is computed alone either way, so the slices
@@ -78,7 +87,7 @@ class RidgeStatistics:
         single-precision rounding is relative to the rows' spread, not to their mean
         (features like u² of an angle near π have means ten times their spread).
         """
-        z, y, w = _rows(z, y, sample_weight, instances)
+        z, y, w = checked_rows(z, y, sample_weight, instances)
         if product_dtype is not None and product_dtype != dtype:
             if not batch_invariant:
                 raise ValueError("product_dtype needs batch_invariant=True")
@@ -94,7 +103,7 @@ class RidgeStatistics:
             count = w.sum(-1)
             z, y, y_weighted = z * root, y * root, y * w.unsqueeze(-1)
         # Rows scaled by sqrt(w), so the Gram matrix is a plain symmetric product.
-        gram, cross, target_power = _symmetric_product(z), z.mT @ y, y.square().sum(1)
+        gram, cross, target_power = symmetric_product(z), z.mT @ y, y.square().sum(1)
         if bias:  # append the constant feature without copying z: its sums border the Gram
             z_sum = z.sum(1) if w is None else (root * z).sum(1)
             y_sum = y.sum(1) if w is None else y_weighted.sum(1)
@@ -125,12 +134,12 @@ class RidgeStatistics:
         each computed when asked for, so that no (B, F', F') block exists at once (a slice
         holds about ``budget`` elements of Gram). Every instance's statistics are bit for
         bit those of the whole call. z (B, T, F), y (B, T, O), sample_weight (B, T)."""
-        z = _checks.tensor("z", z, ndim=3)
-        z, y, w = _rows(z, y, sample_weight, z.shape[0])  # checked now, not when iterated
-        budget = _checks.positive_int("budget", budget)
+        z = checks.tensor("z", z, ndim=3)
+        z, y, w = checked_rows(z, y, sample_weight, z.shape[0])  # checked now, not when iterated
+        budget = checks.positive_int("budget", budget)
         centred = product_dtype is not None and product_dtype != dtype
         width = z.shape[-1] + int(bias or centred) + y.shape[-1]  # the products' columns
-        parts = _slices(z.shape[0], (width + -width % _ALIGN) ** 2, budget)
+        parts = slices(z.shape[0], (width + -width % ALIGN) ** 2, budget)
 
         def statistics(part: slice) -> RidgeStatistics:
             weight = None if w is None else w[part]
@@ -143,7 +152,7 @@ class RidgeStatistics:
     @classmethod
     def _batch_invariant(cls, z, y, w, bias: bool, dtype) -> RidgeStatistics:
         """One symmetric product of [√w z, √w, √w y] per slice of instances gives every sum
-        (:func:`_upper_panels_product`, batched over the slice): no kernel or reduction order
+        (:func:`upper_panels_product`, batched over the slice): no kernel or reduction order
         then depends on E. Rows are weighted and converted to ``dtype`` a slice at a time, so
         neither the weighted rows nor a float64 copy of float32 rows ever exist whole."""
         E, T, _ = z.shape
@@ -152,12 +161,12 @@ class RidgeStatistics:
         # zero columns up to a multiple of 8: every instance's rows and products then start
         # on a 64-byte boundary, and MKL's kernels round differently on differently aligned
         # data (and on an odd-sized panel, with the batch's size)
-        pad = -width % _ALIGN
+        pad = -width % ALIGN
         full = torch.empty(E, width + pad, width + pad, dtype=dtype, device=z.device)
         count = full.new_full((E,), float(T)) if w is None else w.to(dtype).sum(-1)
-        for chunk in _design_chunks(full, T):
-            m = _design(z[chunk], y[chunk], None if w is None else w[chunk], bias, dtype, pad)
-            _upper_panels_product(m, full[chunk])
+        for chunk in design_chunks(full, T):
+            m = design(z[chunk], y[chunk], None if w is None else w[chunk], bias, dtype, pad)
+            upper_panels_product(m, full[chunk])
         # cross and target_power are copied out: a packed store keeps them, and a view
         # would keep the whole product alive
         cross = full[..., :F, F:width].clone()
@@ -171,16 +180,16 @@ class RidgeStatistics:
         The constant column's products give Σ w (q − m) (and Σ w for unit weights)."""
         E, T, Fz = z.shape
         width = Fz + 1 + y.shape[-1]  # [z, 1, y]; the constant column is index Fz
-        pad = -width % _ALIGN
+        pad = -width % ALIGN
         full = torch.empty(E, width + pad, width + pad, dtype=dtype, device=z.device)
         count = full.new_full((E,), float(T)) if w is None else w.to(dtype).sum(-1)
-        for chunk in _design_chunks(full, T):
+        for chunk in design_chunks(full, T):
             zc, yc = z[chunk].to(product_dtype), y[chunk].to(product_dtype)
             centre = zc.new_zeros(zc.shape[0], width + pad)  # 0 at the constant column
             centre[:, :Fz], centre[:, Fz + 1 : width] = zc.mean(1), yc.mean(1)
             wc = None if w is None else w[chunk]
-            m = _design(zc, yc, wc, True, product_dtype, pad, centre)
-            product = _upper_panels_product(m, m.new_empty(m.shape[0], m.shape[-1], m.shape[-1]))
+            m = design(zc, yc, wc, True, product_dtype, pad, centre)
+            product = upper_panels_product(m, m.new_empty(m.shape[0], m.shape[-1], m.shape[-1]))
             mean, square, n = centre.to(dtype), full[chunk], count[chunk, None]
             square.copy_(product)
             offset = square[:, :, Fz].clone()  # Σ w (q − m); the corner becomes Σ w
@@ -290,7 +299,7 @@ class RidgeStatistics:
         """
         many = isinstance(ridge, Sequence) and not isinstance(ridge, str)
         values = [
-            _checks.finite_number("ridge", r, minimum=0.0) for r in (ridge if many else [ridge])
+            checks.finite_number("ridge", r, minimum=0.0) for r in (ridge if many else [ridge])
         ]
         f = self.gram.shape[-1]
         penalty = self.penalty(standardize)
@@ -304,8 +313,8 @@ class RidgeStatistics:
         for lam in values:  # a handful of λ at most; each solve is batched over instances
             solution = torch.empty_like(self.cross)
             # slices of instances bound the solver's temporaries (two F'² per instance)
-            for chunk in _instance_chunks(self.gram, _SLICE_BUDGET):
-                solution[chunk] = _solve_chunk(
+            for chunk in instance_chunks(self.gram, _SLICE_BUDGET):
+                solution[chunk] = solve_chunk(
                     self.gram[chunk], self.cross[chunk], lam * penalty[chunk], lam > 0, rcond
                 )
             solutions.append(solution)
@@ -335,10 +344,10 @@ class RidgeStatistics:
             standardize: with the default D, scale each feature's penalty by its variance.
             penalty: (E, F') or (F',) positive diagonal of D.
         """
-        lam = _checks.finite_number("strength", strength, minimum=0.0)
+        lam = checks.finite_number("strength", strength, minimum=0.0)
         if not lam > 0:
             raise ValueError(f"strength must be positive, got {strength!r}")
-        prior = _checks.tensor("prior", prior, ndim=3, like=self.cross)
+        prior = checks.tensor("prior", prior, ndim=3, like=self.cross)
         if prior.shape != self.cross.shape:
             raise ValueError(
                 f"prior must have the coefficients' shape {tuple(self.cross.shape)}, got "
@@ -349,15 +358,15 @@ class RidgeStatistics:
             # an instance without rows: penalise as one unit row, so C = C₀
             penalty = torch.where(self.count[:, None] > 0, penalty, torch.ones_like(penalty))
         else:
-            penalty = _checks.tensor("penalty", penalty, ndim=(1, 2), like=self.gram)
+            penalty = checks.tensor("penalty", penalty, ndim=(1, 2), like=self.gram)
             penalty = penalty.expand(self.gram.shape[:-1])
             if not bool((penalty > 0).all()):
                 raise ValueError("penalty must be positive")
         target = self.cross + lam * penalty.unsqueeze(-1) * prior
         rcond = 1000 * self.gram.shape[-1] * torch.finfo(self.gram.dtype).eps
         solution = torch.empty_like(self.cross)
-        for chunk in _instance_chunks(self.gram, _SLICE_BUDGET):
-            solution[chunk] = _solve_chunk(
+        for chunk in instance_chunks(self.gram, _SLICE_BUDGET):
+            solution[chunk] = solve_chunk(
                 self.gram[chunk], target[chunk], lam * penalty[chunk], True, rcond
             )
         return solution
@@ -382,215 +391,3 @@ class RidgeStatistics:
         c = coefficients.to(self.gram.dtype)
         fitted = (c * (self.gram @ c)).sum(-2)
         return self.target_power - 2 * (c * self.cross).sum(-2) + fitted
-
-
-def _instance_chunks(square: torch.Tensor, budget: int = 2**24):
-    """Slices of the leading (instance) dimension of an (E, F, F) tensor holding about
-    ``budget`` elements each (128 MB in float64)."""
-    return _slices(square.shape[0], square[0].numel(), budget)
-
-
-def _slices(instances: int, per_instance: int, budget: int) -> list[slice]:
-    """Consecutive slices of ``instances`` holding about ``budget`` elements each, at
-    ``per_instance`` elements an instance (at least one instance a slice)."""
-    step = max(1, budget // max(1, per_instance))
-    return [slice(start, min(instances, start + step)) for start in range(0, instances, step)]
-
-
-def _design_chunks(square: torch.Tensor, rows: int, budget: int = 2**23):
-    """Slices of instances whose (rows, W) designs hold about ``budget`` elements each, and
-    whose (W, W) products are within :func:`_instance_chunks`'s bound."""
-    width = square.shape[-1]
-    return _instance_chunks(square, budget * width // max(rows, width, 1))
-
-
-def _design(z, y, w, bias: bool, dtype, pad: int, centre=None) -> torch.Tensor:
-    """The columns [z, 1, y, 0 …] (e, T, W') of a slice of instances in ``dtype`` (without
-    the constant column when not ``bias``), less ``centre`` (e, W') if given, then scaled
-    by √w: filled in place, so no converted copy of z or y exists beside it."""
-    e, T, Fz = z.shape
-    F = Fz + int(bias)
-    width = F + y.shape[-1]
-    m = torch.empty(e, T, width + pad, dtype=dtype, device=z.device)
-    m[..., :Fz] = z
-    if bias:
-        m[..., Fz] = 1.0
-    m[..., F:width] = y
-    if pad:
-        m[..., width:] = 0.0
-    if centre is not None:
-        m.sub_(centre.unsqueeze(1))
-    if w is not None:
-        m.mul_(w.to(dtype).sqrt().unsqueeze(-1))
-    return m
-
-
-# Doubles per row of padded systems and designs: 8 makes every instance's matrix in a batch
-# start on a 64-byte boundary, like a matrix allocated alone.
-_ALIGN = 8
-
-
-def _aligned_system(gram, cross, diagonal) -> tuple[torch.Tensor, torch.Tensor]:
-    """G + diag(d) and X padded to F'' = a multiple of ``_ALIGN`` unknowns (F'' ≥ F').
-
-    LAPACK (MKL) rounds differently on differently aligned matrices, and a batch of
-    (F', F') matrices puts instance e at e·F'²·8 bytes: with F' odd, every other instance
-    of a batch would be solved differently from the same problem alone. The padding
-    unknowns are decoupled (zero off-diagonal, zero right-hand side, solution 0); their
-    diagonal is the largest |diagonal| of the instance's system, so the system's largest
-    singular value, and with it ``rcond``'s threshold, is unchanged."""
-    *batch, F, outputs = cross.shape
-    padded = -F % _ALIGN + F
-    system = gram.new_zeros(*batch, padded, padded)
-    system[..., :F, :F] = gram
-    diagonal_view = system.diagonal(dim1=-2, dim2=-1)
-    diagonal_view[..., :F].add_(diagonal)
-    if padded > F:
-        scale = diagonal_view[..., :F].abs().amax(-1, keepdim=True)
-        diagonal_view[..., F:] = torch.where(scale > 0, scale, 1.0)
-    rhs = cross.new_zeros(*batch, padded, outputs)
-    rhs[..., :F, :] = cross
-    return system, rhs
-
-
-def _solve_chunk(gram, cross, diagonal, definite: bool, rcond: float) -> torch.Tensor:
-    """(G + diag(d))⁻¹ X for a slice of instances: Cholesky when the system is definite,
-    minimum-norm least squares where it is not (or where Cholesky fails)."""
-    F = cross.shape[-2]
-    system, cross = _aligned_system(gram, cross, diagonal)
-    failed = torch.ones(system.shape[:-2], dtype=torch.bool, device=system.device)
-    solution = torch.empty_like(cross)
-    if definite:
-        with _one_thread_on_cpu(system.device):
-            factor, info = _cholesky(system)
-            # L Lᵀ s = X as two triangular solves: the same arithmetic as ``cholesky_solve``,
-            # which runs ≈ 8× slower here for a few right-hand sides (each reads only the
-            # triangle it is told to)
-            half = torch.linalg.solve_triangular(factor, cross, upper=False)
-            solution = torch.linalg.solve_triangular(factor.mT, half, upper=True)
-        failed = info != 0
-    if bool(failed.any()):
-        # Per instance, so one ill-conditioned problem does not change how the others are
-        # solved. LAPACK's SVD driver runs on the CPU (F' x F' only). A factorisation may
-        # have overwritten the systems: those are built again.
-        if definite:
-            diagonal = diagonal.expand(gram.shape[:-1])[failed]
-            system, cross = _aligned_system(gram[failed], cross[failed, :F], diagonal)
-        else:
-            system, cross = system[failed], cross[failed]
-        with _one_thread_on_cpu("cpu"):
-            rescued = torch.linalg.lstsq(
-                system.cpu(), cross.cpu(), rcond=rcond, driver="gelsd"
-            ).solution.to(solution)
-        solution[failed] = rescued
-    return solution[..., :F, :]
-
-
-def _cholesky(system: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """The lower Cholesky factor L (a column-major view) of each symmetric system (…, n, n),
-    read from its upper triangle, and LAPACK's info per system. On the CPU the factor is
-    computed in ``system``'s own memory (:func:`torch_esn._native.cholesky_upper`: L's
-    other triangle then holds the systems' old values, which the triangular solves never
-    read); elsewhere by ``torch.linalg.cholesky_ex``, the same numbers."""
-    if system.device.type == "cpu":
-        info = _native.cholesky_upper(system)
-        if info is not None:
-            return system.mT, info
-    return torch.linalg.cholesky_ex(system.mT)
-
-
-def _one_thread_on_cpu(device: torch.device | str):
-    """LAPACK single-threaded on the CPU: its blocked Cholesky splits the work by thread
-    count, so its rounding — and every trajectory a refit steers, e.g. a value function's —
-    would otherwise depend on how many threads torch uses."""
-    return threads(1 if torch.device(device).type == "cpu" else None)
-
-
-# Column panels of this width: narrower panels save more of the lower triangle's work but
-# run the product less efficiently (measured on one core: 0.61–0.69 of the full product's
-# time for 400–800 columns at 64).
-PANEL_WIDTH = 64
-
-
-def _upper_panels_product(m: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
-    """mᵀm per instance, (E, rows, W) → ``out`` (E, W, W), exactly symmetric.
-
-    A batched product has no ``syrk``: the full product computes both triangles. Here the
-    upper triangle is computed in column panels, each panel's rows against the columns
-    from its own on (≈ W²/2 + 32·W products per row instead of W²), and mirrored. Every
-    panel is one batched product whose shape and strides depend on W and the rows, never
-    on E, so an instance's result does not depend on the instances beside it. Within two
-    panels (W ≤ 128) it is one product, mirrored the same way.
-    """
-    W = m.shape[-1]
-    if W <= 2 * PANEL_WIDTH:
-        torch.matmul(m.mT, m, out=out)
-    else:
-        for start in range(0, W, PANEL_WIDTH):
-            stop = min(W, start + PANEL_WIDTH)
-            out[:, start:stop, start:] = m[..., start:stop].mT @ m[..., start:]
-    # a product's two triangles need not agree to the last bit (a single product's do not on
-    # an AMD EPYC's MKL path, nor the panels' diagonal blocks): the upper one is mirrored
-    return _mirror_upper(out)
-
-
-def _mirror_upper(square: torch.Tensor) -> torch.Tensor:
-    """Copy the upper triangle of each (…, F, F) matrix into its lower one, in place, a
-    panel of ``PANEL_WIDTH`` columns at a time (a panel's transposed reads stay in cache);
-    returns ``square``."""
-    F = square.shape[-1]
-    for start in range(0, F, PANEL_WIDTH):
-        stop = min(F, start + PANEL_WIDTH)
-        square[..., stop:, start:stop] = square[..., start:stop, stop:].mT
-        panel = square[..., start:stop, start:stop]
-        rows, columns = _strict_upper(stop - start, square.device)
-        panel[..., columns, rows] = panel[..., rows, columns]
-    return square
-
-
-@functools.lru_cache(maxsize=16)
-def _strict_upper(width: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
-    """The indices of a width × width matrix's strict upper triangle (rows, columns)."""
-    rows, columns = torch.triu_indices(width, width, 1, device=device)
-    return rows, columns
-
-
-def _symmetric_product(a: torch.Tensor) -> torch.Tensor:
-    """aᵀa per instance, (E, rows, F) → (E, F, F).
-
-    For one CPU problem NumPy's ``a.T @ a`` is used: it calls BLAS ``syrk``, which does half
-    the work of the general product torch's ``matmul`` runs.
-    """
-    if a.device.type == "cpu" and a.shape[0] == 1 and not a.requires_grad:
-        matrix = a[0].numpy()
-        return torch.from_numpy(matrix.T @ matrix).unsqueeze(0)
-    return a.mT @ a
-
-
-def _rows(z, y, sample_weight, instances):
-    """Reshape to (E, rows, ·) problems, checking shapes on the way."""
-    z = _checks.tensor("z", z, ndim=(2, 3))
-    y = _checks.tensor("y", y, ndim=(2, 3))
-    if y.shape[:-1] != z.shape[:-1]:
-        raise ValueError(
-            f"y must have the leading shape of z {tuple(z.shape[:-1])}, got {tuple(y.shape)}"
-        )
-    if y.device != z.device:
-        raise ValueError(f"y is on {y.device} but z is on {z.device}")
-    w = sample_weight
-    if w is not None:
-        w = _checks.tensor("sample_weight", w, ndim=z.ndim - 1)
-        if w.shape != z.shape[:-1]:
-            raise ValueError(
-                f"sample_weight must have shape {tuple(z.shape[:-1])}, got {tuple(w.shape)}"
-            )
-        if bool((w < 0).any()):
-            raise ValueError("sample_weight must be non-negative")
-    if z.ndim == 2 or instances == 1:
-        shape = (1, -1)
-    else:
-        _checks.batch_for_instances("z", z.shape[0], instances)
-        shape = (instances, -1)
-    z = z.reshape(*shape, z.shape[-1])
-    y = y.reshape(*shape, y.shape[-1])
-    return z, y, None if w is None else w.reshape(shape)

@@ -16,7 +16,7 @@ from contextlib import contextmanager
 
 import torch
 
-from . import _checks
+from . import checks
 
 
 @contextmanager
@@ -27,7 +27,7 @@ def threads(count: int | None):
     if count is None:
         yield
         return
-    count = _checks.positive_int("count", count)
+    count = checks.positive_int("count", count)
     previous = torch.get_num_threads()
     if count == previous:
         yield

@@ -16,7 +16,7 @@ import scipy.sparse
 import scipy.sparse.linalg
 import torch
 
-from . import _checks
+from . import checks
 
 DISTRIBUTIONS = ("binary", "uniform", "normal")
 
@@ -39,10 +39,10 @@ def sparse_random(
     ``"binary"`` {−1, +1} (thesis ch. 5.1.3), ``"uniform"`` U[−1, 1] or ``"normal"`` N(0, 1).
     At least one entry is nonzero.
     """
-    _checks.positive_int("rows", rows)
-    _checks.positive_int("cols", cols)
-    _checks.density("density", density)
-    _checks.choice("distribution", distribution, DISTRIBUTIONS)
+    checks.positive_int("rows", rows)
+    checks.positive_int("cols", cols)
+    checks.density("density", density)
+    checks.choice("distribution", distribution, DISTRIBUTIONS)
     count = max(1, round(density * rows * cols))
     positions = torch.randperm(rows * cols, generator=generator)[:count]
     if distribution == "binary":

@@ -10,15 +10,27 @@ exponential window weighs the rows by age instead and keeps no blocks at all.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import itertools
-import math
 from collections import deque
 
 import torch
 
-from . import _checks
-from .statistics import RidgeStatistics, _instance_chunks, _mirror_upper
+from . import checks
+from .statistics import RidgeStatistics
+from .stores import (
+    ExactBlocks,
+    add_block_into,
+    assemble_parts,
+    clone_fields,
+    consecutive_parts,
+    copy_block,
+    copy_block_into,
+    empty_block_like,
+    instance_slice,
+    stored_instance_slice,
+    tensor_fields,
+    zero_block,
+)
 
 
 class _RunningTotal:
@@ -42,12 +54,12 @@ class _RunningTotal:
         Parts that do not cover the instances leave a partial total: it is forgotten."""
         fresh = self._total is None
         if fresh:
-            self._total = _empty_like(first[1], instances)
+            self._total = empty_block_like(first[1], instances)
         try:
             for part, block in itertools.chain([first], parts):
-                total = _instances(self._total, part)
+                total = instance_slice(self._total, part)
                 if fresh:
-                    _copy_into(total, block)
+                    copy_block_into(total, block)
                 else:
                     update(total, block)
                 if after is not None:
@@ -58,7 +70,7 @@ class _RunningTotal:
 
     def _load_total(self, state: dict) -> None:
         total = state["total"]
-        self._total = None if total is None else self.kind(**_clone(total))
+        self._total = None if total is None else self.kind(**clone_fields(total))
         self._pushes = int(state["pushes"])
 
 
@@ -84,9 +96,9 @@ class WindowedStatistics(_RunningTotal):
     """
 
     def __init__(self, blocks: int, kind: type = RidgeStatistics, store=None) -> None:
-        self.blocks = _checks.positive_int("blocks", blocks)
+        self.blocks = checks.positive_int("blocks", blocks)
         self.kind = kind
-        self.store = store if store is not None else _Exact(kind)
+        self.store = store if store is not None else ExactBlocks(kind)
         self._window: deque[dict] = deque()
         self._spare: list[dict] = []  # reserved memory not yet holding a block
         self._total = None
@@ -101,9 +113,9 @@ class WindowedStatistics(_RunningTotal):
         # beyond the new block itself (150 Acrobot trials hold 0.8 GB per float64 Gram).
         leaving = self._window.popleft() if len(self._window) == self.blocks else None
         if self._total is None:
-            self._total = _copy(block)
+            self._total = copy_block(block)
         else:
-            _add_into(self._total, block)
+            add_block_into(self._total, block)
         if leaving is not None:
             self.store.add_into(self._total, leaving, alpha=-1.0)
         self._window.append(self.store.pack(block))
@@ -116,7 +128,7 @@ class WindowedStatistics(_RunningTotal):
             if resum is not None:  # a store may sum its blocks faster than one by one
                 resum(self._total, self._window)
             else:
-                _zero(self._total)
+                zero_block(self._total)
                 for stored in self._window:
                     self.store.add_into(self._total, stored)
 
@@ -129,9 +141,9 @@ class WindowedStatistics(_RunningTotal):
         another store the parts are assembled and pushed."""
         pack_part = getattr(self.store, "pack_part", None)
         if pack_part is None:
-            self.push(_assemble(list(_consecutive(parts, instances)), instances))
+            self.push(assemble_parts(list(consecutive_parts(parts, instances)), instances))
             return
-        parts = _consecutive(parts, instances)
+        parts = consecutive_parts(parts, instances)
         first = next(parts)
         # Every block lives in memory reserved at the first push (a leaving block's memory
         # stores the next): nothing a push stores is allocated between a refit's
@@ -145,10 +157,10 @@ class WindowedStatistics(_RunningTotal):
 
         def leave_and_store(part, block, total):
             if leaving is not None:  # its slice is consumed before the new block takes it
-                self.store.add_into(total, _stored_instances(leaving, part), alpha=-1.0)
+                self.store.add_into(total, stored_instance_slice(leaving, part), alpha=-1.0)
             pack_part(block, part, stored)  # fills ``stored`` in place
 
-        self._take_parts(first, parts, instances, _add_into, leave_and_store)
+        self._take_parts(first, parts, instances, add_block_into, leave_and_store)
         self._window.append(stored)
         self._after_push()
 
@@ -193,7 +205,7 @@ class WindowedStatistics(_RunningTotal):
                 f"the state holds a window of {state['blocks']} blocks, not {self.blocks}"
             )
         # copies: this window recycles its blocks' memory and must not share it
-        self._window = deque(_clone(stored) for stored in state["window"])
+        self._window = deque(clone_fields(stored) for stored in state["window"])
         self._spare = []
         self._load_total(state)
 
@@ -220,7 +232,7 @@ class DecayingStatistics(_RunningTotal):
     """
 
     def __init__(self, decay: float, kind: type = RidgeStatistics) -> None:
-        decay = _checks.finite_number("decay", decay, minimum=0.0)
+        decay = checks.finite_number("decay", decay, minimum=0.0)
         if not 0.0 < decay < 1.0:
             raise ValueError(f"decay must be in (0, 1), got {decay!r}")
         self.decay, self.kind = float(decay), kind
@@ -235,7 +247,7 @@ class DecayingStatistics(_RunningTotal):
         """:meth:`push` of a block of ``instances`` instances given as consecutive slices
         ``(slice, block of those instances)``: each slice of the total is updated from its
         part, so no whole block need exist at once; the result is :meth:`push`'s bit for bit."""
-        parts = _consecutive(parts, instances)
+        parts = consecutive_parts(parts, instances)
         first = next(parts)
         if self._total is not None and self._total.count.shape[0] != instances:
             raise ValueError(
@@ -244,7 +256,7 @@ class DecayingStatistics(_RunningTotal):
             )
 
         def decay_and_add(total, block):
-            for name, tensor in _tensor_fields(total):
+            for name, tensor in tensor_fields(total):
                 tensor.mul_(self.decay).add_(getattr(block, name))
 
         self._take_parts(first, parts, instances, decay_and_add)
@@ -263,7 +275,7 @@ class DecayingStatistics(_RunningTotal):
         """Memory held by the total, in bytes."""
         if self._total is None:
             return 0
-        return sum(t.element_size() * t.numel() for _, t in _tensor_fields(self._total))
+        return sum(t.element_size() * t.numel() for _, t in tensor_fields(self._total))
 
     def state_dict(self) -> dict:
         """The decay, the pushes and the running total, as tensors (``torch.load(
@@ -276,215 +288,3 @@ class DecayingStatistics(_RunningTotal):
         if float(state["decay"]) != self.decay:
             raise ValueError(f"the state was saved with decay {state['decay']}, not {self.decay}")
         self._load_total(state)
-
-
-class _Exact:
-    """Blocks kept as they are (as a dict of their fields)."""
-
-    def __init__(self, kind: type) -> None:
-        self.kind = kind
-
-    def pack(self, block) -> dict:
-        return {f.name: getattr(block, f.name) for f in dataclasses.fields(block)}
-
-    def unpack(self, stored: dict):
-        return self.kind(**stored)
-
-    def add_into(self, total, stored: dict, alpha: float = 1.0) -> None:
-        _add_into(total, self.unpack(stored), alpha)
-
-
-class PackedGram:
-    """Keeps :class:`RidgeStatistics` blocks with the Gram matrix as its upper triangle in
-    ``dtype`` (float32: a quarter of a float64 square), the rest as is. For F' features a
-    block then takes F'(F' + 1)/2 · 4 bytes per instance instead of F'² · 8: 1.3 MB instead
-    of 5.2 MB for F' = 809.
-
-    The triangle is stored row after row (``torch.triu_indices`` order) and moved a row at
-    a time: F' contiguous slices cost a few milliseconds where a gather or scatter with
-    index tensors over F'(F' + 1)/2 entries per instance costs a few hundred (809 features,
-    38 instances), and the leaving block is subtracted from the total row by row, without a
-    float64 square of it, the total's lower triangle then mirrored from its upper one.
-
-    A block is kept as the symmetric matrix of its upper triangle: a window of symmetric
-    blocks (as :meth:`RidgeStatistics.from_data` computes them, exactly) has the float64
-    sums of their rounded squares as its total; a block that is not symmetric has its lower
-    triangle replaced by the upper one's mirror once it is subtracted or re-summed (the
-    solves read the upper triangle only)."""
-
-    def __init__(self, dtype: torch.dtype = torch.float32) -> None:
-        self.dtype = dtype
-
-    def pack(self, block: RidgeStatistics) -> dict:
-        """The block as stored (in new memory; a window stores its blocks with
-        :meth:`pack_part`, in memory from :meth:`reserve`)."""
-        (stored,) = self.reserve(block, 1)
-        return self.pack_part(block, slice(None), stored)
-
-    def reserve(self, block: RidgeStatistics, count: int, instances: int | None = None):
-        """Memory for ``count`` stored blocks like ``block`` (of ``instances`` instances if
-        given, else of ``block``'s), for :meth:`pack_part` to fill: the whole window's, taken at
-        once."""
-        E = block.gram.shape[0] if instances is None else instances
-        shape = (E, *self._packed_shape(block.gram)[1:])
-        return [
-            {
-                "gram_upper": block.gram.new_empty(shape, dtype=self.dtype),
-                "cross": block.cross.new_empty(E, *block.cross.shape[1:]),
-                "target_power": block.target_power.new_empty(E, *block.target_power.shape[1:]),
-                "count": block.count.new_empty(E),
-                "bias": block.bias,
-            }
-            for _ in range(count)
-        ]
-
-    def pack_part(self, block: RidgeStatistics, part: slice, into: dict) -> dict:
-        """Store ``block``, the statistics of instances ``part``, into the stored block
-        ``into`` (from :meth:`reserve`, or one that left the window); returns ``into``."""
-        upper = into["gram_upper"][part]
-        for row, segment in _triangle_rows(block.gram.shape[-1]):
-            upper[..., segment] = block.gram[..., row, row:]
-        for name in ("cross", "target_power", "count"):
-            into[name][part] = getattr(block, name)
-        return into
-
-    @staticmethod
-    def _packed_shape(gram: torch.Tensor) -> tuple[int, ...]:
-        F = gram.shape[-1]
-        return (*gram.shape[:-2], F * (F + 1) // 2)
-
-    def unpack(self, stored: dict) -> RidgeStatistics:
-        return RidgeStatistics(
-            self._square(stored["gram_upper"], stored["cross"].dtype),
-            stored["cross"],
-            stored["target_power"],
-            stored["count"],
-            stored["bias"],
-        )
-
-    def add_into(self, total: RidgeStatistics, stored: dict, alpha: float = 1.0) -> None:
-        """total += alpha · stored, the Gram's two triangles from the packed rows."""
-        _add_triangle_into(total.gram, stored["gram_upper"], alpha)
-        total.cross.add_(stored["cross"], alpha=alpha)
-        total.target_power.add_(stored["target_power"], alpha=alpha)
-        total.count.add_(stored["count"], alpha=alpha)
-
-    def resum(self, total: RidgeStatistics, window) -> None:
-        """total = the sum of the stored blocks, in their order. The triangles are summed
-        packed, in ``total``'s dtype, and unpacked once: the same additions, in the same
-        order, as adding each block's square to a zeroed total."""
-        _zero(total)
-        for chunk in _instance_chunks(total.gram):
-            uppers = [stored["gram_upper"][chunk] for stored in window]
-            summed = uppers[0].new_zeros(uppers[0].shape, dtype=total.gram.dtype)
-            for upper in uppers:
-                summed.add_(upper)
-            _add_triangle_into(total.gram[chunk], summed)
-        for stored in window:
-            total.cross.add_(stored["cross"])
-            total.target_power.add_(stored["target_power"])
-            total.count.add_(stored["count"])
-
-    @staticmethod
-    def _square(upper: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
-        F = round((math.isqrt(8 * upper.shape[-1] + 1) - 1) / 2)
-        gram = upper.new_zeros(*upper.shape[:-1], F, F, dtype=dtype)
-        _add_triangle_into(gram, upper)
-        return gram
-
-
-@functools.lru_cache(maxsize=16)
-def _triangle_rows(F: int) -> tuple[tuple[int, slice], ...]:
-    """For each row r of an F × F upper triangle stored row after row, (r, the slice of the
-    packed vector holding its entries r … F − 1)."""
-    rows, start = [], 0
-    for row in range(F):
-        rows.append((row, slice(start, start + F - row)))
-        start += F - row
-    return tuple(rows)
-
-
-def _add_triangle_into(square: torch.Tensor, upper: torch.Tensor, alpha: float = 1.0) -> None:
-    """square += alpha · (the symmetric matrix whose upper triangle is ``upper``), in place:
-    (…, F, F) and (…, F(F + 1)/2). The upper triangle is added row by row and mirrored into
-    the lower one, so ``square`` leaves symmetric; for a square that was symmetric, these
-    are the sums of adding to both triangles, without adding down columns (a cache line
-    per entry)."""
-    for row, segment in _triangle_rows(square.shape[-1]):
-        square[..., row, row:].add_(upper[..., segment], alpha=alpha)
-    _mirror_upper(square)
-
-
-def _consecutive(parts, instances: int):
-    """The ``(slice, block)`` pairs of ``parts``, checked to cover instances 0 … E − 1 in
-    order, each block of its slice's size (reserved memory is uninitialised: a gap would
-    be a silent wrong total)."""
-    instances = _checks.positive_int("instances", instances)
-    expected = 0
-    for part, block in parts:
-        start, stop, step = part.indices(instances)
-        if start != expected or step != 1 or stop <= start or block.count.shape[0] != stop - start:
-            raise ValueError(
-                f"parts must be consecutive slices of instances 0 … {instances - 1} with blocks "
-                f"of their size: got slice({part.start}, {part.stop}) with "
-                f"{block.count.shape[0]} instances after instance {expected - 1}"
-            )
-        expected = stop
-        yield part, block
-    if expected != instances:
-        raise ValueError(f"parts cover instances 0 … {expected - 1}, not 0 … {instances - 1}")
-
-
-def _instances(stats: RidgeStatistics, part: slice) -> RidgeStatistics:
-    """A view of instances ``part`` of ``stats``."""
-    return dataclasses.replace(stats, **_stored_instances(dict(_tensor_fields(stats)), part))
-
-
-def _stored_instances(stored: dict, part: slice) -> dict:
-    """Views of instances ``part`` of every tensor in ``stored``."""
-    return {k: v[part] if isinstance(v, torch.Tensor) else v for k, v in stored.items()}
-
-
-def _empty_like(block: RidgeStatistics, instances: int) -> RidgeStatistics:
-    return dataclasses.replace(
-        block, **{n: t.new_empty(instances, *t.shape[1:]) for n, t in _tensor_fields(block)}
-    )
-
-
-def _copy_into(total, block) -> None:
-    for name, tensor in _tensor_fields(total):
-        tensor.copy_(getattr(block, name))
-
-
-def _assemble(parts: list, instances: int) -> RidgeStatistics:
-    total = _empty_like(parts[0][1], instances)
-    for part, block in parts:
-        _copy_into(_instances(total, part), block)
-    return total
-
-
-def _clone(fields: dict) -> dict:
-    return {k: v.clone() if isinstance(v, torch.Tensor) else v for k, v in fields.items()}
-
-
-def _tensor_fields(stats):
-    return [
-        (f.name, getattr(stats, f.name))
-        for f in dataclasses.fields(stats)
-        if isinstance(getattr(stats, f.name), torch.Tensor)
-    ]
-
-
-def _copy(stats):
-    """A copy of a statistics dataclass whose tensors may be updated in place."""
-    return dataclasses.replace(stats, **{n: t.clone() for n, t in _tensor_fields(stats)})
-
-
-def _add_into(total, block, alpha: float = 1.0) -> None:
-    for name, tensor in _tensor_fields(total):
-        tensor.add_(getattr(block, name), alpha=alpha)
-
-
-def _zero(total) -> None:
-    for _, tensor in _tensor_fields(total):
-        tensor.zero_()

@@ -1,7 +1,9 @@
 """Critics: map observations and the C candidate actions to Q values (B, C), for B
 independent trials at once (thesis ch. 4–5, appendix A).
 
-Every critic has the same four-call interface, used by the trainers once per step:
+Every critic has the same four-call interface (:class:`~rl.critics.Critic`; the protocols
+of :mod:`rl.critics.protocol` name what each trainer needs beyond it), used by the
+trainers once per step:
 
 - ``q_values(obs)`` → (B, C): Q for the candidate actions;
 - ``commit(action)`` → the *memory* of the choice (B, …): what :meth:`update` needs to
@@ -17,21 +19,42 @@ value where actions are forces or torques (the thesis's (−1, 0, +1)), one-hot 
 """
 
 from ._common import EPISODE_STARTS, action_encoding, default_actions
+from .echo import EchoStateFeatures
 from .esn import ESNCritic
 from .factory import esn_critic
 from .fnn import FNNCritic
 from .mixture import MixtureCritic
 from .population import VotingCritic
+from .protocol import (
+    Critic,
+    EchoStateCritic,
+    FullStateCritic,
+    GatedCritic,
+    LinearReadoutCritic,
+    SparseTDCritic,
+    StatisticsLayout,
+    TDCritic,
+    require,
+)
 from .rest import RestStateTable
 from .table import TableCritic
 from .tiles import TileCoder, TileCodingCritic
 
 __all__ = [
     "EPISODE_STARTS",
+    "Critic",
     "ESNCritic",
+    "EchoStateCritic",
+    "EchoStateFeatures",
     "FNNCritic",
+    "FullStateCritic",
+    "GatedCritic",
+    "LinearReadoutCritic",
     "MixtureCritic",
     "RestStateTable",
+    "SparseTDCritic",
+    "StatisticsLayout",
+    "TDCritic",
     "TableCritic",
     "TileCoder",
     "TileCodingCritic",
@@ -39,4 +62,5 @@ __all__ = [
     "action_encoding",
     "default_actions",
     "esn_critic",
+    "require",
 ]

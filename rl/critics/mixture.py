@@ -6,20 +6,21 @@ from __future__ import annotations
 
 import torch
 
-from torch_esn import GaussianMixtureGate, KMeansGate, Readout
-from torch_esn._checks import all_finite
+from torch_esn import GaussianMixtureGate, KMeansGate, MixtureOfReadouts
+from torch_esn.checks import all_finite
 
 from ..streams import StreamRNG
-from ._common import first_observation, trial_mask
-from .esn import ESNCritic
+from ._common import check_observation, first_observation, trial_mask
+from .echo import EchoStateFeatures
+from .protocol import StatisticsLayout
 
 GATE_INPUTS = ("echo", "echo+q", "delay", "difference")
 EMBEDDINGS = ("delay", "difference")  # gate inputs that keep earlier observations
 GATES = ("kmeans", "gaussian-mixture")
 
 
-class MixtureCritic(ESNCritic):
-    r"""An :class:`ESNCritic` with K readouts per trial, one per region of its echo space.
+class MixtureCritic(EchoStateFeatures):
+    r"""An ESN critic with K readouts per trial, one per region of its echo space.
 
     A gate (one per trial) assigns every candidate next state to a component k; Q is that
     component's readout,
@@ -52,10 +53,14 @@ class MixtureCritic(ESNCritic):
     refits: at the first fit every Q is still 0, so that first gate cannot tell rows apart
     by Q.
 
-    Readout instance b·K + k is component k of trial b. Train the mixture with
+    The echo state is :class:`~rl.critics.echo.EchoStateFeatures`'; the gate and the K
+    readouts are the core's :class:`torch_esn.MixtureOfReadouts` (``mixture``: its
+    ``gate`` and its ``experts``, readout instance b·K + k being component k of trial b),
+    evaluated here with a hard gate. Train the mixture with
     :class:`~rl.trainers.FiniteHorizonTrainer` or :class:`~rl.trainers.LSTDTrainer` (one
     coupled system of K·F' unknowns per trial; ``shrinkage`` is the finite-horizon fit's
-    only); TD steps are not defined for it.
+    only): it implements :class:`~rl.critics.GatedCritic`, not
+    :class:`~rl.critics.TDCritic`.
 
     Args:
         num_trials: B. hidden_size: N. components: K. gate_input: ``"echo"``,
@@ -65,7 +70,8 @@ class MixtureCritic(ESNCritic):
         refit_gate_every: fits between gate refits (None: never).
         gate_refits: the most refits (None: every ``refit_gate_every`` fits for good).
         shrinkage: λ of the shrinkage towards the global readout (None: none).
-        the rest: :class:`ESNCritic`'s (``seed`` also keys trial b's gate draws by seed + b).
+        the rest: :class:`~rl.critics.echo.EchoStateFeatures`' (``seed`` also keys trial
+            b's gate draws by seed + b).
     """
 
     def __init__(
@@ -117,14 +123,8 @@ class MixtureCritic(ESNCritic):
         self.components, self.gate_input, self.shrinkage = components, gate_input, shrinkage
         self.refit_gate_every, self.delay, self.gate_kind = refit_gate_every, delay, gate
         self.gate_refits = gate_refits
+        self.statistics_layout = StatisticsLayout(components=components)
         like = self.h
-        self.readout = Readout(
-            self.readout.in_features,
-            1,
-            instances=num_trials * components,
-            dtype=like.dtype,
-            device=like.device,
-        )
         M = self.observation_size
         width = (
             hidden_size + (gate_input == "echo+q") if gate_input not in EMBEDDINGS else delay * M
@@ -133,10 +133,13 @@ class MixtureCritic(ESNCritic):
         # d − 1 earlier observations (most recent first)
         self.gate_extra_size = (delay - 1) * M if gate_input in EMBEDDINGS else 1
         new = dict(instances=num_trials, dtype=like.dtype, device=like.device)
-        self.gate = (
+        gate_module = (
             KMeansGate(components, width, **new)
             if gate == "kmeans"
             else GaussianMixtureGate(components, width, covariance="diag", **new)
+        )
+        self.mixture = MixtureOfReadouts(
+            gate_module, self.num_features, 1, dtype=like.dtype, device=like.device
         )
         self.register_buffer("gate_center", like.new_zeros(num_trials, width))
         self.register_buffer("gate_scale", like.new_ones(num_trials, width))
@@ -155,6 +158,18 @@ class MixtureCritic(ESNCritic):
         self._labels: torch.Tensor | None = None
         self._q: torch.Tensor | None = None
 
+    @property
+    def readout(self):
+        """The K readouts of every trial, one :class:`torch_esn.Readout` of B·K instances
+        (instance b·K + k: component k of trial b)."""
+        return self.mixture.experts
+
+    @property
+    def gate(self):
+        """Every trial's gate (:class:`torch_esn.KMeansGate` or
+        :class:`torch_esn.GaussianMixtureGate`, B instances)."""
+        return self.mixture.gate
+
     # ------------------------------------------------------------------ gating
     def gate_extra(self) -> torch.Tensor:
         """What the next step's gate vectors take beside z, (B, E): the previous Q (B, 1),
@@ -171,7 +186,7 @@ class MixtureCritic(ESNCritic):
                 return embedding
             M = self.observation_size
             return torch.cat([embedding[..., :M], embedding[..., :-M] - embedding[..., M:]], -1)
-        x = z[..., self._state_columns]
+        x = z[..., self.state_columns]
         if self.gate_input == "echo":
             return x
         return torch.cat([x, extra.to(x)], -1)
@@ -272,6 +287,18 @@ class MixtureCritic(ESNCritic):
         )
         self.readout.set_coefficients(coefficients)
 
+    def fit_readout(
+        self, statistics, *, ridge: float | None = None, standardize: bool = False
+    ) -> None:
+        """Fit the K readouts of every trial from per-component statistics
+        (:meth:`fit_components`) and count the fit (for ``refit_gate_every``); with K = 1
+        the plain critic's fit."""
+        if self.components == 1:
+            self.readout.fit_statistics(statistics, ridge=ridge, standardize=standardize)
+            return
+        self.fit_components(statistics, ridge=ridge, standardize=standardize)
+        self.count_fit()
+
     def _kmeans(self, g: torch.Tensor, init: torch.Tensor) -> torch.Tensor:
         """K-means labels (B, T) of standardised gate vectors g from centres ``init``."""
         B, _, D = g.shape
@@ -279,7 +306,7 @@ class MixtureCritic(ESNCritic):
         return kmeans.fit(g, init=init).predict(g)
 
     def count_fit(self) -> None:
-        """Count a readout fit (for ``refit_gate_every``)."""
+        """Count a readout fit made outside :meth:`fit_readout` (for ``refit_gate_every``)."""
         self.fits_since_gate += 1
 
     def row_gate(self) -> dict:
@@ -288,6 +315,12 @@ class MixtureCritic(ESNCritic):
         return {"component": self.chosen_component, "gate_extra": self.chosen_gate_extra}
 
     # ------------------------------------------------------------------ Q
+    @torch.no_grad()
+    def q_values(self, obs: torch.Tensor) -> torch.Tensor:
+        """Q of each candidate action, (B, C), for observations (B, M)."""
+        obs = check_observation(obs, len(self.h), self.observation_size, self.h)
+        return self.q_of(self.candidate_features(obs))
+
     def q_of(self, z: torch.Tensor) -> torch.Tensor:
         """Q of features z (B, C, F) → (B, C), each row read by its component's readout."""
         B, K = len(self.h), self.components
@@ -322,7 +355,7 @@ class MixtureCritic(ESNCritic):
         return chosen
 
     def reset(self, mask: torch.Tensor | None = None, obs: torch.Tensor | None = None) -> None:
-        """A new episode: the echo state as :meth:`ESNCritic.reset`; no previous Q; the
+        """A new episode: the echo state as :meth:`EchoStateFeatures.reset`; no previous Q; the
         earlier observations of a delay embedding are the first one, ``obs`` (B, M) (zero
         without it)."""
         super().reset(mask, obs)
@@ -338,18 +371,6 @@ class MixtureCritic(ESNCritic):
                 )
             repeated = first.repeat(1, self.delay - 1)
             self.history.copy_(torch.where(mask.unsqueeze(-1), repeated, self.history))
-
-    def q_gradient(self, memory):
-        raise TypeError(
-            "a MixtureCritic is fitted by FiniteHorizonTrainer or LSTDTrainer, not by TD steps"
-        )
-
-    def update(self, *args, **kwargs):
-        raise TypeError(
-            "a MixtureCritic is fitted by FiniteHorizonTrainer or LSTDTrainer, not by TD steps"
-        )
-
-    add_to_parameters = update
 
 
 def _partition_moments(g: torch.Tensor, labels: torch.Tensor, K: int, reg_covar: float) -> dict:

@@ -16,6 +16,7 @@ from torch import nn
 from torch_esn.reservoir import COEFFICIENTS, coefficient_changes
 
 from .esn import ESNCritic
+from .protocol import StatisticsLayout
 
 RULES = ("majority", "mean", "fit")
 
@@ -33,8 +34,9 @@ class VotingCritic(nn.Module):
     rank how well each one's echo states predict the agent's returns. :meth:`q_values`
     returns the agent's scores (B, C) — the vote count plus a tie-break below one, or the
     mean Q — whose argmax is the agent's action; they are not Q values, so train with a
-    trainer that only ranks them (:class:`~rl.trainers.FiniteHorizonTrainer`), not with a
-    TD trainer.
+    trainer that only ranks them (:class:`~rl.trainers.FiniteHorizonTrainer`): it
+    implements :class:`~rl.critics.LinearReadoutCritic` (its members' readouts, laid out
+    by ``statistics_layout``), not :class:`~rl.critics.TDCritic`.
 
     Every member learns from the agent's own trajectory: its echo state follows the
     actions the agent took, and its readout is fitted on that trajectory's returns. A
@@ -79,6 +81,7 @@ class VotingCritic(nn.Module):
         self.num_features = members.num_features
         self.num_agents = instances // population
         self.electors = electors
+        self.statistics_layout = StatisticsLayout(population=population, fit_records=rule == "fit")
         weight = members.readout.weight
         # each member's squared error per row at its last fit; zeros before any fit
         self.register_buffer(
@@ -176,6 +179,15 @@ class VotingCritic(nn.Module):
         return self.fit_error <= kth
 
     @torch.no_grad()
+    def fit_readout(
+        self, statistics, *, ridge: float | None = None, standardize: bool = False
+    ) -> None:
+        """Fit every member's readout from its statistics (B·P instances, member p of agent
+        b at b·P + p) and record each member's fit error (:meth:`record_fit`)."""
+        self.members.readout.fit_statistics(statistics, ridge=ridge, standardize=standardize)
+        self.record_fit(statistics)
+
+    @torch.no_grad()
     def record_fit(self, statistics) -> None:
         """Keep each member's squared error per row, (B, P), of its readout on the window
         whose :class:`~torch_esn.RidgeStatistics` (B·P instances) it was just fitted on."""
@@ -191,10 +203,4 @@ class VotingCritic(nn.Module):
     def reset(self, mask: torch.Tensor | None = None, obs: torch.Tensor | None = None) -> None:
         self.members.reset(
             None if mask is None else self._spread(mask), None if obs is None else self._spread(obs)
-        )
-
-    def update(self, *args, **kwargs):
-        raise TypeError(
-            "a VotingCritic's scores are votes, not Q values: train it with "
-            "FiniteHorizonTrainer, not a TD trainer"
         )

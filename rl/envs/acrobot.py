@@ -6,7 +6,7 @@ import math
 
 import torch
 
-from torch_esn import _checks
+from torch_esn import checks
 
 from .base import BatchedEnv
 
@@ -75,11 +75,11 @@ class Acrobot(BatchedEnv):
                 raise ValueError(f"{name} must be one of {list(options)}, got {value!r}")
         if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps <= 0:
             raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
-        dt = _checks.finite_number("dt", dt)
+        dt = checks.finite_number("dt", dt)
         if dt <= 0:
             raise ValueError(f"dt must be positive, got {dt}")
         self.integrator, self.substeps, self.dt = integrator, substeps, dt
-        self.height = _checks.finite_number("height", height)
+        self.height = checks.finite_number("height", height)
         self.start, self.wrap_angles = start, bool(wrap_angles)
         self.observe, self.angle_convention = observe, angle_convention
         self.m1 = self.m2 = self.l1 = 1.0
@@ -170,7 +170,7 @@ class Acrobot(BatchedEnv):
         a1 = torch.addcmul(phi1, d2, a2).div_(d1).neg_()
         return a1, a2
 
-    def _advance(self, s, torque):
+    def advance(self, s, torque):
         if self.integrator == "rk4":  # Gymnasium's rk4(_dsdt, s, [0, dt])
             h = self.dt
             k1 = self.derivatives(s, torque)
@@ -206,7 +206,7 @@ class Acrobot(BatchedEnv):
         theta1, theta2 = (float(a) for a in self.full_state[index, :2])
         return acrobot(theta1, theta2, self.height)
 
-    def _terminated(self, state):
+    def at_goal(self, state):
         return self.tip_height(state) > self.height
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from torch_esn import _checks
+from torch_esn import checks
 
 from ..streams import StreamRNG
 
@@ -17,7 +17,9 @@ class BatchedEnv:
     """B independent copies of one environment, stepped as one tensor program.
 
     Subclasses define ``state_size``, the ``observation`` property, ``_initial_state(mask)``,
-    ``_advance(state, force)`` and ``_terminated(state)``; this class does the bookkeeping:
+    ``advance(state, force)`` and ``at_goal(state)`` (public: analyses and yardsticks
+    advance given states and test them without stepping the environment); this class does
+    the bookkeeping:
     rewards (−1 per step, ``goal_reward`` on reaching the goal), termination, truncation
     after ``max_steps``, masked resets and action checking. Action index i applies the force
     (or torque) ``action_values[i]``: −1, 0, +1 for the thesis's problems.
@@ -50,8 +52,8 @@ class BatchedEnv:
             raise ValueError(f"max_steps must be a positive integer or None, got {max_steps!r}")
         self.num_envs = num_envs
         self.max_steps = max_steps
-        self.device = _checks.device("device", device)
-        self.dtype = _checks.floating_dtype("dtype", dtype)
+        self.device = checks.device("device", device)
+        self.dtype = checks.floating_dtype("dtype", dtype)
         self.rng = StreamRNG(num_envs, seed, self.device)
         self.full_state = torch.zeros(num_envs, self.state_size, device=self.device, dtype=dtype)
         self.steps = torch.zeros(num_envs, dtype=torch.int64, device=self.device)
@@ -66,12 +68,18 @@ class BatchedEnv:
     def _initial_state(self, mask: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError
 
-    def _advance(self, state: torch.Tensor, force: torch.Tensor) -> torch.Tensor:
+    def advance(self, state: torch.Tensor, force: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError
 
-    def _terminated(self, state: torch.Tensor) -> torch.Tensor:
-        """Goal test, called once after every step (it may update per-element state)."""
+    def at_goal(self, state: torch.Tensor) -> torch.Tensor:
+        """Whether states (n, S) lie in the goal, (n,) bool: a pure test of the given
+        states, for analyses and yardsticks as well as for :meth:`step`."""
         raise NotImplementedError
+
+    def _goal_step(self, state: torch.Tensor) -> torch.Tensor:
+        """The goal test of the step just taken to ``state`` (B, S); a goal that must be
+        held for several steps counts them here."""
+        return self.at_goal(state)
 
     @property
     def observation(self) -> torch.Tensor:
@@ -88,7 +96,7 @@ class BatchedEnv:
     def _check_mask(self, mask) -> torch.Tensor:
         if mask is None:
             return self._all()
-        return _checks.mask("mask", mask, self.num_envs).to(self.device)
+        return checks.mask("mask", mask, self.num_envs).to(self.device)
 
     def reset(self, mask: torch.Tensor | None = None) -> torch.Tensor:
         """Reset the elements selected by ``mask`` (B,) bool (all when None); returns the
@@ -145,7 +153,7 @@ class BatchedEnv:
         if not isinstance(state, torch.Tensor) or state.shape != self.full_state.shape:
             got = tuple(state.shape) if isinstance(state, torch.Tensor) else type(state).__name__
             raise ValueError(f"state must have shape {tuple(self.full_state.shape)}, got {got}")
-        if not _checks.all_finite(state) or state.dtype == torch.bool:
+        if not checks.all_finite(state) or state.dtype == torch.bool:
             raise ValueError("state must hold finite numbers (no NaN or inf)")
         state = state.to(self.full_state)
         self.full_state = torch.where(mask[:, None], state, self.full_state)
@@ -200,9 +208,9 @@ class BatchedEnv:
         """
         action = self.check_action(action)
         force = self._forces[action]
-        self.full_state = self._advance(self.full_state, force)
+        self.full_state = self.advance(self.full_state, force)
         self.steps = self.steps + 1
-        terminated = self._terminated(self.full_state)
+        terminated = self._goal_step(self.full_state)
         reward = torch.where(terminated, self.goal_reward, -1.0).to(self.dtype)
         if self.max_steps is None:
             truncated = torch.zeros_like(terminated)

@@ -6,7 +6,7 @@ import math
 
 import torch
 
-from torch_esn import _checks
+from torch_esn import checks
 
 from .base import BatchedEnv
 
@@ -14,7 +14,7 @@ INTEGRATORS = ("semi-implicit", "explicit")
 
 
 def _positive(name: str, value) -> float:
-    value = _checks.finite_number(name, value)
+    value = checks.finite_number(name, value)
     if value <= 0:
         raise ValueError(f"{name} must be positive, got {value}")
     return value
@@ -30,10 +30,10 @@ class _CarPhysics:
     """ẍ = −b ẋ − g m cos(3x) + a τ / m on the hill y = sin(3x) (eq. 4.1, sign corrected)."""
 
     def _init_physics(self, friction, gravity, mass, force, dt, integrator):
-        self.friction = _checks.finite_number("friction", friction, minimum=0.0)
-        self.gravity = _checks.finite_number("gravity", gravity, minimum=0.0)
+        self.friction = checks.finite_number("friction", friction, minimum=0.0)
+        self.gravity = checks.finite_number("gravity", gravity, minimum=0.0)
         self.mass = _positive("mass", mass)
-        self.force = _checks.finite_number("force", force)
+        self.force = checks.finite_number("force", force)
         self.dt = _positive("dt", dt)
         self.integrator = _check_choice("integrator", integrator, INTEGRATORS)
 
@@ -105,18 +105,18 @@ class MountainCar(_CarPhysics, BatchedEnv):
         self.dynamics = _check_choice("dynamics", dynamics, ("thesis", "gymnasium"))
         self.observe = _check_choice("observe", observe, ("position", "full"))
         self._init_physics(friction, gravity, mass, force, dt, integrator)
-        self.x_min = _checks.finite_number("x_min", x_min)
-        self.x_goal = _checks.finite_number("x_goal", x_goal)
+        self.x_min = checks.finite_number("x_min", x_min)
+        self.x_goal = checks.finite_number("x_goal", x_goal)
         if dynamics == "gymnasium":
             self.goal_reward = -1.0
             self.gym_force, self.gym_gravity, self.max_speed, self.x_max = 0.001, 0.0025, 0.07, 0.6
             default_low, default_high = -0.6, -0.4
         else:
             default_low, default_high = x_min, x_goal
-        self.start_low = _checks.finite_number(
+        self.start_low = checks.finite_number(
             "start_low", default_low if start_low is None else start_low
         )
-        self.start_high = _checks.finite_number(
+        self.start_high = checks.finite_number(
             "start_high", default_high if start_high is None else start_high
         )
         if self.start_low > self.start_high:
@@ -129,7 +129,7 @@ class MountainCar(_CarPhysics, BatchedEnv):
         x = self.start_low + (self.start_high - self.start_low) * self.rng.uniform(mask, self.dtype)
         return torch.stack([x, torch.zeros_like(x)], -1)
 
-    def _advance(self, state, a):
+    def advance(self, state, a):
         x, v = state.unbind(-1)
         if self.dynamics == "gymnasium":  # the operations of MountainCarEnv.step, in order
             v = v + (a * self.gym_force + torch.cos(3 * x) * (-self.gym_gravity))
@@ -150,7 +150,7 @@ class MountainCar(_CarPhysics, BatchedEnv):
         x = float(self.full_state[index, 0])
         return hill(x, self.x_goal, top, (self.x_min, top))
 
-    def _terminated(self, state):
+    def at_goal(self, state):
         if self.dynamics == "gymnasium":
             return (state[:, 0] >= self.x_goal) & (state[:, 1] >= 0)
         return state[:, 0] >= self.x_goal
@@ -189,8 +189,8 @@ class ModifiedMountainCar(_CarPhysics, BatchedEnv):
         self.observe = _check_choice("observe", observe, ("position", "full"))
         self._init_physics(friction, gravity, mass, force, dt, integrator)
         self.goal_steps = goal_steps
-        self.goal_low = _checks.finite_number("goal_low", goal_low)
-        self.goal_high = _checks.finite_number("goal_high", goal_high)
+        self.goal_low = checks.finite_number("goal_low", goal_low)
+        self.goal_high = checks.finite_number("goal_high", goal_high)
         if self.goal_low >= self.goal_high:
             raise ValueError(f"goal_low must be below goal_high, got {goal_low}, {goal_high}")
         self.x_low, self.period = -math.pi / 6, 2 * math.pi / 3
@@ -225,7 +225,7 @@ class ModifiedMountainCar(_CarPhysics, BatchedEnv):
     def _load_extra_state(self, state: dict) -> None:
         self.in_goal = state["in_goal"].to(self.device).clone()
 
-    def _advance(self, state, a):
+    def advance(self, state, a):
         x, v = self._integrate(*state.unbind(-1), a)
         return torch.stack([self.wrap(x), v], -1)
 
@@ -235,8 +235,12 @@ class ModifiedMountainCar(_CarPhysics, BatchedEnv):
         x = float(self.full_state[index, 0])
         return hill(x, self.goal_low, self.goal_high, (self.x_low, self.x_low + self.period))
 
-    def _terminated(self, state):
+    def at_goal(self, state):
+        """Whether positions lie inside the goal region (the episode ends after
+        ``goal_steps`` steps there in a row)."""
         x = state[:, 0]
-        inside = (x > self.goal_low) & (x < self.goal_high)
-        self.in_goal = torch.where(inside, self.in_goal + 1, 0)
+        return (x > self.goal_low) & (x < self.goal_high)
+
+    def _goal_step(self, state):
+        self.in_goal = torch.where(self.at_goal(state), self.in_goal + 1, 0)
         return self.in_goal >= self.goal_steps

@@ -5,6 +5,7 @@
 - :class:`FiniteHorizonTrainer` — windowed regression on finite-horizon returns (ESN_lr);
 - :class:`LSTDTrainer` — least-squares TD, LSTD-Q(λ): the TD fixed point in closed form;
 - :class:`TrainingLoop` — the loop they share, for writing others;
+- :class:`WindowedFitTrainer` — the loop of the two that refit from windows of statistics;
 - :class:`Exploration` — ε-greedy exploration with held random actions;
 - :class:`ReadoutSelection` — a refit kept only if its greedy episode is no longer
   (``FiniteHorizonTrainer(select_readouts=True)``).
@@ -17,6 +18,7 @@ from .lstd import LSTDTrainer, TDStatistics
 from .rows import RowBuffer
 from .sarsa import SarsaTrainer
 from .selection import ReadoutSelection
+from .windowed_fit import WindowedFitTrainer
 
 __all__ = [
     "Exploration",
@@ -27,5 +29,6 @@ __all__ = [
     "SarsaTrainer",
     "TDStatistics",
     "TrainingLoop",
+    "WindowedFitTrainer",
     "finite_horizon_targets",
 ]

@@ -9,9 +9,10 @@ import torch
 
 from torch_esn import PackedGram, RidgeStatistics
 
+from ..critics.protocol import LinearReadoutCritic, require
 from .exploration import Exploration
-from .loop import WindowedFitTrainer
 from .rows import RowBuffer
+from .windowed_fit import WindowedFitTrainer
 
 
 def finite_horizon_targets(
@@ -134,6 +135,7 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
             raise ValueError(
                 f"select_readouts must be False, True or 'backoff', got {select_readouts!r}"
             )
+        require(critic, LinearReadoutCritic, "FiniteHorizonTrainer")
         super().__init__(env, critic, exploration, seed, writer, step_threads=step_threads)
         self.horizon, self.fit_every, self.gamma, self.ridge = horizon, fit_every, gamma, ridge
         self.standardize, self.fit_random = standardize, fit_random
@@ -152,16 +154,16 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
                 f"product_dtype must be None, torch.float32 or torch.float64, got {product_dtype!r}"
             )
         self.product_dtype, self.statistics_dtype = product_dtype or dtype, dtype
-        # a population critic (rl.critics.VotingCritic) keeps P members' features per trial
-        self.population = getattr(critic, "population", 1)
+        # a population critic (rl.critics.VotingCritic) keeps P members' features per trial;
+        # a mixture critic (rl.critics.MixtureCritic) has K readouts per trial, each fitted
+        # on the rows its gate assigned to it
+        layout = critic.statistics_layout
+        self.population, self.components = layout.population, layout.components
         z_shape = (
             (critic.num_features,)
             if self.population == 1
             else (self.population, critic.num_features)
         )
-        # a mixture critic (rl.critics.MixtureCritic) has K readouts per trial, each fitted
-        # on the rows its gate assigned to it
-        self.components = getattr(critic, "components", 1)
         if self.components > 1 and self.population > 1:
             raise ValueError("a population of mixture critics is not supported")
         if self.components > 1 and self.row_dtype != dtype:
@@ -213,14 +215,7 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
             )
             self.window.push_parts(parts, rows.shape[0])
         self.buffer.drop(ready)
-        fit = dict(ridge=self.ridge, standardize=self.standardize)
-        if self.components > 1:
-            self.critic.fit_components(self.window.total, **fit)
-            self.critic.count_fit()
-        else:
-            self.critic.readout.fit_statistics(self.window.total, **fit)
-        if self.population > 1:  # the members' fit errors, for a vote that weighs them
-            self.critic.record_fit(self.window.total)
+        self.critic.fit_readout(self.window.total, ridge=self.ridge, standardize=self.standardize)
         if self.writer is not None and step is not None:
             total = self.window.total
             residual = total.residual(self.critic.readout.coefficients().detach())[..., 0]

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import torch
 
-from torch_esn import DecayingStatistics, RidgeStatistics, WindowedStatistics
 from torch_esn.threads import threads
 
+from ..critics.protocol import Critic, require
 from ..metrics import EpisodeRecorder, EscapeRecorder
 from ..streams import StreamRNG
 from .exploration import Exploration, ExplorationDraws
@@ -42,6 +42,9 @@ class TrainingLoop:
     and each trainer's own.
     """
 
+    # the readout selection of a trainer that judges its refits (WindowedFitTrainer), or None
+    selection: ReadoutSelection | None = None
+
     def __init__(
         self,
         env,
@@ -54,7 +57,8 @@ class TrainingLoop:
     ) -> None:
         if not isinstance(exploration, Exploration):
             raise TypeError(f"exploration must be an Exploration, got {exploration!r}")
-        num_actions = getattr(critic, "num_actions", 3)
+        require(critic, Critic, type(self).__name__)
+        num_actions = critic.num_actions
         if num_actions != env.num_actions:
             raise ValueError(
                 f"the critic scores {num_actions} actions but the environment has {env.num_actions}"
@@ -83,6 +87,7 @@ class TrainingLoop:
         self.step_count = 0  # steps trained so far: a resumed run continues from here
         self.step_threads = step_threads
         self.large_threads: int | None = None  # torch's thread count outside the step loop
+        self.callbacks: list = []  # add_callback's; not part of the state
 
     def choose(self, q: torch.Tensor, step: int) -> tuple[torch.Tensor, torch.Tensor]:
         """ε-greedy action (B,) with random ties among equal Q, and the random flags."""
@@ -121,8 +126,17 @@ class TrainingLoop:
                 self.episode_lengths.append(self.episode_steps[done].cpu())
             self.episode_steps = torch.where(done, 0, self.episode_steps)
         record = self.recorder.update(terminated)
-        if record is not None and self.writer is not None:
-            self._log(step + 1, record)
+        if record is not None:
+            if self.writer is not None:
+                self._log(step + 1, record)
+            for callback in self.callbacks:
+                callback(step + 1, record)
+
+    def add_callback(self, callback) -> None:
+        """Call ``callback(step, record)`` every ``log_every`` steps while training: the
+        steps trained so far and each trial's goals over the last ``log_every`` steps,
+        (B,) int64 (e.g. a progress bar; it must not change the trainer)."""
+        self.callbacks.append(callback)
 
     def _episodes_ended(
         self, done: torch.Tensor, goal: torch.Tensor, lengths: torch.Tensor
@@ -288,138 +302,3 @@ class TrainingLoop:
     def step(self, step: int, obs: torch.Tensor) -> torch.Tensor:
         """One training step from observations ``obs``; returns the next observations."""
         raise NotImplementedError
-
-
-class WindowedFitTrainer(TrainingLoop):
-    """A trainer that records a row per step in ``self.buffer`` (a :class:`RowBuffer` with
-    fields among z, reward, goal, done, random), turns rows into a block of statistics for
-    ``self.window`` (sliding or exponential, :meth:`_make_window`) every ``fit_every`` steps
-    and refits the readout from it: ESN_lr (:class:`FiniteHorizonTrainer`) and LSTD-Q(λ)
-    (:class:`LSTDTrainer`). Subclasses set ``buffer``, ``window`` and ``fit_every`` and
-    write :meth:`_fit`; a subclass keeps a mixture critic's gate fields with
-    :meth:`_gate_fields`. :meth:`_select_readouts` makes the refits proposals judged by
-    their greedy episodes (:class:`ReadoutSelection`)."""
-
-    _row_gate = None  # the critic's row_gate, resolved once, if the buffer stores it
-    selection: ReadoutSelection | None = None
-
-    def _select_readouts(self, critic, backoff: bool = False) -> None:
-        """Judge every refit by its first whole greedy episode (no random action) and keep
-        it only if that episode is no longer than the replaced readout's
-        (:class:`ReadoutSelection`); forget what is kept whenever the goal moves."""
-        if getattr(critic, "components", 1) > 1:
-            raise ValueError("select_readouts does not support a mixture critic's readouts")
-        if getattr(critic, "rule", None) == "fit":  # its fit records would be the proposal's
-            raise ValueError(
-                "select_readouts does not support rule='fit' voting: the members' fit records "
-                "would not follow a restored readout"
-            )
-        if not hasattr(critic, "readout") or not hasattr(critic.readout, "coefficients"):
-            raise ValueError(
-                f"select_readouts needs a critic with a linear readout, got {type(critic).__name__}"
-            )
-        population = getattr(critic, "population", 1)
-        self.selection = ReadoutSelection(
-            self.env.num_envs, population, self.env.device, backoff=backoff
-        )
-
-    def _restore_readouts(self, trials: torch.Tensor) -> None:
-        if bool(trials.any()):
-            readout = self.critic.readout
-            readout.set_coefficients(self.selection.restore(readout.coefficients(), trials))
-
-    def _episodes_ended(self, done, goal, lengths) -> None:
-        if self.selection is not None:
-            self._restore_readouts(self.selection.episode_ends(done, goal, lengths))
-
-    def _shaping_changed(self) -> None:
-        if self.selection is not None:
-            self.selection.forget()
-
-    @staticmethod
-    def _make_window(
-        window: int, fit_every: int, shape: str, kind: type = RidgeStatistics, store=None
-    ):
-        """The statistics of the last ``window`` steps, refitted every ``fit_every``:
-        ``shape="sliding"`` keeps ``window // fit_every`` blocks (:class:`WindowedStatistics`,
-        stored by ``store``); ``"exponential"`` weighs a block of age k refits by λ^k,
-        λ = 1 − fit_every / window, so the weights sum to ``window`` rows
-        (:class:`DecayingStatistics`: one total, no blocks)."""
-        if shape == "sliding":
-            return WindowedStatistics(max(1, window // fit_every), kind=kind, store=store)
-        if shape == "exponential":
-            if not window > fit_every:
-                raise ValueError(
-                    f"an exponential window needs window > fit_every, got window={window} "
-                    f"and fit_every={fit_every}"
-                )
-            return DecayingStatistics(1.0 - fit_every / window, kind=kind)
-        raise ValueError(f"window_shape must be 'sliding' or 'exponential', got {shape!r}")
-
-    def _gate_fields(self, critic, dtype) -> dict:
-        """The row fields a mixture critic's gate needs (its component and what its gate
-        saw besides z), {} for other critics; remembers the critic's ``row_gate``."""
-        if not hasattr(critic, "row_gate"):
-            return {}
-        self._row_gate = critic.row_gate
-        return {"component": ((), torch.int64), "gate_extra": ((critic.gate_extra_size,), dtype)}
-
-    def _refit_gate(self, z: torch.Tensor, extra: torch.Tensor, ready: int) -> torch.Tensor:
-        """Refit a mixture critic's gate on the first ``ready`` buffered rows z (B, T, F)
-        with their gate extras (B, T, E), relabel every buffered row and restart the window
-        (its statistics belong to the old partition); returns the new labels (B, T)."""
-        self.critic.fit_gate(z[:, :ready], extra[:, :ready])
-        labels = self.critic.components_of(z, extra)
-        self.buffer["component"][:] = labels.mT
-        self.window.clear()
-        return labels
-
-    def restart(self) -> torch.Tensor:
-        # A stage repetition ends every open episode: mark the last recorded row done.
-        if self.buffer.len:
-            self.buffer["done"][-1] = True
-        if self.selection is not None:  # the cut episodes judge nothing
-            self.selection.forget()
-        return super().restart()
-
-    def step(self, step: int, obs: torch.Tensor) -> torch.Tensor:
-        q = self.critic.q_values(obs)
-        action, random = self.choose(q, step)
-        selecting = self.selection is not None
-        if selecting:  # before the step: an episode ending with a random action judges nothing
-            self.selection.explored(random)
-        z = self.critic.commit(action)
-        next_obs, reward, terminated, done = self.env_step(step, action)
-        if selecting:
-            self._restore_readouts(self.selection.overran(self.episode_steps))
-        # the buffer keeps the fields it has (the finite-horizon one has no goal column)
-        gate = {} if self._row_gate is None else self._row_gate()
-        self.buffer.append(z=z, reward=reward, goal=terminated, done=done, random=random, **gate)
-        if (step + 1) % self.fit_every == 0:
-            if selecting:
-                self.selection.before_fit(self.critic.readout.coefficients())
-            self.fit(step + 1)
-            if selecting:  # a refit the backoff lets pass is undone at once
-                self._restore_readouts(self.selection.after_fit(self.episode_steps))
-        return next_obs
-
-    def fit(self, step: int | None = None) -> None:
-        """Turn the rows that are ready into a block and refit the readout (on torch's
-        thread count: the fits are the large operations)."""
-        with threads(self.large_threads):
-            self._fit(step)
-
-    def _fit(self, step: int | None) -> None:
-        raise NotImplementedError
-
-    def _trainer_state(self) -> dict:
-        state = {"buffer": self.buffer.state_dict(), "window": self.window.state_dict()}
-        if self.selection is not None:
-            state["selection"] = self.selection.state_dict()
-        return state
-
-    def _load_trainer_state(self, state: dict) -> None:
-        self.buffer.load_state_dict(state["buffer"])
-        self.window.load_state_dict(state["window"])
-        if self.selection is not None:
-            self.selection.load_state_dict(state["selection"])

@@ -33,9 +33,10 @@ import torch
 
 from torch_esn.threads import threads
 
+from ..critics.protocol import GatedCritic, LinearReadoutCritic, require
 from .exploration import Exploration
-from .loop import WindowedFitTrainer
 from .rows import RowBuffer
+from .windowed_fit import WindowedFitTrainer
 
 
 @dataclass
@@ -163,6 +164,7 @@ class LSTDTrainer(WindowedFitTrainer):
         writer=None,
         step_threads: int | None = 1,
     ) -> None:
+        require(critic, LinearReadoutCritic, "LSTDTrainer")
         super().__init__(env, critic, exploration, seed, writer, step_threads=step_threads)
         if not 0.0 <= float(trace_decay) <= 1.0:
             raise ValueError(f"trace_decay must lie in [0, 1], got {trace_decay!r}")
@@ -173,11 +175,12 @@ class LSTDTrainer(WindowedFitTrainer):
         readout = critic.readout
         self.bias = readout.bias is not None
         dtype, device = readout.weight.dtype, readout.weight.device
-        if getattr(critic, "population", 1) > 1:
+        layout = critic.statistics_layout
+        if layout.population > 1:
             raise ValueError("LSTDTrainer fits one critic per trial, not a voting population")
         # a mixture critic's K readouts are one linear critic on block features e_k ⊗ z̃
-        self.components = getattr(critic, "components", 1)
-        if getattr(critic, "shrinkage", None) is not None:
+        self.components = layout.components
+        if isinstance(critic, GatedCritic) and critic.shrinkage is not None:
             raise ValueError(
                 "a MixtureCritic's shrinkage applies to FiniteHorizonTrainer's fits; "
                 "LSTDTrainer solves the K components as one system: use shrinkage=None"

@@ -7,6 +7,7 @@ from collections.abc import Sequence
 
 import torch
 
+from ..critics.protocol import SparseTDCritic, TDCritic, require
 from .exploration import Exploration
 from .loop import TrainingLoop
 from .precondition import KINDS, Preconditioner
@@ -73,9 +74,12 @@ class SarsaTrainer(TrainingLoop):
         writer=None,
         step_threads: int | None = 1,
     ) -> None:
+        require(critic, TDCritic, "SarsaTrainer")
         super().__init__(env, critic, exploration, seed, writer, step_threads=step_threads)
         if not 0.0 <= float(trace_decay) <= 1.0:
             raise ValueError(f"trace_decay must lie in [0, 1], got {trace_decay!r}")
+        # tables and tile coders step their traces along their few nonzero gradient entries
+        self.sparse_gradient = isinstance(critic, SparseTDCritic)
         if traces not in TRACES:
             raise ValueError(f"traces must be one of {list(TRACES)}, got {traces!r}")
         self.rate, self.gamma, self.skip_random = rate, gamma, skip_random
@@ -150,9 +154,9 @@ class SarsaTrainer(TrainingLoop):
     @torch.no_grad()
     def _trace_update(self, memory, target, learn, ended, next_random) -> torch.Tensor:
         """One SARSA(λ) step on every trial; returns the TD errors."""
-        sparse = getattr(self.critic, "q_gradient_sparse", None)
-        if sparse is not None and not self.normalize and self.precondition is None:
-            return self._sparse_trace_update(sparse(memory), target, learn, ended, next_random)
+        if self.sparse_gradient and not self.normalize and self.precondition is None:
+            sparse = self.critic.q_gradient_sparse(memory)
+            return self._sparse_trace_update(sparse, target, learn, ended, next_random)
         q, gradient = self.critic.q_gradient(memory)
         if self.trace is None:
             self.trace = torch.zeros_like(gradient)

@@ -2,6 +2,7 @@
 
 import torch
 
+from rl.critics import StatisticsLayout
 from rl.envs.base import BatchedEnv
 
 
@@ -16,11 +17,11 @@ class Corridor(BatchedEnv):
         p = (self.rng.uniform(mask, self.dtype) * 9).floor()
         return torch.stack([p, torch.zeros_like(p)], -1)
 
-    def _advance(self, state, force):
+    def advance(self, state, force):
         p = (state[:, 0] + force).clamp(0, 9)
         return torch.stack([p, state[:, 1]], -1)
 
-    def _terminated(self, state):
+    def at_goal(self, state):
         return state[:, 0] >= 9
 
     @property
@@ -42,10 +43,10 @@ class Ring(BatchedEnv):
     def _initial_state(self, mask):
         return (self.rng.uniform(mask, self.dtype) * (self.size - 1)).floor().add(1).unsqueeze(-1)
 
-    def _advance(self, state, force):
+    def advance(self, state, force):
         return torch.remainder(state + force.unsqueeze(-1).round(), self.size)
 
-    def _terminated(self, state):
+    def at_goal(self, state):
         return state[:, 0] == 0
 
     @property
@@ -69,10 +70,10 @@ class Line(BatchedEnv):
     def _initial_state(self, mask):
         return torch.tensor([float(self.start), 0.0], dtype=self.dtype).expand(self.num_envs, 2)
 
-    def _advance(self, state, force):
+    def advance(self, state, force):
         return torch.stack([(state[:, 0] + force).clamp(0, self.goal), state[:, 1]], -1)
 
-    def _terminated(self, state):
+    def at_goal(self, state):
         return state[:, 0] >= self.goal
 
     @property
@@ -98,14 +99,14 @@ class RandomMDP(BatchedEnv):
     def _initial_state(self, mask):
         return (self.rng.uniform(mask, self.dtype) * self.S).floor().clamp(max=self.S - 1)[:, None]
 
-    def _advance(self, state, force):
+    def advance(self, state, force):
         s, a = state[:, 0].long(), force.long()
         cumulative = self.P[s, a].cumsum(-1)
         u = self.rng.uniform(dtype=torch.float64).unsqueeze(-1)
         nxt = (u > cumulative).sum(-1).clamp(max=self.S)
         return nxt.to(self.dtype).unsqueeze(-1)
 
-    def _terminated(self, state):
+    def at_goal(self, state):
         return state[:, 0] >= self.S
 
     @property
@@ -114,7 +115,10 @@ class RandomMDP(BatchedEnv):
 
 
 class OneHotCritic(torch.nn.Module):
-    """A linear critic over one-hot (s, a) features, for the exact LSTD tests."""
+    """A linear critic over one-hot (s, a) features, for the exact LSTD tests: a user's own
+    critic implementing rl.critics.LinearReadoutCritic."""
+
+    statistics_layout = StatisticsLayout()
 
     def __init__(self, trials, states, actions):
         super().__init__()
@@ -141,6 +145,9 @@ class OneHotCritic(torch.nn.Module):
 
     def reset(self, mask=None, obs=None):
         pass
+
+    def fit_readout(self, statistics, *, ridge=None, standardize=False):
+        self.readout.fit_statistics(statistics, ridge=ridge, standardize=standardize)
 
 
 def near_goal_trainer(critic, trials: int, seed: int, **kwargs):

@@ -51,8 +51,8 @@ def test_q_is_the_readout_of_the_gated_component():
     critic = trainer.critic
     obs = torch.tensor([[-0.5], [0.2]], dtype=torch.float64)
     q = critic.q_values(obs)
-    z = critic._features  # (B, C, F), the candidates just scored
-    g = (z[..., critic._state_columns] - critic.gate_center[:, None]) / critic.gate_scale[:, None]
+    z = critic.pending_choice()  # (B, C, F), the candidates just scored
+    g = (z[..., critic.state_columns] - critic.gate_center[:, None]) / critic.gate_scale[:, None]
     nearest = torch.cdist(g, critic.gate.centers).argmin(-1)  # (B, C)
     weight = critic.readout.weight.view(2, 3, -1)
     bias = critic.readout.bias.view(2, 3)
@@ -226,9 +226,8 @@ def test_bad_settings_and_td_training_are_refused():
     with pytest.raises(ValueError, match="gate_refits needs refit_gate_every"):
         MixtureCritic(2, 20, gate_refits=1)
     critic = MixtureCritic(2, 20, components=2, seed=0, density=0.2)
-    trainer = SarsaTrainer(MountainCar(2), critic, Exploration(lambda s: 0.0))
-    with pytest.raises(TypeError, match="not by TD steps"):
-        trainer.run(3)
+    with pytest.raises(TypeError, match=r"SarsaTrainer needs a critic implementing .*TDCritic"):
+        SarsaTrainer(MountainCar(2), critic, Exploration(lambda s: 0.0))
 
 
 def test_ridge_towards_a_prior_is_least_squares_on_augmented_rows():
@@ -284,7 +283,7 @@ def test_a_component_with_few_rows_stays_nearer_the_global_readout():
         )
     )
     critic = MixtureCritic(1, 20, components=2, shrinkage=1.0, density=0.2, seed=0)
-    critic.readout = Readout(2, 1, instances=2, dtype=torch.float64)  # two features only
+    critic.mixture.experts = Readout(2, 1, instances=2, dtype=torch.float64)  # two features only
     critic.fit_components(stats, ridge=1e-6, standardize=True)
     fitted = critic.readout.coefficients()[:, :2, 0]
     whole = (parts[0] + parts[1]).solve(1e-6, standardize=True)[0, :2, 0]

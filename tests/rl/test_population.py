@@ -84,9 +84,8 @@ def test_td_training_and_bad_populations_are_refused():
         VotingCritic(members, 4)
     with pytest.raises(ValueError, match="rule must be one of"):
         VotingCritic(members, 3, rule="median")
-    trainer = SarsaTrainer(MountainCar(2), VotingCritic(members, 3), Exploration(lambda s: 0.0))
-    with pytest.raises(TypeError, match="train it with FiniteHorizonTrainer"):
-        trainer.run(3)
+    with pytest.raises(TypeError, match=r"SarsaTrainer needs a critic implementing .*TDCritic"):
+        SarsaTrainer(MountainCar(2), VotingCritic(members, 3), Exploration(lambda s: 0.0))
 
 
 def test_batched_agents_equal_single_agent_runs():

@@ -98,15 +98,15 @@ def test_a_build_that_hangs_times_out(fresh, monkeypatch):
         fresh / "cc", 'if [ "$1" = "--version" ]; then echo slow; exit 0; fi\nsleep 30\n'
     )
     monkeypatch.setenv("CC", cc)
-    monkeypatch.setattr(_native, "BUILD_TIMEOUT_S", 1)
+    monkeypatch.setattr(_native.build, "BUILD_TIMEOUT_S", 1)
     with pytest.warns(RuntimeWarning, match="did not finish within 1 s"):
         assert not _native.available()
 
 
 def planned_build():
     """Build the library into the cache without loading it (as an earlier process did)."""
-    compiler, flags, target, _ = _native._plan()
-    assert _native._compile(compiler, flags, target) is None
+    compiler, flags, target, _ = _native.build._plan()
+    assert _native.build._compile(compiler, flags, target) is None
     return target
 
 
@@ -115,18 +115,18 @@ def test_a_truncated_cached_library_is_rebuilt_not_loaded(fresh):
     library = planned_build()
     with open(library, "r+b") as f:  # what a full disk or a killed copy leaves behind
         f.truncate(os.path.getsize(library) // 3)
-    assert not _native._intact(library)
+    assert not _native.build._intact(library)
     assert _native.available()  # the checksum caught it: rebuilt, not dlopen'ed (SIGBUS)
-    assert native_status().library == str(library) and _native._intact(library)
+    assert native_status().library == str(library) and _native.build._intact(library)
 
 
 @needs_compiler
 def test_a_cached_library_that_will_not_load_is_rebuilt_once(fresh):
     library = planned_build()
     library.write_bytes(b"not an ELF file")  # intact by its checksum, but unloadable
-    library.with_suffix(".sha256").write_text(_native._checksum(library))
+    library.with_suffix(".sha256").write_text(_native.build._checksum(library))
     assert _native.available()
-    assert native_status().library == str(library) and _native._intact(library)
+    assert native_status().library == str(library) and _native.build._intact(library)
 
 
 @needs_compiler

@@ -4,22 +4,22 @@ from __future__ import annotations
 
 import torch
 
-from .. import _checks
+from .. import checks
 
 
 def problems(name: str, v: object, instances: int, features: int, like: torch.Tensor):
     """v (N, D) or (E, N, D) as (E, N, D) fitting problems; finite values only."""
-    v = _checks.tensor(name, v, ndim=(2, 3), last=features, like=like)
+    v = checks.tensor(name, v, ndim=(2, 3), last=features, like=like)
     if v.ndim == 2 or instances == 1:
         return v.reshape(1, -1, features)
-    _checks.batch_for_instances(name, v.shape[0], instances)
+    checks.batch_for_instances(name, v.shape[0], instances)
     return v
 
 
 def mark_non_finite(rows: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
     """Gate weights m (E, N, K) with NaN on the rows whose features (E, N, D) are not all
     finite: a diverged input gets no component rather than an arbitrary one."""
-    if _checks.all_finite(rows):
+    if checks.all_finite(rows):
         return m
     bad = ~torch.isfinite(rows).all(-1, keepdim=True)
     return m.masked_fill(bad, float("nan"))

@@ -7,7 +7,7 @@ import math
 import torch
 from torch import nn
 
-from .. import _checks
+from .. import checks
 from ._common import ActiveSet, mark_non_finite, problems, squared_norms
 from .kmeans import KMeansGate
 
@@ -49,13 +49,13 @@ class GaussianMixtureGate(nn.Module):
         dtype: torch.dtype | None = None,
     ) -> None:
         super().__init__()
-        self.num_components = _checks.positive_int("num_components", num_components)
-        self.in_features = _checks.positive_int("in_features", in_features)
-        self.covariance = _checks.choice("covariance", covariance, COVARIANCES)
-        self.instances = _checks.positive_int("instances", instances)
-        self.reg_covar = _checks.finite_number("reg_covar", reg_covar, minimum=0.0)
-        self.max_iter = _checks.positive_int("max_iter", max_iter)
-        self.tol = _checks.finite_number("tol", tol, minimum=0.0)
+        self.num_components = checks.positive_int("num_components", num_components)
+        self.in_features = checks.positive_int("in_features", in_features)
+        self.covariance = checks.choice("covariance", covariance, COVARIANCES)
+        self.instances = checks.positive_int("instances", instances)
+        self.reg_covar = checks.finite_number("reg_covar", reg_covar, minimum=0.0)
+        self.max_iter = checks.positive_int("max_iter", max_iter)
+        self.tol = checks.finite_number("tol", tol, minimum=0.0)
         self.seed = seed
         E, K, D = instances, num_components, in_features
         new = dict(device=device, dtype=dtype or torch.get_default_dtype())
@@ -156,9 +156,9 @@ class GaussianMixtureGate(nn.Module):
         covariances in the shape of ``covariance``, with or without the E axis."""
         E, K, D = self.instances, self.num_components, self.in_features
         like = self.means
-        self.weights.copy_(_checks.tensor("weights", weights, ndim=(1, 2), last=K, like=like))
-        self.means.copy_(_checks.tensor("means", means, ndim=(2, 3), last=D, like=like))
-        cov = _checks.tensor("covariances", covariances, ndim=(1, 2, 3, 4), like=like)
+        self.weights.copy_(checks.tensor("weights", weights, ndim=(1, 2), last=K, like=like))
+        self.means.copy_(checks.tensor("means", means, ndim=(2, 3), last=D, like=like))
+        cov = checks.tensor("covariances", covariances, ndim=(1, 2, 3, 4), like=like)
         if self.covariance == "full":
             self.precisions_cholesky.copy_(self._precision_cholesky_full(cov.expand(E, K, D, D)))
         else:
@@ -231,8 +231,8 @@ class GaussianMixtureGate(nn.Module):
         return mark_non_finite(rows, m).reshape(*shape, self.num_components)
 
     def _rows(self, v):
-        _checks.fitted(self, "this GaussianMixtureGate")
-        return _checks.instance_rows("v", v, self.instances, self.in_features, self.means)
+        checks.fitted(self, "this GaussianMixtureGate")
+        return checks.instance_rows("v", v, self.instances, self.in_features, self.means)
 
     def extra_repr(self) -> str:
         return (

@@ -7,7 +7,7 @@ import math
 import torch
 from torch import nn
 
-from .. import _checks
+from .. import checks
 from ._common import (
     ActiveSet,
     center_scores,
@@ -51,12 +51,12 @@ class KMeansGate(nn.Module):
         dtype: torch.dtype | None = None,
     ) -> None:
         super().__init__()
-        self.num_components = _checks.positive_int("num_components", num_components)
-        self.in_features = _checks.positive_int("in_features", in_features)
-        self.instances = _checks.positive_int("instances", instances)
-        self.n_init = _checks.positive_int("n_init", n_init)
-        self.max_iter = _checks.positive_int("max_iter", max_iter)
-        self.tol = _checks.finite_number("tol", tol, minimum=0.0)
+        self.num_components = checks.positive_int("num_components", num_components)
+        self.in_features = checks.positive_int("in_features", in_features)
+        self.instances = checks.positive_int("instances", instances)
+        self.n_init = checks.positive_int("n_init", n_init)
+        self.max_iter = checks.positive_int("max_iter", max_iter)
+        self.tol = checks.finite_number("tol", tol, minimum=0.0)
         self.seed = seed
         new = dict(device=device, dtype=dtype or torch.get_default_dtype())
         self.register_buffer("centers", torch.zeros(instances, num_components, in_features, **new))
@@ -74,7 +74,7 @@ class KMeansGate(nn.Module):
         if N < K:
             raise ValueError(f"v has {N} rows per instance, fewer than num_components={K}")
         if init is not None:
-            init = _checks.tensor("init", init, ndim=(2, 3), last=D, like=self.centers)
+            init = checks.tensor("init", init, ndim=(2, 3), last=D, like=self.centers)
             centers = init.expand(E, K, D).reshape(E, 1, K, D).clone()
         else:
             centers = self._kmeans_plus_plus(v)  # (E, R, K, D)
@@ -138,7 +138,7 @@ class KMeansGate(nn.Module):
         features are not all finite."""
         rows, shape = self._rows(v)
         labels = center_scores(rows, self.centers).argmin(-1)
-        if not _checks.all_finite(rows):
+        if not checks.all_finite(rows):
             labels = labels.masked_fill(~torch.isfinite(rows).all(-1), -1)
         return labels.reshape(shape)
 
@@ -150,8 +150,8 @@ class KMeansGate(nn.Module):
         return mark_non_finite(rows, m).reshape(*shape, self.num_components)
 
     def _rows(self, v):
-        _checks.fitted(self, "this KMeansGate")
-        return _checks.instance_rows("v", v, self.instances, self.in_features, self.centers)
+        checks.fitted(self, "this KMeansGate")
+        return checks.instance_rows("v", v, self.instances, self.in_features, self.centers)
 
     def extra_repr(self) -> str:
         return (

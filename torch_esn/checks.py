@@ -1,4 +1,9 @@
-"""Argument validation that names the argument, what it got and what it needs."""
+"""Argument validation that names the argument, what it got and what it needs.
+
+Shared by :mod:`torch_esn` and the packages built on it (:mod:`rl`, :mod:`timeseries`):
+each check returns the value it accepted or raises a ``ValueError``/``TypeError`` saying
+which argument was wrong, what it got and what it needs.
+"""
 
 from __future__ import annotations
 
