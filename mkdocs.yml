@@ -62,6 +62,9 @@ nav:
       - rl.critics: api/rl-critics.md
       - rl.trainers: api/rl-trainers.md
       - rl.analysis: api/rl-analysis.md
-      - rl.metrics, rl.optimal, rl.schedules, rl.streams: api/rl-utilities.md
+      - rl.metrics: api/rl-metrics.md
+      - rl.optimal: api/rl-optimal.md
+      - rl.schedules: api/rl-schedules.md
+      - rl.streams: api/rl-streams.md
       - rl.plots: api/rl-plots.md
       - timeseries: api/timeseries.md

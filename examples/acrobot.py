@@ -39,7 +39,7 @@ from rl.critics import esn_critic
 from rl.envs import Acrobot
 from rl.optimal import acrobot_minimum_time
 from rl.schedules import ACROBOT_EPSILON, ACROBOT_HEIGHT
-from rl.trainers import Exploration, FiniteHorizonTrainer
+from rl.trainers import Exploration, FiniteHorizonTrainer, ProgressPrinter
 
 PROBLEM = "acrobot"
 THESIS = dict(mean=188.7, best_tenth=152.2, best=109.0)  # steps per goal, its simulator
@@ -135,6 +135,7 @@ def main() -> None:
         args.vote,
         args.select_readouts,
     )
+    trainer.add_callback(ProgressPrinter(steps, every=max(1000, steps // 10 // 1000 * 1000)))
     trainer.run(steps - scored, (), shaping)
     trainer.shortest_goal_episode.zero_()  # the best episode of the scored segment
     records = trainer.run(steps, (), shaping)  # (steps // 1000, trials) goals per 1000 steps

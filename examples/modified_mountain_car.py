@@ -40,7 +40,7 @@ from rl.critics import esn_critic
 from rl.envs import ModifiedMountainCar
 from rl.optimal import modified_mountain_car_optimum
 from rl.schedules import MODIFIED_MOUNTAIN_CAR_EPSILON, MODIFIED_MOUNTAIN_CAR_GOAL_STEPS
-from rl.trainers import Exploration, FiniteHorizonTrainer
+from rl.trainers import Exploration, FiniteHorizonTrainer, ProgressPrinter
 
 PROBLEM = "modified-mountain-car"
 THESIS = dict(mean=500.0, best_tenth=62.5, best=28.6)  # steps per goal, its own simulator
@@ -126,6 +126,7 @@ def main() -> None:
         args.vote,
         args.select_readouts,
     )
+    trainer.add_callback(ProgressPrinter(steps, every=max(1000, steps // 10 // 1000 * 1000)))
     records = trainer.run(steps, (), shaping)  # (steps // 1000, trials) goals per 1000 steps
 
     ept = records[-scored // 1000 :].double().mean(0)  # per trial, over the scored segment

@@ -7,6 +7,8 @@
 - :class:`TrainingLoop` — the loop they share, for writing others;
 - :class:`WindowedFitTrainer` — the loop of the two that refit from windows of statistics;
 - :class:`Exploration` — ε-greedy exploration with held random actions;
+- :class:`ProgressPrinter` — a line of progress every few thousand steps
+  (:meth:`TrainingLoop.add_callback`);
 - :class:`ReadoutSelection` — a refit kept only if its greedy episode is no longer
   (``FiniteHorizonTrainer(select_readouts=True)``).
 """
@@ -15,6 +17,7 @@ from .exploration import Exploration
 from .finite_horizon import FiniteHorizonTrainer, finite_horizon_targets
 from .loop import TrainingLoop
 from .lstd import LSTDTrainer, TDStatistics
+from .progress import ProgressPrinter
 from .rows import RowBuffer
 from .sarsa import SarsaTrainer
 from .selection import ReadoutSelection
@@ -24,6 +27,7 @@ __all__ = [
     "Exploration",
     "FiniteHorizonTrainer",
     "LSTDTrainer",
+    "ProgressPrinter",
     "ReadoutSelection",
     "RowBuffer",
     "SarsaTrainer",
