@@ -2,7 +2,7 @@
 
     python examples/acrobot.py                          # quick: 10 trials, 1/5 schedule
     python examples/acrobot.py --scale 1 --trials 150   # the thesis's run
-    python examples/acrobot.py --integrator rk4         # Gymnasium's integrator
+    python examples/acrobot.py --integrator semi-implicit   # Sutton's Euler substeps
 
 A chaotic four-dimensional system observed through (θ₁, θ₂): the velocities must be read
 from the history. ESN_lr (thesis Algorithm 3) reads (θ₁, θ₂, a, b) into 400 leaky units
@@ -14,7 +14,9 @@ against the minimum time of the same dynamics (a beam search over torque sequenc
 ``rl.optimal``).
 
 The integrator matters more than anything a learner does: explicit Euler substeps pump
-energy into the pendulum and it swings itself up, so the default is semi-implicit Euler.
+energy into the pendulum and it swings itself up, and semi-implicit Euler gains energy over
+long free swings, so the default is RK4 (as Gymnasium's), whose error only removes energy
+(:class:`rl.envs.Acrobot`).
 Beyond the thesis (as in chapter 5): random actions held U{1..5} steps, the echo state
 started at rest, random-action rows kept, ridge 1e-6 on standardised features, and a
 spectral radius of 0.5 and an input scale of 0.07 (the thesis: 0.9 and 0.14; chosen by
@@ -106,7 +108,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=10)
     parser.add_argument("--scale", type=float, default=0.2, help="fraction of the 170k run")
-    parser.add_argument("--integrator", default="semi-implicit", choices=["semi-implicit", "rk4"])
+    parser.add_argument("--integrator", default="rk4", choices=["rk4", "semi-implicit"])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--components", type=int, default=1, help="K: mixture of readouts")
     parser.add_argument("--vote", type=int, default=1, help="P: voting critics per agent")

@@ -4,7 +4,7 @@ through positions and angles only.
     python -m experiments.chapter6 modified-mountain-car              # ESN_lr, 30 trials
     python -m experiments.chapter6 acrobot --list                     # its recipes
     python -m experiments.chapter6 acrobot --recipe esn-lr esn-lr-thesis --trials 150
-    python -m experiments.chapter6 acrobot --integrator rk4 --plots figures/
+    python -m experiments.chapter6 acrobot --integrator semi-implicit --plots figures/
     python -m experiments.chapter6 acrobot --trials 24 --seed 6000 --change window=20000
 
 The problems are :mod:`experiments.problems`' (the environment, the ε schedule, the goal
@@ -121,7 +121,7 @@ def main() -> None:
         "--integrator",
         choices=["semi-implicit", "rk4", "explicit"],
         default=None,
-        help="Acrobot only (default: the environment's, semi-implicit)",
+        help="Acrobot only (default: the environment's, RK4)",
     )
     parser.add_argument(
         "--change",

@@ -80,7 +80,7 @@ def test_the_mountain_car_voting_recipe_splits_into_agents_exactly():
     "problem, example, extra",
     [
         ("modified-mountain-car", "modified_mountain_car", ()),
-        ("acrobot", "acrobot", ("semi-implicit",)),
+        ("acrobot", "acrobot", ("rk4",)),
     ],
 )
 def test_the_chapter6_examples_build_the_harness_recipe(problem, example, extra):
@@ -112,7 +112,7 @@ def test_the_chapter6_examples_build_the_harness_recipe(problem, example, extra)
     "problem, example, extra",
     [
         ("modified-mountain-car", "modified_mountain_car", ()),
-        ("acrobot", "acrobot", ("semi-implicit",)),
+        ("acrobot", "acrobot", ("rk4",)),
     ],
 )
 def test_the_chapter6_examples_vote_with_the_harness_recipes_members(problem, example, extra):
@@ -131,7 +131,7 @@ def test_the_chapter6_examples_vote_with_the_harness_recipes_members(problem, ex
     "problem, example, extra",
     [
         ("modified-mountain-car", "modified_mountain_car", ()),
-        ("acrobot", "acrobot", ("semi-implicit",)),
+        ("acrobot", "acrobot", ("rk4",)),
     ],
 )
 def test_the_chapter6_examples_select_readouts_as_the_harness_recipe(problem, example, extra):

@@ -73,7 +73,7 @@ def action_runs(actions: torch.Tensor, lengths: torch.Tensor | None = None) -> t
     over its first ``lengths[b]`` actions (all T by default), (B,); 0 for an empty one.
 
     A bang-bang swing-up is about a run per half swing: the shortest Acrobot swing-up the
-    beam search finds on the default integrator (63 steps) is ten runs, ``++++------…``,
+    beam search finds on the semi-implicit integrator (63 steps) is ten runs, ``++++------…``,
     and a policy that takes one half swing more needs eleven."""
     actions, lengths = _check_sequences(actions, lengths)
     T = actions.shape[0]

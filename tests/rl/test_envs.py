@@ -100,9 +100,48 @@ def test_acrobot_zero_torque_energy_stays_bounded_except_for_explicit_euler(inte
         assert drift < 3.0, drift
 
 
+def zero_torque_energy_rise(integrator: str, states: torch.Tensor, steps: int) -> torch.Tensor:
+    """The largest rise of each state's energy above its start over ``steps`` free
+    control steps, (n,)."""
+    env = Acrobot(len(states), integrator=integrator, max_steps=None)
+    env.set_state(states)
+    start = env.energy().clone()
+    rise = torch.full_like(start, -math.inf)
+    free = torch.ones(len(states), dtype=torch.int64)  # action index 1: zero torque
+    for _ in range(steps):
+        env.step(free)
+        rise = torch.maximum(rise, env.energy() - start)
+    return rise
+
+
+def test_the_default_integrator_never_gains_energy_over_long_free_swings():
+    """Over 10⁴ control steps (twice the 5000-step episode cap) with zero torque: the
+    default's energy never rises more than 0.5 above its start from θ₁ = 1 rad at rest,
+    nor more than 5 from 100 random states (angles uniform, velocities within ±2 rad/s);
+    semi-implicit and explicit Euler both gain far more (the reason RK4 is the default)."""
+    g = torch.Generator().manual_seed(0)
+    angles = (2 * torch.rand(100, 2, generator=g, dtype=torch.float64) - 1) * math.pi
+    velocities = (2 * torch.rand(100, 2, generator=g, dtype=torch.float64) - 1) * 2.0
+    states = torch.cat(
+        [
+            torch.tensor([[1.0, 0.0, 0.0, 0.0]], dtype=torch.float64),
+            torch.cat([angles, velocities], -1),
+        ]
+    )
+    assert Acrobot(1).integrator == "rk4"
+    rise = zero_torque_energy_rise(Acrobot(1).integrator, states, 10_000)
+    assert float(rise[0]) <= 0.5, float(rise[0])  # measured: −0.001
+    assert float(rise[1:].max()) <= 5.0, float(rise[1:].max())  # measured: 0.59
+    semi = zero_torque_energy_rise("semi-implicit", states, 10_000)
+    assert float(semi[0]) > 10.0  # measured: 17.0, the tip can reach height 1 unpushed
+    assert float(semi[1:].median()) > 5.0  # measured: median 12.5, up to 484
+    explicit = zero_torque_energy_rise("explicit", states[:1], 1000)
+    assert float(explicit[0]) > 100.0
+
+
 def test_acrobot_default_integrator_and_thesis_angles():
     env = Acrobot(3, angle_convention="thesis")
-    assert env.integrator == "semi-implicit"
+    assert env.integrator == "rk4"
     assert torch.allclose(env.observation, torch.full((3, 2), math.pi, dtype=torch.float64))
     assert torch.equal(env.tip_height(), torch.full((3,), -2.0, dtype=torch.float64))
     for _ in range(10):
