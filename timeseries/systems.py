@@ -11,6 +11,8 @@ import math
 import numpy as np
 import torch
 
+from torch_esn import checks
+
 LORENZ_LYAPUNOV = 0.9056  # largest Lyapunov exponent of the classic Lorenz system
 
 
@@ -21,9 +23,17 @@ def _generator(seed: int | None) -> torch.Generator:
 
 
 def _positive_int(name, value):
-    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return value
+    return checks.positive_int(name, value)
+
+
+def _steps(n_steps, dt, transient) -> tuple[int, float, int]:
+    """A generator's length, step and transient, checked: T ≥ 1 samples, Δt > 0, and a
+    transient of zero or more steps (a negative one would return fewer samples)."""
+    n_steps = checks.positive_int("n_steps", n_steps)
+    dt = checks.finite_number("dt", dt)
+    if dt <= 0:
+        raise ValueError(f"dt must be positive, got {dt!r}")
+    return n_steps, dt, checks.non_negative_int("transient", transient)
 
 
 def lorenz_derivative(state: torch.Tensor, sigma: float, rho: float, beta: float) -> torch.Tensor:
@@ -68,6 +78,7 @@ def lorenz(
 def rk4(f, state: torch.Tensor, dt: float, n_steps: int, transient: int = 0) -> torch.Tensor:
     """Classical RK4 of ds/dt = f(s) from ``state`` (B, F): (B, n_steps, F) float64, the
     first sample the state after ``transient`` steps."""
+    n_steps, dt, transient = _steps(n_steps, dt, transient)
     out = torch.empty(state.shape[0], n_steps, state.shape[-1], dtype=torch.float64)
     for t in range(transient + n_steps):
         if t >= transient:
@@ -171,8 +182,11 @@ def mackey_glass(
     Returns:
         (B, T, 1) float64.
     """
-    _positive_int("n_steps", n_steps)
+    n_steps, dt, transient = _steps(n_steps, dt, transient)
     _positive_int("subsample", subsample)
+    tau = checks.finite_number("tau", tau)
+    if tau <= 0:  # the history would be read before it is written
+        raise ValueError(f"tau must be positive, got {tau!r}")
     delay = round(tau / dt)
     if abs(delay * dt - tau) > 1e-9 * tau:
         raise ValueError(f"tau / dt must be a whole number of steps, got {tau} / {dt}")

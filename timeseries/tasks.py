@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from torch_esn import checks
+
 from .systems import _generator, _positive_int
 
 
@@ -53,6 +55,7 @@ def henon(
     """The Hénon map x' = 1 − a x² + y, y' = b x (a = 1.4, b = 0.3); (B, T, 2) float64.
     Random initial points are U[−0.1, 0.1]² from ``seed``."""
     _positive_int("n_steps", n_steps)
+    checks.non_negative_int("transient", transient)
     if initial is None:
         initial = 0.2 * torch.rand(batch, 2, generator=_generator(seed), dtype=torch.float64) - 0.1
     state = torch.as_tensor(initial, dtype=torch.float64).reshape(-1, 2).numpy().copy()
@@ -77,6 +80,7 @@ def logistic(
     """The logistic map x' = r x (1 − x) (r = 3.9: chaotic); (B, T, 1) float64. Random
     initial values are U[0.1, 0.9] from ``seed``."""
     _positive_int("n_steps", n_steps)
+    checks.non_negative_int("transient", transient)
     if initial is None:
         initial = 0.1 + 0.8 * torch.rand(batch, generator=_generator(seed), dtype=torch.float64)
     x = torch.as_tensor(initial, dtype=torch.float64).reshape(-1).numpy().copy()

@@ -56,6 +56,19 @@ class LinearCoefficients:
 
     @torch.no_grad()
     def _copy_coefficients(self, coefficients: torch.Tensor) -> None:
+        instances, outputs, features = self.weight.shape
+        expected = (instances, features + (self.bias is not None), outputs)
+        if not isinstance(coefficients, torch.Tensor) or tuple(coefficients.shape) != expected:
+            got = (
+                tuple(coefficients.shape)
+                if isinstance(coefficients, torch.Tensor)
+                else type(coefficients).__name__
+            )
+            bias = ", the bias row last" if self.bias is not None else ""
+            raise ValueError(
+                f"coefficients must have shape {expected} (instances, features"
+                f"{' + 1' if self.bias is not None else ''}, outputs{bias}), got {got}"
+            )
         self.weight.copy_(coefficients[:, : self.in_features].mT)
         if self.bias is not None:
             self.bias.copy_(coefficients[:, self.in_features])
@@ -207,8 +220,11 @@ class Readout(LinearCoefficients, nn.Module):
 
     @torch.no_grad()
     def set_coefficients(self, coefficients: torch.Tensor) -> None:
-        """Load (E, F', O) coefficients as returned by :meth:`RidgeStatistics.solve`."""
-        self._copy_coefficients(coefficients.to(self.weight))
+        """Load (E, F', O) coefficients as returned by :meth:`RidgeStatistics.solve`: one
+        set per instance (none broadcast), the bias row last."""
+        if isinstance(coefficients, torch.Tensor):
+            coefficients = coefficients.to(self.weight)
+        self._copy_coefficients(coefficients)
 
     def extra_repr(self) -> str:
         return (

@@ -95,21 +95,40 @@ def batched_search(
     done = 0
     while done < trials:
         asked = [study.ask() for _ in range(min(batch, trials - done))]
-        params = [suggest(trial) for trial in asked]
-        report = _Reporter(asked)
-        values = objective(params, report)
-        if len(values) != len(asked):
-            raise ValueError(f"the objective returned {len(values)} values for {len(asked)} trials")
-        for trial, value, stopped in zip(asked, values, report.pruned, strict=True):
-            value = float(value)
-            if stopped:
-                study.tell(trial, state=optuna.trial.TrialState.PRUNED)
-            elif math.isfinite(value):
-                study.tell(trial, value)
-            else:
-                study.tell(trial, state=optuna.trial.TrialState.FAIL)
+        told: set[int] = set()
+        try:
+            params = [suggest(trial) for trial in asked]
+            report = _Reporter(asked)
+            values = list(objective(params, report))
+            if len(values) != len(asked):
+                raise ValueError(
+                    f"the objective returned {len(values)} values for {len(asked)} trials"
+                )
+            for i, (trial, value, stopped) in enumerate(
+                zip(asked, values, report.pruned, strict=True)
+            ):
+                value = _number(value)
+                if stopped:
+                    study.tell(trial, state=optuna.trial.TrialState.PRUNED)
+                elif math.isfinite(value):
+                    study.tell(trial, value)
+                else:
+                    study.tell(trial, state=optuna.trial.TrialState.FAIL)
+                told.add(i)
+        finally:  # an error or an interrupt: the batch's other trials failed, not running
+            for i, trial in enumerate(asked):
+                if i not in told:
+                    study.tell(trial, state=optuna.trial.TrialState.FAIL)
         done += len(asked)
     return study
+
+
+def _number(value) -> float:
+    """An objective's value as a float (NaN, a clear error for what is not a number)."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"the objective must return numbers, got {value!r}") from None
 
 
 class _Reporter:
@@ -137,6 +156,11 @@ def ridge_path(stats, ridges: Sequence[float], **solve_kwargs) -> torch.Tensor:
     one set of statistics (:class:`~torch_esn.RidgeStatistics`): each distinct value is
     solved once for all instances, and each instance keeps its own."""
     ridges = [float(r) for r in ridges]
+    instances = stats.count.shape[0]
+    if len(ridges) != instances:
+        raise ValueError(
+            f"ridges must hold one ridge per instance ({instances}), got {len(ridges)}"
+        )
     distinct = sorted(set(ridges))
     solutions = stats.solve(distinct, **solve_kwargs)  # (L, E, F', O)
     pick = torch.tensor([distinct.index(r) for r in ridges], device=solutions.device)

@@ -106,6 +106,7 @@ class WindowedStatistics(_RunningTotal):
 
     def push(self, block) -> None:
         """Add the newest block; the oldest leaves once the window holds ``blocks``."""
+        self._check_instances(block.count.shape[0])
         if getattr(self.store, "pack_part", None) is not None:
             self.push_parts([(slice(0, block.count.shape[0]), block)], block.count.shape[0])
             return
@@ -120,6 +121,15 @@ class WindowedStatistics(_RunningTotal):
             self.store.add_into(self._total, leaving, alpha=-1.0)
         self._window.append(self.store.pack(block))
         self._after_push()
+
+    def _check_instances(self, instances: int) -> None:
+        """A block joins the window only with as many instances as its statistics have (a
+        block of one instance would otherwise broadcast into every one of them)."""
+        if self._total is not None and self._total.count.shape[0] != instances:
+            raise ValueError(
+                f"a block of {instances} instances cannot join a window of "
+                f"{self._total.count.shape[0]}"
+            )
 
     def _after_push(self) -> None:
         self._pushes += 1
@@ -139,6 +149,7 @@ class WindowedStatistics(_RunningTotal):
         at once. Every value is bit for bit what :meth:`push` of the assembled block gives.
         Needs a store that packs slices (``pack_part``, as :class:`PackedGram` does); with
         another store the parts are assembled and pushed."""
+        self._check_instances(instances)
         pack_part = getattr(self.store, "pack_part", None)
         if pack_part is None:
             self.push(assemble_parts(list(consecutive_parts(parts, instances)), instances))

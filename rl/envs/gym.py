@@ -186,8 +186,10 @@ def register() -> None:
             continue
         limit = TIME_LIMITS[env_id]
 
-        def single(env_class=env_class, limit=limit, **kw):
-            return GymEnv(env_class, **{"max_steps": limit, **kw})
+        # the single env leaves its time limit to the TimeLimit wrapper Gymnasium puts
+        # around it (spec.max_episode_steps, or make's max_episode_steps): one limit
+        def single(env_class=env_class, **kw):
+            return GymEnv(env_class, **{"max_steps": None, **kw})
 
         def vector(num_envs=1, env_class=env_class, limit=limit, max_episode_steps=None, **kw):
             steps = limit if max_episode_steps is None else max_episode_steps
@@ -211,7 +213,8 @@ class FromGymnasium:
     Args:
         env: a ``gymnasium.vector.VectorEnv`` with ``AutoresetMode.DISABLED`` (the caller
             resets finished elements, as for every batched environment), a ``Discrete(n)``
-            action space and Box observations.
+            action space (of any ``start``: action index i is the env's action start + i)
+            and Box observations.
         observe: indices of the observation entries to keep (e.g. ``[0, 1, 2, 3]`` for
             Acrobot-v1's cos/sin of the angles, masking its velocities); all when None.
         action_values: the force or torque each action applies, when actions have one
@@ -252,6 +255,7 @@ class FromGymnasium:
         if not isinstance(space, spaces.Discrete):
             raise ValueError(f"env must have a Discrete action space, got {space}")
         self.env, self.num_envs, self.num_actions = env, env.num_envs, int(space.n)
+        self.action_start = int(space.start)  # index i is the env's action start + i
         if action_values is not None and len(action_values) != self.num_actions:
             raise ValueError(
                 f"action_values must give one value per action ({self.num_actions}), "
@@ -276,7 +280,8 @@ class FromGymnasium:
         return self.observation
 
     def step(self, action: torch.Tensor):
-        obs, native, terminated, truncated, _ = self.env.step(action.cpu().numpy())
+        actions = action.cpu().numpy().astype(np.int64) + self.action_start
+        obs, native, terminated, truncated, _ = self.env.step(actions)
         self._obs = obs
         terminated = torch.as_tensor(terminated, dtype=torch.bool)
         truncated = torch.as_tensor(truncated, dtype=torch.bool)

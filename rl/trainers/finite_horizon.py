@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 import torch
 
-from torch_esn import PackedGram, RidgeStatistics
+from torch_esn import PackedGram, RidgeStatistics, checks
 
 from ..critics.protocol import LinearReadoutCritic, require
 from .exploration import Exploration
@@ -136,6 +136,10 @@ class FiniteHorizonTrainer(WindowedFitTrainer):
                 f"select_readouts must be False, True or 'backoff', got {select_readouts!r}"
             )
         require(critic, LinearReadoutCritic, "FiniteHorizonTrainer")
+        horizon = checks.positive_int("horizon", horizon)
+        fit_every = checks.positive_int("fit_every", fit_every)
+        gamma = checks.finite_number("gamma", gamma, minimum=0.0, maximum=1.0)
+        ridge = checks.finite_number("ridge", ridge, minimum=0.0)
         super().__init__(env, critic, exploration, seed, writer, step_threads=step_threads)
         self.horizon, self.fit_every, self.gamma, self.ridge = horizon, fit_every, gamma, ridge
         self.standardize, self.fit_random = standardize, fit_random

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import torch
 
+from torch_esn import checks
 from torch_esn.threads import threads
 
 from ..critics.protocol import GatedCritic, LinearReadoutCritic, require
@@ -165,6 +166,9 @@ class LSTDTrainer(WindowedFitTrainer):
         step_threads: int | None = 1,
     ) -> None:
         require(critic, LinearReadoutCritic, "LSTDTrainer")
+        gamma = checks.finite_number("gamma", gamma, minimum=0.0, maximum=1.0)
+        fit_every = checks.positive_int("fit_every", fit_every)
+        ridge = checks.finite_number("ridge", ridge, minimum=0.0)
         super().__init__(env, critic, exploration, seed, writer, step_threads=step_threads)
         if not 0.0 <= float(trace_decay) <= 1.0:
             raise ValueError(f"trace_decay must lie in [0, 1], got {trace_decay!r}")

@@ -7,6 +7,8 @@ from collections.abc import Sequence
 
 import torch
 
+from torch_esn import checks
+
 from ..critics.protocol import SparseTDCritic, TDCritic, require
 from .exploration import Exploration
 from .loop import TrainingLoop
@@ -75,6 +77,8 @@ class SarsaTrainer(TrainingLoop):
         step_threads: int | None = 1,
     ) -> None:
         require(critic, TDCritic, "SarsaTrainer")
+        rate = checks.finite_number("rate", rate, minimum=0.0)
+        gamma = checks.finite_number("gamma", gamma, minimum=0.0, maximum=1.0)
         super().__init__(env, critic, exploration, seed, writer, step_threads=step_threads)
         if not 0.0 <= float(trace_decay) <= 1.0:
             raise ValueError(f"trace_decay must lie in [0, 1], got {trace_decay!r}")

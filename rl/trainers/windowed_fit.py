@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import torch
 
-from torch_esn import DecayingStatistics, RidgeStatistics, WindowedStatistics
+from torch_esn import DecayingStatistics, RidgeStatistics, WindowedStatistics, checks
 from torch_esn.threads import threads
 
 from ..critics.protocol import GatedCritic, LinearReadoutCritic, require
@@ -68,8 +68,14 @@ class WindowedFitTrainer(TrainingLoop):
         stored by ``store``); ``"exponential"`` weighs a block of age k refits by λ^k,
         λ = 1 − fit_every / window, so the weights sum to ``window`` rows
         (:class:`DecayingStatistics`: one total, no blocks)."""
+        window = checks.positive_int("window", window)
         if shape == "sliding":
-            return WindowedStatistics(max(1, window // fit_every), kind=kind, store=store)
+            if window < fit_every:
+                raise ValueError(
+                    f"a sliding window needs window >= fit_every (at least one block), got "
+                    f"window={window} and fit_every={fit_every}"
+                )
+            return WindowedStatistics(window // fit_every, kind=kind, store=store)
         if shape == "exponential":
             if not window > fit_every:
                 raise ValueError(

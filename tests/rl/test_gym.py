@@ -183,3 +183,44 @@ def test_from_gymnasium_over_cartpole_discrete_2_with_native_rewards():
     )
     records = trainer.run(1000)  # goal records count failures here: episodes that fell
     assert records.shape == (1, 2) and int(records.sum()) > 0
+
+
+@pytest.mark.parametrize("mode", ["single", "sync", "vector_entry_point"])
+def test_the_time_limit_asked_of_make_is_the_one_honoured(mode):
+    """``max_episode_steps`` given to ``gymnasium.make`` or ``make_vec`` (longer or shorter
+    than the registered one) is where episodes are truncated, and what the spec says."""
+    env_id = "TorchESN/MountainCar-v0"
+    for steps in (1500, 40):
+        if mode == "single":
+            env = gym.make(env_id, max_episode_steps=steps)
+            assert env.spec.max_episode_steps == steps
+            env.reset(seed=0)
+            ends = [env.step(1)[3] for _ in range(steps)]
+        else:
+            env = gym.make_vec(env_id, num_envs=2, vectorization_mode=mode, max_episode_steps=steps)
+            env.reset(seed=0)
+            ends = [bool(env.step(np.ones(2, dtype=np.int64))[3].all()) for _ in range(steps)]
+        assert not any(ends[:-1]) and ends[-1], (steps, ends.index(True) if any(ends) else None)
+
+
+class _LastAction(gym.Env):
+    """Observes the last action it was given; actions Discrete(3, start=-1)."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (1,), dtype=np.float64)
+    action_space = gym.spaces.Discrete(3, start=-1)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(1), {}
+
+    def step(self, action):
+        assert self.action_space.contains(action), action
+        return np.array([float(action)]), -1.0, False, False, {}
+
+
+def test_from_gymnasium_maps_action_indices_onto_a_discrete_space_with_a_start():
+    vector = gym.vector.SyncVectorEnv([_LastAction] * 3, autoreset_mode=AutoresetMode.DISABLED)
+    env = FromGymnasium(vector, seed=0)
+    assert env.num_actions == 3
+    obs, *_ = env.step(torch.tensor([0, 1, 2]))
+    assert obs[:, 0].tolist() == [-1.0, 0.0, 1.0]

@@ -1,3 +1,5 @@
+import re
+
 import pytest
 import torch
 
@@ -471,3 +473,47 @@ def test_trials_seeded_one_by_one_draw_the_streams_of_trials_seeded_so():
     assert torch.equal(shared[:, 2], run(1, 2)[:, 0]) and torch.equal(shared[:, 0], run(1, 7)[:, 0])
     with pytest.raises(ValueError, match=r"seed must be an int or 3 ints \(one per trial\)"):
         run(3, [1, 2])
+
+
+@pytest.mark.parametrize(
+    "kind, settings, message",
+    [
+        ("finite-horizon", dict(fit_every=0), "fit_every must be a positive integer, got 0"),
+        ("finite-horizon", dict(horizon=2.5), "horizon must be a positive integer, got 2.5"),
+        ("finite-horizon", dict(horizon=0), "horizon must be a positive integer, got 0"),
+        ("finite-horizon", dict(ridge=-1), "ridge must be >= 0.0, got -1"),
+        ("finite-horizon", dict(gamma=float("nan")), "gamma must be a finite number, got nan"),
+        ("finite-horizon", dict(gamma=1.5), "gamma must be <= 1.0, got 1.5"),
+        ("finite-horizon", dict(window=0), "window must be a positive integer, got 0"),
+        ("finite-horizon", dict(window=500), "needs window >= fit_every"),
+        ("lstd", dict(fit_every=0), "fit_every must be a positive integer, got 0"),
+        ("lstd", dict(ridge=float("inf")), "ridge must be a finite number, got inf"),
+        ("lstd", dict(gamma=-0.1), "gamma must be >= 0.0, got -0.1"),
+        ("sarsa", dict(rate=float("nan")), "rate must be a finite number, got nan"),
+        ("sarsa", dict(gamma=2.0), "gamma must be <= 1.0, got 2.0"),
+    ],
+)
+def test_trainer_settings_are_refused_when_the_trainer_is_built(kind, settings, message):
+    from rl.trainers import LSTDTrainer
+
+    make = {"finite-horizon": FiniteHorizonTrainer, "lstd": LSTDTrainer, "sarsa": SarsaTrainer}
+    critic = ESNCritic(2, 20, density=0.2, seed=0)
+    env = MountainCar(2, observe="position")
+    with pytest.raises(ValueError, match=re.escape(message)):
+        make[kind](env, critic, Exploration(lambda s: 0.1), **settings)
+
+
+def test_numpy_integers_are_integers_to_the_trainers():
+    import numpy as np
+
+    critic = ESNCritic(2, 20, density=0.2, seed=0)
+    trainer = FiniteHorizonTrainer(
+        MountainCar(2, observe="position"),
+        critic,
+        Exploration(lambda s: 0.1),
+        horizon=np.int64(10),
+        fit_every=np.int32(500),
+        window=np.int64(1000),
+    )
+    assert (trainer.horizon, trainer.fit_every, trainer.window.blocks) == (10, 500, 2)
+    assert type(trainer.horizon) is int

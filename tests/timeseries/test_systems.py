@@ -1,9 +1,11 @@
+import re
+
 import numpy as np
 import pytest
 import torch
 from scipy.integrate import solve_ivp
 
-from timeseries import lorenz, lorenz_fixed_points, mackey_glass
+from timeseries import henon, logistic, lorenz, lorenz96, lorenz_fixed_points, mackey_glass, rossler
 
 
 def test_lorenz_equilibria_stay_put():
@@ -97,3 +99,23 @@ def test_mackey_glass_batched_initial_histories():
     torch.testing.assert_close(runs[0], single[0], rtol=0, atol=1e-12)
     with pytest.raises(ValueError, match="whole number"):
         mackey_glass(10, tau=17.05)
+
+
+@pytest.mark.parametrize(
+    "make, message",
+    [
+        (lambda: mackey_glass(200, tau=0.0), "tau must be positive, got 0.0"),
+        (lambda: mackey_glass(200, tau=-17.0), "tau must be positive"),
+        (lambda: mackey_glass(20, transient=-5), "transient must be a non-negative integer"),
+        (lambda: mackey_glass(20, dt=0.0), "dt must be positive"),
+        (lambda: lorenz(20, transient=-5), "transient must be a non-negative integer"),
+        (lambda: lorenz(20, dt=float("nan")), "dt must be a finite number"),
+        (lambda: rossler(20, transient=-1), "transient must be a non-negative integer"),
+        (lambda: lorenz96(20, dt=-0.01), "dt must be positive"),
+        (lambda: henon(20, transient=-5), "transient must be a non-negative integer"),
+        (lambda: logistic(20, transient=-5), "transient must be a non-negative integer"),
+    ],
+)
+def test_generators_refuse_a_delay_step_or_transient_that_cannot_be(make, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        make()

@@ -151,3 +151,27 @@ def test_bad_arguments():
         readout.fit(z, y, sample_weight=torch.zeros(200, dtype=torch.float64))
     with pytest.raises(TypeError, match="dtype"):
         Readout(6, 2, dtype=torch.int64)
+
+
+def test_set_coefficients_takes_one_set_per_instance_with_the_bias_row_last():
+    from torch_esn.search import ridge_path
+
+    readout = Readout(3, 1, instances=4, dtype=torch.float64)
+    with pytest.raises(ValueError, match=r"coefficients must have shape \(4, 4, 1\)"):
+        readout.set_coefficients(torch.ones(1, 4, 1))  # would broadcast to every instance
+    with pytest.raises(ValueError, match=r"got \(4, 6, 1\)"):
+        readout.set_coefficients(torch.ones(4, 6, 1))  # row 3 is not the bias of 6 rows
+    with pytest.raises(ValueError, match="got list"):
+        readout.set_coefficients([[0.0]])
+    coefficients = torch.arange(16, dtype=torch.float64).view(4, 4, 1)
+    readout.set_coefficients(coefficients)
+    assert torch.equal(readout.coefficients(), coefficients)
+    g = torch.Generator().manual_seed(0)
+    stats = RidgeStatistics.from_data(
+        torch.randn(4, 20, 3, generator=g, dtype=torch.float64),
+        torch.randn(4, 20, 1, generator=g, dtype=torch.float64),
+        instances=4,
+    )
+    with pytest.raises(ValueError, match=r"one ridge per instance \(4\), got 1"):
+        ridge_path(stats, [1e-3])
+    assert ridge_path(stats, [1e-3] * 4).shape == (4, 4, 1)

@@ -88,3 +88,42 @@ def test_suggest_reservoir_names_the_five_hyperparameters():
     study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
     params = suggest_reservoir(study.ask())
     assert set(params) == {"spectral_radius", "leak_rate", "input_scale", "input_bias", "ridge"}
+
+
+@pytest.mark.parametrize(
+    "failure, raised",
+    [
+        (RuntimeError("boom"), RuntimeError),
+        (KeyboardInterrupt(), KeyboardInterrupt),
+        ("not a number", ValueError),
+        ("suggest", RuntimeError),
+    ],
+)
+def test_a_batch_that_fails_leaves_no_trial_running(failure, raised):
+    """An objective that raises, an interrupt in batch 3, a non-numeric value or a suggest
+    that raises: every trial asked is told (the failed batch's as FAIL), so a resumed
+    study holds no trial RUNNING forever."""
+    batches = []
+
+    def suggest(trial):
+        if failure == "suggest" and len(batches) == 2 and trial.number % 3 == 1:
+            raise RuntimeError("suggest failed")
+        return {"x": trial.suggest_float("x", 0, 1)}
+
+    def objective(params, report):
+        batches.append(len(params))
+        if len(batches) == 3:
+            if isinstance(failure, BaseException):
+                raise failure
+            if failure == "not a number":
+                return [0.5, "nan?", 0.5]
+        return [p["x"] for p in params]
+
+    study = optuna.create_study(sampler=optuna.samplers.TPESampler(seed=0))
+    with pytest.raises(raised):
+        batched_search(objective, suggest, trials=12, batch=3, study=study)
+    states = [t.state for t in study.trials]
+    assert optuna.trial.TrialState.RUNNING not in states
+    complete = states.count(optuna.trial.TrialState.COMPLETE)
+    failed = states.count(optuna.trial.TrialState.FAIL)
+    assert (complete, failed) == ((7, 2) if failure == "not a number" else (6, 3))

@@ -443,3 +443,30 @@ def test_an_exponential_window_pushed_a_slice_of_instances_at_a_time_equals_the_
     with pytest.raises(ValueError, match="consecutive slices"):  # a gap, after a first slice
         sliced.push_parts([parts[0], parts[2]], E)
     assert len(sliced) == 0  # the half-updated total is forgotten, not kept
+
+
+@pytest.mark.parametrize("packed", [False, True])
+def test_a_window_refuses_a_block_of_another_number_of_instances(packed):
+    """A one-instance block pushed into a window of four is refused (it would broadcast
+    into all four), as the exponential window refuses it."""
+    from torch_esn import DecayingStatistics, PackedGram
+
+    g = torch.Generator().manual_seed(0)
+    four = RidgeStatistics.from_data(
+        torch.randn(4, 30, 3, generator=g, dtype=torch.float64),
+        torch.randn(4, 30, 1, generator=g, dtype=torch.float64),
+        instances=4,
+    )
+    one = RidgeStatistics.from_data(
+        torch.randn(1, 30, 3, generator=g, dtype=torch.float64),
+        torch.randn(1, 30, 1, generator=g, dtype=torch.float64),
+        instances=1,
+    )
+    for window in (
+        WindowedStatistics(3, store=PackedGram() if packed else None),
+        DecayingStatistics(0.9),
+    ):
+        window.push(four)
+        with pytest.raises(ValueError, match="a block of 1 instances cannot join"):
+            window.push(one)
+        assert torch.equal(window.total.count, four.count)  # unchanged by the refusal
