@@ -24,6 +24,8 @@ instance b // k; weights (E, O, F) and bias (E, O) as :class:`~torch_esn.Readout
 
 from __future__ import annotations
 
+import warnings
+
 import torch
 from torch import nn
 
@@ -103,6 +105,11 @@ class RLSReadout(_OnlineReadout):
         in_features: F. out_features: O. bias: learn the constant term.
         instances: E. alpha: P₀ = I/α, the ridge penalty the recursion starts from.
         forgetting: β ∈ (0, 1]; rows t steps old weigh β^t (1: ordinary least squares).
+            With β < 1 a direction no row excites grows in P as β^(−t) until it overflows:
+            P is bounded by ``max_gain`` · P₀ (each instance's P scaled back when its
+            largest diagonal entry passes ``max_gain / alpha``, with a warning the first
+            time), which changes nothing while every direction is excited.
+        max_gain: that bound (None: unbounded).
         solver_dtype: precision of P and the coefficients (float64 by default).
     """
 
@@ -115,6 +122,7 @@ class RLSReadout(_OnlineReadout):
         instances: int = 1,
         alpha: float = 1.0,
         forgetting: float = 1.0,
+        max_gain: float | None = 1e8,
         solver_dtype: torch.dtype = torch.float64,
         device: torch.device | str | None = None,
         dtype: torch.dtype | None = None,
@@ -125,6 +133,15 @@ class RLSReadout(_OnlineReadout):
         self.alpha = checks.finite_number("alpha", alpha)
         if self.alpha <= 0:
             raise ValueError(f"alpha must be positive (P₀ = I/alpha), got {alpha}")
+        if not 1.0 / self.alpha < torch.finfo(solver_dtype).max:
+            raise ValueError(
+                f"alpha must give a finite P₀ = I/alpha in {solver_dtype}, got {alpha} "
+                f"(1/alpha = {1.0 / self.alpha:g})"
+            )
+        if max_gain is not None and not checks.finite_number("max_gain", max_gain) >= 1:
+            raise ValueError(f"max_gain must be a number >= 1 or None, got {max_gain!r}")
+        self.max_gain = None if max_gain is None else float(max_gain)
+        self._warned_gain = False
         self.forgetting = checks.finite_number("forgetting", forgetting)
         if not 0 < self.forgetting <= 1:
             raise ValueError(f"forgetting must lie in (0, 1], got {forgetting}")
@@ -162,8 +179,30 @@ class RLSReadout(_OnlineReadout):
         self.theta += K @ error
         P -= K @ PZt.mT
         P.copy_((P + P.mT) / (2 * beta))  # keep it symmetric against rounding
+        if self.max_gain is not None and beta < 1:
+            self._bound_gain(P)
         self._copy_coefficients(self.theta)
         return error.reshape(-1, self.out_features).to(self.weight)
+
+    def _bound_gain(self, P: torch.Tensor) -> None:
+        """Scale back each instance's P whose largest diagonal entry passed
+        ``max_gain / alpha`` (directions no row excites, grown as β^(−t))."""
+        bound = self.max_gain / self.alpha
+        largest = P.diagonal(dim1=-2, dim2=-1).amax(-1)  # (E,)
+        over = largest > bound
+        if not bool(over.any()):
+            return
+        if not self._warned_gain:
+            warnings.warn(
+                f"RLSReadout: P passed {bound:g} (max_gain / alpha) in "
+                f"{int(over.sum())} instance(s): a direction of the features is not excited "
+                "while forgetting < 1; P is scaled back to that bound",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+            self._warned_gain = True
+        scale = torch.where(over, bound / largest, torch.ones_like(largest))
+        P.mul_(scale[:, None, None])
 
 
 class LMSReadout(_OnlineReadout):

@@ -3,12 +3,13 @@
 import os
 import stat
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-from torch_esn import Reservoir, _native, native_status
+from torch_esn import Readout, Reservoir, _native, native_status
 from torch_esn.operator import CSR
 
 needs_compiler = pytest.mark.skipif(
@@ -432,3 +433,42 @@ def test_ridge_solves_equal_with_and_without_the_in_place_cholesky(monkeypatch):
     fast = stats.solve(1e-2, standardize=True)
     monkeypatch.setattr(_native, "cholesky_upper", lambda system: None)
     assert torch.equal(stats.solve(1e-2, standardize=True), fast)
+
+
+@pytest.mark.parametrize("where", ["a regular file", "an unwritable folder"])
+def test_an_unwritable_cache_falls_back_to_torch_with_one_warning(fresh, monkeypatch, where):
+    """TORCH_ESN_CACHE at a regular file (or in a folder that cannot be written): every
+    forward, step and ridge fit still runs, on torch, and the status says why."""
+    if where == "a regular file":
+        cache = fresh / "not-a-folder"
+        cache.write_text("")
+    else:
+        parent = fresh / "locked"
+        parent.mkdir()
+        cache = parent / "cache"
+        monkeypatch.setattr(
+            _native.build.tempfile,
+            "TemporaryDirectory",
+            lambda **_: (_ for _ in ()).throw(PermissionError(13, "Permission denied")),
+        )
+    monkeypatch.setenv("TORCH_ESN_CACHE", str(cache))
+    _native._loader.reset()
+    res = Reservoir(3, 20, density=0.2, seed=0)
+    with pytest.warns(RuntimeWarning, match="cannot be written"):
+        states, _ = res(torch.randn(1, 30, 3))
+    assert torch.isfinite(states).all()
+    res.step(torch.randn(1, 3), states[:, -1])
+    Readout(20, 1, ridge=1e-3).fit(states[0], torch.randn(30, 1))
+    status = native_status()
+    assert not status.available and "TORCH_ESN_CACHE" in status.reason
+
+
+@needs_compiler
+def test_a_cached_kernel_writable_by_others_is_not_loaded(fresh):
+    assert native_status().available  # built into the fresh cache
+    library = Path(native_status().library)
+    library.chmod(0o777)
+    _native._loader.reset()
+    with pytest.warns(RuntimeWarning, match="writable by others"):
+        status = native_status()
+    assert not status.available and "not loaded" in status.reason

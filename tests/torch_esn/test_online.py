@@ -93,3 +93,27 @@ def test_online_readouts_refuse_what_they_cannot_do():
     with pytest.raises(TypeError, match="online readout"):
         state = esn.warm_up(torch.zeros(1, 5, 1, dtype=torch.float64))
         esn.run(state, 3, targets=torch.zeros(1, 3, 1, dtype=torch.float64))
+
+
+def test_rls_with_forgetting_and_an_unexcited_feature_stays_finite():
+    """A feature that is always 0 with forgetting 0.9: unbounded, P grows as 0.9^(−t) until
+    every weight is NaN (step ~6700); bounded, it warns once and the fit of the excited
+    features is the one without the dead feature."""
+    g = torch.Generator().manual_seed(0)
+    z = torch.randn(8000, 3, generator=g, dtype=torch.float64)
+    z[:, 2] = 0.0
+    y = z[:, :2] @ torch.tensor([[1.5], [-0.5]], dtype=torch.float64) + 0.25
+    rls = RLSReadout(3, 1, forgetting=0.9, dtype=torch.float64)
+    with pytest.warns(RuntimeWarning, match="not excited"):
+        for t in range(len(z)):
+            rls.update(z[t : t + 1], y[t : t + 1])
+    assert torch.isfinite(rls.P).all() and torch.isfinite(rls.weight).all()
+    torch.testing.assert_close(rls.weight[0, 0, :2], torch.tensor([1.5, -0.5], dtype=torch.float64))
+    torch.testing.assert_close(rls.bias[0, 0], torch.tensor(0.25, dtype=torch.float64))
+
+
+def test_rls_refuses_an_alpha_whose_initial_p_is_not_finite():
+    with pytest.raises(ValueError, match="alpha must give a finite P₀"):
+        RLSReadout(3, 1, alpha=1e-320)
+    with pytest.raises(ValueError, match="max_gain must be a number >= 1 or None"):
+        RLSReadout(3, 1, max_gain=0.5)

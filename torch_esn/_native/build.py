@@ -114,8 +114,33 @@ def _intact(target: Path) -> bool:
 
 def _compile(compiler: str, flags: list[str], target: Path) -> str | None:
     """Compile into ``target`` atomically (with its checksum file); the compiler's message
-    on failure, None on success."""
-    target.parent.mkdir(parents=True, exist_ok=True)
+    on failure, None on success (an unwritable cache is a failure like any other: the
+    caller falls back to torch)."""
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
+        return _compile_in(compiler, flags, target)
+    except OSError as error:
+        return (
+            f"the kernel cache {target.parent} cannot be written ({error}); set "
+            "TORCH_ESN_CACHE to a private, writable folder"
+        )
+
+
+def _private(path: Path) -> str | None:
+    """Why a cached library may not be trusted, or None: the library and its folder must
+    belong to this user and be writable by no one else, since whoever can write them
+    chooses the code this process runs (the checksum beside it only detects truncation)."""
+    getuid = getattr(os, "getuid", None)
+    for item in (path.parent, path):
+        info = item.stat()
+        if getuid is not None and info.st_uid != getuid():
+            return f"{item} belongs to another user"
+        if info.st_mode & 0o022:
+            return f"{item} is writable by others (mode {oct(info.st_mode & 0o777)})"
+    return None
+
+
+def _compile_in(compiler: str, flags: list[str], target: Path) -> str | None:
     with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
         built = Path(tmp) / target.name
         try:
@@ -132,6 +157,7 @@ def _compile(compiler: str, flags: list[str], target: Path) -> str | None:
             return f"{compiler} could not be run: {error}"
         if result.returncode != 0:
             return f"{compiler} failed ({result.returncode}): {result.stderr.strip()[-2000:]}"
+        built.chmod(0o755)  # writable by this user only, whatever the umask (_private)
         sidecar = Path(tmp) / target.with_suffix(".sha256").name
         sidecar.write_text(_checksum(built))
         # atomic renames: concurrent builders never see a partial file; the library is
@@ -193,6 +219,11 @@ def _build_and_load() -> tuple[ctypes.CDLL | None, NativeStatus]:
             if problem is not None:
                 return None, NativeStatus(False, problem, compiler=described)
         try:
+            untrusted = _private(target)
+            if untrusted is not None:
+                return None, NativeStatus(
+                    False, f"the cached kernel is not loaded: {untrusted}", compiler=described
+                )
             library = ctypes.CDLL(str(target))
         except OSError as error:
             problem = f"{target} could not be loaded: {error}"
