@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import numbers
 import os
 import time
@@ -263,6 +264,20 @@ class TrainingLoop:
         }
 
     def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict`'s state, all of it or none: a state that does not fit
+        this trainer (other settings, another environment) raises a ValueError and leaves
+        the trainer as it was."""
+        before = copy.deepcopy(self.state_dict())
+        try:
+            self._load_state(state)
+        except Exception as error:
+            self._load_state(before)
+            raise ValueError(
+                f"the state does not fit this {type(self).__name__} ({type(error).__name__}: "
+                f"{error}); the trainer is unchanged"
+            ) from error
+
+    def _load_state(self, state: dict) -> None:
         self.critic.load_state_dict(state["critic"])
         self.env.load_state_dict(state["env"])
         self.rng.load_state_dict(state["rng"])
@@ -290,8 +305,21 @@ class TrainingLoop:
 
     def load_checkpoint(self, path: str | os.PathLike) -> None:
         """Restore a checkpoint written by :meth:`save_checkpoint` into this trainer, built
-        with the same settings; ``run`` then continues from its step."""
-        self.load_state_dict(torch.load(path, weights_only=True))
+        with the same settings; ``run`` then continues from its step. A file that is not
+        such a checkpoint (truncated, another format, another trainer's) raises a
+        ValueError naming it, and the trainer is unchanged."""
+        try:
+            state = torch.load(path, weights_only=True)
+        except FileNotFoundError:
+            raise
+        except Exception as error:  # EOFError, RuntimeError, UnpicklingError, OSError …
+            raise ValueError(
+                f"{os.fspath(path)} is truncated or not a checkpoint ({type(error).__name__}: "
+                f"{error})"
+            ) from error
+        if not isinstance(state, dict) or "step" not in state or "critic" not in state:
+            raise ValueError(f"{os.fspath(path)} is not a trainer checkpoint")
+        self.load_state_dict(state)
 
     def _trainer_state(self) -> dict:
         return {}
