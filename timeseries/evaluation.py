@@ -3,6 +3,7 @@ Lyapunov times, Jaeger's NRMSE84, and sweeps over reservoir size N and component
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -56,6 +57,8 @@ def steps_below_threshold(
 
     ``truth`` (R, H, F) is what each run should predict. The loop stops early once every
     run has crossed, so a short T_closed costs little. Returns (R,) int64 (H if never).
+    A forecast that diverges (to inf or NaN) is an outcome, not an error: it has crossed
+    from the step its error left the threshold, and its state is not stepped further.
     """
     R, horizon, _ = truth.shape
     result = torch.full((R,), horizon, dtype=torch.int64)
@@ -63,6 +66,8 @@ def steps_below_threshold(
     state, done = start, 0
     while done < horizon and not bool(crossed.all()):
         n = min(chunk, horizon - done)
+        if done:  # runs already crossed (perhaps to inf) step on from the start instead
+            state = _replace_runs(state, crossed.to(start.h.device), start)
         prediction, state = predictor.run(state, n)
         first = metrics.valid_steps(prediction, truth[:, done : done + n].to(prediction), threshold)
         newly = ~crossed & (first < n)
@@ -70,6 +75,24 @@ def steps_below_threshold(
         crossed |= newly
         done += n
     return result
+
+
+def _replace_runs(state: ClosedLoopState, runs: torch.Tensor, by: ClosedLoopState):
+    """``state`` with the runs of the (R,) mask ``runs`` taken from ``by``."""
+
+    def pick(mine, theirs):
+        if mine is None:
+            return None
+        mask = runs.view(-1, *([1] * (mine.dim() - 1)))
+        return torch.where(mask, theirs.to(mine), mine)
+
+    return dataclasses.replace(
+        state,
+        **{
+            f.name: pick(getattr(state, f.name), getattr(by, f.name))
+            for f in dataclasses.fields(state)
+        },
+    )
 
 
 def disturbed_closed_loop(

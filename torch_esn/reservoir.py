@@ -195,8 +195,11 @@ class Reservoir(nn.Module):
 
         Outside autograd (or when nothing requires a gradient) it is built once per version
         of the weights and coefficients and cached: an in-place edit bumps a tensor's
-        version counter and so rebuilds it. ``live=True`` (the default when a coefficient
-        requires a gradient and grad mode is on) builds it from the live tensors instead."""
+        version counter and so rebuilds it. An edit through ``.data`` or ``.numpy()``
+        bypasses the version counters (PyTorch gives ``.data`` a counter of its own): call
+        :meth:`refresh` after one, or edit in place under ``torch.no_grad()``.
+        ``live=True`` (the default when a coefficient requires a gradient and grad mode is
+        on) builds it from the live tensors instead."""
         if live is None:
             live = self._needs_grad()
         if live:
@@ -208,6 +211,11 @@ class Reservoir(nn.Module):
         if self._cache is None or self._cache[0] != key:
             self._cache = key, self._build_operator(live=False)
         return self._cache[1]
+
+    def refresh(self) -> None:
+        """Forget the cached update (:meth:`operator`): the next call builds it from the
+        current weights and coefficients, e.g. after ``r.spectral_radius.data.fill_(0.3)``."""
+        self._cache = None
 
     def _build_operator(self, live: bool) -> StepOperator:
         return build_operator(

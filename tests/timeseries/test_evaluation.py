@@ -116,3 +116,25 @@ def test_sweep_runs_the_grid_with_plain_and_mixture_readouts():
     cells = sweep(s[:, :1000], s[:, 1000:], [30, 60], [1, 2], make, seeds=2, disturbances=3)
     assert [(c.size, c.components) for c in cells] == [(30, 1), (30, 2), (60, 1), (60, 2)]
     assert all(c.result.steps.shape == (2, 3) for c in cells)
+
+
+def test_a_closed_loop_that_diverges_is_a_failed_forecast_not_an_error():
+    """Instance 1's readout is made ŷ = 10u + c: its forecast runs away to inf within a few
+    hundred steps. Its T_closed is the step its error left the threshold; instance 0's is
+    untouched; nothing raises though later chunks start from a non-finite state."""
+    from timeseries.evaluation import steps_below_threshold
+
+    s = series()
+    p = predictor(instances=2).fit(s[:, :1000])
+    truth = s[:, 1000:1500].expand(2, -1, -1)
+    healthy = steps_below_threshold(p, p.equilibrium, truth, 0.01, chunk=50)
+    with torch.no_grad():
+        weight = p.esn.readout.weight
+        weight[1] = 0.0
+        weight[1, 0, 0] = 10.0  # the input column: the forecast grows tenfold a step
+    prediction, _ = p.run(p.equilibrium, 500)
+    assert not bool(torch.isfinite(prediction[1]).all())  # it does reach inf
+    steps = steps_below_threshold(p, p.equilibrium, truth, 0.01, chunk=50)
+    error = (prediction[1] - truth[1]).square().sum(-1)
+    assert int(steps[1]) == int((~(error <= 0.01)).nonzero()[0, 0])
+    assert int(steps[0]) == int(healthy[0])

@@ -375,3 +375,16 @@ def test_coefficient_changes_let_a_leak_rate_replace_the_thesis_time_constant():
     assert coefficient_changes(dict(input_scale=0.1)) == dict(input_scale=0.1)  # λ untouched
     with pytest.raises(ValueError, match="setting may change spectral_radius, input_scale"):
         coefficient_changes(dict(density=0.1))
+
+
+def test_an_edit_through_data_is_seen_after_refresh():
+    """``.data`` edits bypass the version counters the operator cache is keyed on; after
+    ``refresh()`` the update uses the edited coefficient, as a reservoir built with it."""
+    u = torch.randn(1, 20, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
+    edited = Reservoir(2, 30, spectral_radius=0.9, seed=3, dtype=torch.float64)
+    edited(u)  # builds and caches the operator
+    edited.spectral_radius.data.fill_(0.3)
+    edited.refresh()
+    built = Reservoir(2, 30, spectral_radius=0.3, seed=3, dtype=torch.float64)
+    torch.testing.assert_close(edited(u)[0], built(u)[0], rtol=0, atol=1e-12)
+    torch.testing.assert_close(edited.weight_hh.to_dense(), built.weight_hh.to_dense())
