@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import torch
 
+from torch_esn import checks
+
 _GOLDEN = -7046029254386353131  # 0x9E3779B97F4A7C15 as a signed int64
 _MIX1 = -4658895280553007687  # 0xBF58476D1CE4E5B9
 _MIX2 = -7723592293110705685  # 0x94D049BB133111EB
@@ -50,14 +52,9 @@ class StreamRNG:
     def __init__(self, num_streams: int, seed=None, device=None) -> None:
         if seed is None:
             seed = int(torch.randint(0, 2**62, ()))
-        if isinstance(seed, int) and not isinstance(seed, bool):
-            seeds = torch.arange(num_streams, device=device) + seed
-        else:
-            seeds = torch.as_tensor([int(s) for s in seed], dtype=torch.int64, device=device)
-            if seeds.shape != (num_streams,):
-                raise ValueError(
-                    f"seed must be an int or {num_streams} ints (one per stream), got {seed!r}"
-                )
+        seeds = torch.as_tensor(
+            checks.seeds("seed", seed, num_streams), dtype=torch.int64, device=device
+        )
         self.stream_seeds = seeds
         self.seed = int(seeds[0])
         self.keys = seeds * _GOLDEN

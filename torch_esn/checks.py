@@ -28,6 +28,25 @@ def non_negative_int(name: str, value: object) -> int:
     return int(value)
 
 
+def seeds(name: str, value: object, count: int) -> list[int]:
+    """``count`` seeds from an integer s (s, s + 1, …; numpy's integers too) or from a
+    sequence of ``count`` integers; a clear error for anything else (floats are refused,
+    not truncated: [1.7, 1.2] would be two equal seeds)."""
+
+    def integer(v) -> bool:
+        return isinstance(v, numbers.Integral) and not isinstance(v, bool)
+
+    if integer(value):
+        return [int(value) + k for k in range(count)]
+    if isinstance(value, torch.Tensor):
+        value = value.tolist() if value.dim() == 1 else None
+    if hasattr(value, "__len__") and not isinstance(value, str | bytes) and len(value) == count:
+        items = list(value)
+        if all(integer(v) for v in items):
+            return [int(v) for v in items]
+    raise ValueError(f"{name} must be an integer or {count} integers, got {value!r}")
+
+
 def density(name: str, value: object) -> float:
     if not isinstance(value, (int, float)) or not (0.0 < float(value) <= 1.0):
         raise ValueError(f"{name} must be a number in (0, 1], got {value!r}")

@@ -161,10 +161,6 @@ def instance_generators(
     if seed is None:
         start = int(torch.randint(0, 2**62, (1,)).item())
         seeds = [start + e for e in range(instances)]
-    elif isinstance(seed, int) and not isinstance(seed, bool):
-        seeds = [seed + e for e in range(instances)]
-    elif isinstance(seed, Sequence) and len(seed) == instances:
-        seeds = [int(s) for s in seed]
     else:
-        raise ValueError(f"seed must be an int or a sequence of {instances} ints, got {seed!r}")
+        seeds = checks.seeds("seed", seed, instances)
     return [torch.Generator().manual_seed(s) for s in seeds]

@@ -388,3 +388,28 @@ def test_an_edit_through_data_is_seen_after_refresh():
     built = Reservoir(2, 30, spectral_radius=0.3, seed=3, dtype=torch.float64)
     torch.testing.assert_close(edited(u)[0], built(u)[0], rtol=0, atol=1e-12)
     torch.testing.assert_close(edited.weight_hh.to_dense(), built.weight_hh.to_dense())
+
+
+def test_seeds_may_be_numpy_integers_and_never_floats():
+    import numpy as np
+
+    from rl.envs import MountainCar
+
+    numpy_seeded = Reservoir(1, 10, seed=np.int64(3), instances=2)
+    int_seeded = Reservoir(1, 10, seed=3, instances=2)
+    assert torch.equal(
+        numpy_seeded.recurrent_basis.to_dense(), int_seeded.recurrent_basis.to_dense()
+    )
+    per_instance = Reservoir(1, 10, seed=np.array([3, 4]), instances=2)
+    assert torch.equal(
+        per_instance.recurrent_basis.to_dense(), int_seeded.recurrent_basis.to_dense()
+    )
+    with pytest.raises(
+        ValueError, match=r"seed must be an integer or 2 integers, got \[1\.7, 1\.2\]"
+    ):
+        Reservoir(1, 10, seed=[1.7, 1.2], instances=2)
+    with pytest.raises(ValueError, match="seed must be an integer"):
+        Reservoir(1, 10, seed=True)
+    assert torch.equal(MountainCar(2, seed=np.int64(5)).reset(), MountainCar(2, seed=5).reset())
+    with pytest.raises(ValueError, match="seed must be an integer or 2 integers"):
+        MountainCar(2, seed=2.5)
