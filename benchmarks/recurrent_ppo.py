@@ -330,6 +330,12 @@ def main() -> None:
     parser.add_argument("--eval-steps", type=int, default=None)
     parser.add_argument("--shaping", action="store_true", help="ESN_lr's goal shaping")
     parser.add_argument(
+        "--integrator",
+        choices=["rk4", "semi-implicit"],
+        default=None,
+        help="Acrobot only (default: the environment's, RK4)",
+    )
+    parser.add_argument(
         "--eval-steps-per-env",
         type=int,
         default=None,
@@ -364,6 +370,10 @@ def main() -> None:
         summarise(parser, args)
         return
     problem = PROBLEMS[args.problem]
+    if args.integrator is not None:
+        if args.problem != "acrobot":
+            parser.error("--integrator applies to acrobot only")
+        problem["env_kwargs"]["integrator"] = args.integrator  # every seed's environment
     steps = args.steps or problem["steps"]
     eval_steps = args.eval_steps or problem["eval_steps"]
     results = []

@@ -4,7 +4,8 @@ A :class:`Problem` fixes the environment, the ε schedule, the goal shaping, the
 length, its restarts and how its goal records are scored; a
 :class:`~experiments.recipe.Recipe` fixes the learner. :func:`build` makes a trainer of
 both (:class:`Run`), for the chapter-5 harness (``"mountain-car"``), the chapter-6 harness
-(``"modified-mountain-car"``, ``"acrobot"``) and the screens alike.
+(``"modified-mountain-car"``, ``"acrobot"``), the CartPole harness (``"cartpole-novel"``)
+and the screens alike.
 """
 
 from __future__ import annotations
@@ -174,6 +175,51 @@ CHAPTER6 = {
 }
 
 
+# CartPole-v1 with its velocities masked (the RL Zoo's CartPoleNoVel-v1): the limits of its
+# episodes, |x| < 2.4 and |θ| < 12° (0.2095 rad), by which (x, θ) are scaled
+CARTPOLE_LIMITS = (2.4, 0.0, 0.2095, 0.0)
+CARTPOLE_STEPS, CARTPOLE_SCORED = 100_000, 10_000
+
+
+def _cartpole(trials, seed, observe, device, *, scaled: bool = True):
+    """``trials`` CartPole-v1 elements of one Gymnasium vector env (the ``gym`` extra),
+    through :class:`rl.envs.gym.FromGymnasium`: (x, θ) (``observe="position"``; divided by
+    their limits unless ``scaled=False``) or the full state; the environment's own +1
+    rewards; no truncation while training (a time-out would read as a fall)."""
+    import gymnasium
+    import numpy as np
+    from gymnasium.vector import AutoresetMode
+    from gymnasium.wrappers.vector import TransformObservation
+
+    from rl.envs.gym import FromGymnasium
+
+    vector = gymnasium.make_vec(
+        "CartPole-v1",
+        num_envs=trials,
+        vectorization_mode="sync",
+        vector_kwargs={"autoreset_mode": AutoresetMode.DISABLED},
+        max_episode_steps=10 * CARTPOLE_STEPS,
+    )
+    if scaled:
+        limits = np.array(CARTPOLE_LIMITS)
+        scale = np.where(limits > 0, 1 / np.where(limits > 0, limits, 1), 1.0)
+        vector = TransformObservation(vector, lambda obs: obs * scale)
+    observe = [0, 2] if observe == "position" else None  # (x, θ), or all four
+    return FromGymnasium(vector, observe=observe, rewards="native", seed=seed)
+
+
+CARTPOLE = Problem(
+    name="cartpole-novel",
+    make=_cartpole,
+    epsilon=PiecewiseConstant.switched_at([0.3, 0.1, 0.03, 0.0], [20_000, 50_000, 90_000]),
+    shaping={},
+    shaped=False,
+    steps=CARTPOLE_STEPS,
+    scored=CARTPOLE_SCORED,
+    observation_size=2,
+)
+
+
 def problem(name: str, *, scale: float = 1.0, repeats: int = 1) -> Problem:
     """Problem ``name`` at its length: chapter 6's ``scale`` times as long, Mountain Car's
     schedule ``repeats`` times."""
@@ -181,11 +227,12 @@ def problem(name: str, *, scale: float = 1.0, repeats: int = 1) -> Problem:
         if scale != 1.0:
             raise ValueError("mountain-car runs whole stages: give repeats, not a scale")
         return mountain_car(repeats)
-    if name not in CHAPTER6:
-        raise ValueError(f"problem must be one of {['mountain-car', *CHAPTER6]}, got {name!r}")
+    problems = {**CHAPTER6, CARTPOLE.name: CARTPOLE}
+    if name not in problems:
+        raise ValueError(f"problem must be one of {['mountain-car', *problems]}, got {name!r}")
     if repeats != 1:
         raise ValueError(f"{name} has no stages to repeat: give a scale")
-    return CHAPTER6[name] if scale == 1.0 else CHAPTER6[name].scaled(scale)
+    return problems[name] if scale == 1.0 else problems[name].scaled(scale)
 
 
 @dataclass

@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
-from torch_esn.reservoir import COEFFICIENTS, coefficient_changes
+from torch_esn.coefficients import COEFFICIENTS, coefficient_changes
 from torch_esn.weights import DISTRIBUTIONS
 
 # the critics built on an echo state network: "esn" (rl.critics.ESNCritic), "mixture"
@@ -165,7 +165,7 @@ def changed(recipe: Recipe, changes: dict, name: str = "the recipe") -> Recipe:
             f"{next(iter(reservoir))!r} to change"
         )
     # a voting recipe's per-member values replace one value for all, a per-member leak rate
-    # the time constant too (VotingCritic.of_esn_critics, torch_esn.reservoir.coefficient_changes)
+    # the time constant too (VotingCritic.of_esn_critics, coefficient_changes)
     per_member = set(recipe.critic_kwargs.get("member_settings") or ())
     if "leak_rate" in per_member:
         per_member.add("time_constant")

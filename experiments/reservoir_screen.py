@@ -30,7 +30,7 @@ import torch
 
 from rl.critics import VotingCritic
 from rl.metrics import compare_paired
-from torch_esn.reservoir import COEFFICIENTS, coefficient_changes
+from torch_esn.coefficients import COEFFICIENTS, coefficient_changes
 
 from .problems import CHAPTER6, build
 from .recipe import describe, parse_variant

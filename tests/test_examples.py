@@ -329,8 +329,8 @@ def test_cartpole_scaled_observations_are_the_raw_ones_over_the_limits():
     pytest.importorskip("gymnasium")
     from experiments import cartpole
 
-    raw = cartpole.build(2, 5, hidden_size=50, horizon=10, scaled=False)
-    scaled = cartpole.build(2, 5, hidden_size=50, horizon=10, scaled=True)
+    raw = cartpole.build_trainer(2, 5, hidden_size=50, horizon=10, scaled=False).trainer
+    scaled = cartpole.build_trainer(2, 5, hidden_size=50, horizon=10, scaled=True).trainer
     limits = torch.tensor([2.4, 0.2095], dtype=torch.float64)
     torch.testing.assert_close(scaled.env.observation, raw.env.observation / limits)
     action = torch.tensor([0, 1])

@@ -1,10 +1,12 @@
 """Every harness's recipes, by problem: ``RECIPES[problem][name]`` is a
 :class:`~experiments.recipe.Recipe` with a one-line ``description`` (``--list`` prints
 them). Mountain Car's are chapter 5's (:mod:`.mountain_car`), the Modified Mountain Car's
-and Acrobot's chapter 6's (:mod:`.chapter6`)."""
+and Acrobot's chapter 6's (:mod:`.chapter6`), CartPole's without velocities
+:mod:`.cartpole`'s."""
 
 from __future__ import annotations
 
+from .cartpole import RECIPES as CARTPOLE
 from .chapter6 import ACROBOT, MODIFIED_MOUNTAIN_CAR
 from .mountain_car import RECIPES as MOUNTAIN_CAR
 
@@ -12,6 +14,7 @@ RECIPES = {
     "mountain-car": MOUNTAIN_CAR,
     "modified-mountain-car": MODIFIED_MOUNTAIN_CAR,
     "acrobot": ACROBOT,
+    "cartpole-novel": CARTPOLE,
 }
 
 

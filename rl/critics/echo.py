@@ -14,6 +14,23 @@ from ..envs.base import ACTION_VALUES
 from ._common import action_encoding, check_episode_start, first_observation, trial_mask
 from .rest import RestStateCache, RestStateTable, check_rest_grid
 
+# The thesis's chapter-5 reservoir (ch. 5.1.3): what an ESN critic's reservoir settings
+# default to (they are torch_esn.Reservoir's, documented there)
+THESIS_RESERVOIR = dict(
+    density=0.04, spectral_radius=0.9, distribution="binary", input_scale=0.14, input_density=0.5
+)
+RESERVOIR_SETTINGS = (
+    "spectral_radius",
+    "density",
+    "distribution",
+    "input_scale",
+    "input_density",
+    "leak_rate",
+    "time_constant",
+    "dt",
+    "decay",
+)
+
 
 class EchoStateFeatures(nn.Module):
     """A reservoir per trial, driven by the observation and the chosen action, and the
@@ -44,10 +61,17 @@ class EchoStateFeatures(nn.Module):
         num_trials: B, independent critics. hidden_size: N.
         observation_size: M. actions: action values (default (−1, 0, +1)) or a number of
             one-hot actions (:func:`~rl.critics.action_encoding`).
-        the rest: the reservoir's (:class:`torch_esn.Reservoir`) and the start options above.
-            ``spectral_radius``, ``input_scale`` and ``leak_rate`` may be one value per
-            trial and ``seed`` one seed per trial, so one batch can run several settings
-            on the same reservoir draws (``experiments.reservoir_screen``).
+        bias: b, the constant input (the reservoir's ``input_bias``).
+        squares: features [u, x, u², x²] (else [u, x]).
+        episode_start, rest_iterations, rest_grid: where episodes start (above).
+        seed: trial b's reservoir is drawn from ``seed + b`` (or ``seed[b]``).
+        reservoir: the reservoir's settings (``spectral_radius``, ``density``,
+            ``distribution``, ``input_scale``, ``input_density``, ``leak_rate``,
+            ``time_constant``, ``dt``, ``decay``), passed to and documented by
+            :class:`torch_esn.Reservoir`; unset ones are the thesis's
+            (:data:`THESIS_RESERVOIR`). ``spectral_radius``, ``input_scale`` and
+            ``leak_rate`` may be one value per trial, so one batch can run several
+            settings on the same reservoir draws (``experiments.reservoir_screen``).
     """
 
     def __init__(
@@ -57,16 +81,7 @@ class EchoStateFeatures(nn.Module):
         *,
         observation_size: int = 1,
         actions: Sequence[float] | int = ACTION_VALUES,
-        density: float = 0.04,
-        spectral_radius: float = 0.9,
-        distribution: str = "binary",
-        input_scale: float = 0.14,
-        input_density: float = 0.5,
         bias: float = 0.2,
-        leak_rate: float | None = None,
-        time_constant: float | None = None,
-        dt: float | None = None,
-        decay: float = 1.0,
         squares: bool = True,
         episode_start: str = "zero",
         rest_iterations: int = 30,
@@ -74,6 +89,7 @@ class EchoStateFeatures(nn.Module):
         seed: int | Sequence[int] | None = None,
         dtype: torch.dtype = torch.float64,
         device: torch.device | str | None = None,
+        **reservoir,
     ) -> None:
         super().__init__()
         self.episode_start = check_episode_start(episode_start)
@@ -88,19 +104,17 @@ class EchoStateFeatures(nn.Module):
         encoding = action_encoding(actions).to(dtype=dtype, device=device)  # (C, A)
         self.num_actions, action_size = encoding.shape
         self.observation_size = observation_size
+        unknown = sorted(set(reservoir) - set(RESERVOIR_SETTINGS))
+        if unknown:
+            raise TypeError(
+                f"{type(self).__name__} got an unexpected argument {unknown[0]!r}; its "
+                f"reservoir takes {', '.join(RESERVOIR_SETTINGS)}"
+            )
         self.reservoir = Reservoir(
             observation_size + action_size,
             hidden_size,
-            spectral_radius=spectral_radius,
-            density=density,
-            distribution=distribution,
-            input_scale=input_scale,
-            input_density=input_density,
+            **{**THESIS_RESERVOIR, **reservoir},
             input_bias=bias,
-            leak_rate=1.0 if leak_rate is None and time_constant is None else leak_rate,
-            time_constant=time_constant,
-            dt=dt,
-            decay=decay,
             instances=num_trials,
             seed=seed,
             dtype=dtype,

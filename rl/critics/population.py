@@ -13,7 +13,7 @@ from collections.abc import Mapping, Sequence
 import torch
 from torch import nn
 
-from torch_esn.reservoir import COEFFICIENTS, coefficient_changes
+from torch_esn.coefficients import COEFFICIENTS, coefficient_changes
 
 from .esn import ESNCritic
 from .protocol import StatisticsLayout

@@ -145,3 +145,30 @@ def test_a_users_linear_critic_trains_under_the_finite_horizon_trainer():
     )
     trainer.run(400)
     assert bool(critic.readout.weight.abs().sum(-1).gt(0).all())  # every trial was fitted
+
+
+def test_an_esn_critic_passes_its_reservoir_settings_to_the_reservoir():
+    """The reservoir's settings live in torch_esn.Reservoir alone: a critic forwards them
+    (the thesis's reservoir where unset) and names an argument it does not know."""
+    from torch_esn import Reservoir
+
+    critic = ESNCritic(2, 30, leak_rate=0.3, spectral_radius=0.5, seed=4)
+    alone = Reservoir(
+        2,  # the observation and the action's value
+        30,
+        leak_rate=0.3,
+        spectral_radius=0.5,
+        density=0.04,
+        distribution="binary",
+        input_scale=0.14,
+        input_density=0.5,
+        input_bias=0.2,
+        instances=2,
+        seed=4,
+        dtype=torch.float64,
+    )
+    assert torch.equal(critic.reservoir.weight_hh.to_dense(), alone.weight_hh.to_dense())
+    assert torch.equal(critic.reservoir.weight_ih, alone.weight_ih)
+    assert critic.reservoir.leak_rate.tolist() == [0.3, 0.3]
+    with pytest.raises(TypeError, match="unexpected argument 'radius'; its reservoir takes"):
+        ESNCritic(2, 30, radius=0.5)

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from torch_esn import Reservoir
-from torch_esn.reservoir import coefficient_changes
+from torch_esn.coefficients import coefficient_changes
 
 
 def numpy_reference(res: Reservoir, u: np.ndarray, h0: np.ndarray, e: int = 0) -> np.ndarray:
