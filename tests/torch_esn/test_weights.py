@@ -52,7 +52,7 @@ def test_bases_have_unit_radius_and_instances_follow_their_seeds():
 def test_instance_generators_reject_bad_seeds():
     with pytest.raises(ValueError, match="either seed or generator"):
         instance_generators(1, torch.Generator(), 2)
-    with pytest.raises(ValueError, match="sequence of 3 ints"):
+    with pytest.raises(ValueError, match="an integer or 3 integers"):
         instance_generators([1, 2], None, 3)
     torch.manual_seed(0)
     a = [g.initial_seed() for g in instance_generators(None, None, 3)]
