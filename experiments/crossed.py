@@ -41,10 +41,11 @@ def run_block(
     stream_seeds: list[int],
     scale: float = 1.0,
     threads: int | None = None,
+    env_kwargs: dict | None = None,
 ) -> dict:
     """Every (reservoir, stream) pair of these seeds as one batch of trials, the whole
     schedule: the pairs (row-major), their goals per 1000 steps over the scored segment and
-    their goal episodes' lengths there."""
+    their goal episodes' lengths there (``env_kwargs``: the environment's settings)."""
     if threads is not None:
         torch.set_num_threads(threads)
     pairs = [(r, e) for r in reservoir_seeds for e in stream_seeds]
@@ -54,6 +55,7 @@ def run_block(
         len(pairs),
         seed=stream_seeds[0],
         scale=scale,
+        env_kwargs=env_kwargs,
         reservoir_seed=[r for r, _ in pairs],
         stream_seed=[e for _, e in pairs],
     )
@@ -113,8 +115,17 @@ def main() -> None:
     parser.add_argument(
         "--scale", type=float, default=1.0, help="schedule length as a fraction of the thesis's"
     )
+    parser.add_argument(
+        "--integrator",
+        choices=["rk4", "semi-implicit"],
+        default=None,
+        help="Acrobot only (default: the environment's, RK4)",
+    )
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
+    if args.integrator is not None and args.problem != "acrobot":
+        parser.error("--integrator applies to acrobot only")
+    env_kwargs = {} if args.integrator is None else dict(integrator=args.integrator)
     if args.recipe not in RECIPES[args.problem]:
         parser.error(f"--recipe {args.recipe!r}: choose from {list(RECIPES[args.problem])}")
     if args.reservoirs < 2 or args.streams < 2:
@@ -132,7 +143,16 @@ def main() -> None:
     start = time.perf_counter()
     with worker_pool(workers, max_tasks_per_child=1) as pool:
         futures = [
-            pool.submit(run_block, args.problem, args.recipe, share, streams, args.scale, threads)
+            pool.submit(
+                run_block,
+                args.problem,
+                args.recipe,
+                share,
+                streams,
+                args.scale,
+                threads,
+                env_kwargs,
+            )
             for share in shares
         ]
         blocks = [f.result() for f in as_completed(futures)]
