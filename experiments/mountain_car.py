@@ -133,7 +133,7 @@ HEADER = (
 
 
 def print_row(r: dict, optimum: float) -> None:
-    """A row of the table; a ``--set`` row names its reservoir setting where the thesis's
+    """A row of the table; a ``--variant`` row names its reservoir setting where the thesis's
     figures stand."""
     mean, best = r["mean"], r["max"]
     if r["setting"]:
