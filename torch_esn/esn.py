@@ -290,7 +290,11 @@ class ESN(nn.Module):
                     "state.y_prev is required: the model feeds back or reads its previous "
                     "output ŷ(t−1), and a closed loop without it would drop that term"
                 )
-            y_prev = checks.tensor("state.y_prev", y_prev, ndim=2, last=self.output_size)
+            y_prev = checks.tensor("state.y_prev", y_prev, ndim=2, last=self.output_size, like=like)
+            if y_prev.shape[0] != u.shape[0]:
+                raise ValueError(
+                    f"state.y_prev has batch size {y_prev.shape[0]} but state.u has {u.shape[0]}"
+                )
         if self.readout.gated:
             self._check_gate_input()
         if targets is not None:

@@ -140,7 +140,9 @@ class NGRC(nn.Module):
     def fit(self, series: torch.Tensor, *, warmup: int | None = None) -> NGRC:
         """Fit one step ahead on ``series`` (B, T, d): features of s(t), target s(t+1) (or
         the increment), leaving out the first ``warmup`` steps (default (k − 1)·s)."""
-        series = checks.tensor("series", series, ndim=3, last=self.nvar.input_size)
+        series = checks.tensor(
+            "series", series, ndim=3, last=self.nvar.input_size, like=self.readout.weight
+        )
         warmup = self.nvar.span if warmup is None else checks.non_negative_int("warmup", warmup)
         if series.shape[1] - 1 <= warmup:
             raise ValueError(f"series needs more than warmup + 1 = {warmup + 1} steps")
@@ -158,7 +160,16 @@ class NGRC(nn.Module):
     def run(self, start: tuple[torch.Tensor, torch.Tensor], steps: int) -> torch.Tensor:
         """``steps`` closed-loop predictions (B, steps, d) from :meth:`warm_up`'s start."""
         checks.positive_int("steps", steps)
-        x, memory = start
+        if not isinstance(start, tuple | list) or len(start) != 2:
+            raise ValueError("start must be warm_up's (x, memory) pair")
+        d, span = self.nvar.input_size, self.nvar.span
+        x = checks.tensor("start's x", start[0], ndim=2, last=d, like=self.readout.weight)
+        memory = checks.tensor("start's memory", start[1], ndim=3, last=d, like=self.readout.weight)
+        if memory.shape[:2] != (x.shape[0], span):
+            raise ValueError(
+                f"start's memory must have shape ({x.shape[0]}, {span}, {d}) (the last "
+                f"{span} inputs), got {tuple(memory.shape)}"
+            )
         outputs = []
         for _ in range(steps):
             features, memory = self.nvar.step(x, memory)

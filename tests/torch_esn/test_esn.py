@@ -162,3 +162,19 @@ def test_fitting_no_rows_is_refused():
         esn.fit(empty, empty)
     with pytest.raises(ValueError, match="washout must be smaller than T = 50"):
         esn.fit(sine(50), sine(50), washout=50)
+
+
+def test_a_closed_loop_state_with_a_y_prev_of_another_batch_or_dtype_is_named():
+    import dataclasses
+
+    reservoir = Reservoir(1, 20, feedback_size=1, seed=0, dtype=torch.float64)
+    esn = ESN(reservoir, 1, ridge=1e-6)
+    t = torch.arange(300, dtype=torch.float64)
+    s = torch.sin(0.2 * t).view(1, -1, 1)
+    esn.fit(s[:, :200], s[:, 1:201], washout=20)
+    state = esn.warm_up(s[:, :201])
+    assert esn.run(state, 3)[0].shape == (1, 3, 1)
+    with pytest.raises(ValueError, match=r"state\.y_prev has batch size 2 but state\.u has 1"):
+        esn.run(dataclasses.replace(state, y_prev=state.y_prev.repeat(2, 1)), 3)
+    with pytest.raises(ValueError, match=r"state\.y_prev has dtype torch\.float32"):
+        esn.run(dataclasses.replace(state, y_prev=state.y_prev.float()), 3)

@@ -63,3 +63,17 @@ def test_bad_arguments():
         NVAR(2, delays=0)
     with pytest.raises(ValueError, match="more than warmup"):
         NGRC(NVAR(1)).fit(torch.zeros(1, 2, 1, dtype=torch.float64))
+
+
+def test_ngrc_names_a_start_or_series_it_cannot_run():
+    g = torch.Generator().manual_seed(0)
+    series = torch.randn(1, 200, 2, generator=g, dtype=torch.float64)
+    model = NGRC(NVAR(2, delays=2, degree=2), ridge=1e-6).fit(series)
+    x, memory = model.warm_up(series)
+    assert model.run((x, memory), 5).shape == (1, 5, 2)
+    with pytest.raises(ValueError, match=r"start's x must have .*2"):
+        model.run((x[:, :1], memory), 5)  # the wrong input size
+    with pytest.raises(ValueError, match="start's memory must have shape"):
+        model.run((x, memory[:, :0]), 5)
+    with pytest.raises(ValueError, match=r"series has dtype torch\.float32"):
+        NGRC(NVAR(2, delays=2, degree=2)).fit(series.float())  # refused at fit, as run would
