@@ -11,7 +11,13 @@ from torch import nn
 from torch_esn import EmbellishedState, Reservoir
 
 from ..envs.base import ACTION_VALUES
-from ._common import action_encoding, check_episode_start, first_observation, trial_mask
+from ._common import (
+    action_encoding,
+    check_episode_start,
+    check_observation,
+    first_observation,
+    trial_mask,
+)
 from .rest import RestStateCache, RestStateTable, check_rest_grid
 
 # The thesis's chapter-5 reservoir (ch. 5.1.3): what an ESN critic's reservoir settings
@@ -156,6 +162,13 @@ class EchoStateFeatures(nn.Module):
         )
         self._features = z
         return z
+
+    @torch.no_grad()
+    def q_values(self, obs: torch.Tensor) -> torch.Tensor:
+        """Q of each candidate action, (B, C), for observations (B, M): the subclass's
+        ``q_of`` (its readout) of :meth:`candidate_features`."""
+        obs = check_observation(obs, len(self.h), self.observation_size, self.h)
+        return self.q_of(self.candidate_features(obs))
 
     @property
     def echo_state(self) -> torch.Tensor:

@@ -7,7 +7,6 @@ import torch
 
 from torch_esn import Readout
 
-from ._common import check_observation
 from .echo import EchoStateFeatures
 from .protocol import StatisticsLayout
 
@@ -35,12 +34,6 @@ class ESNCritic(EchoStateFeatures):
         self.readout = Readout(
             self.num_features, 1, instances=num_trials, dtype=like.dtype, device=like.device
         )
-
-    @torch.no_grad()
-    def q_values(self, obs: torch.Tensor) -> torch.Tensor:
-        """Q of each candidate action, (B, C), for observations (B, M)."""
-        obs = check_observation(obs, len(self.h), self.observation_size, self.h)
-        return self.q_of(self.candidate_features(obs))
 
     def q_of(self, z: torch.Tensor) -> torch.Tensor:
         """Q of features z (B, C, F) → (B, C), trial b read by readout b (no checks: the

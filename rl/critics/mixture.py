@@ -10,7 +10,7 @@ from torch_esn import GaussianMixtureGate, KMeansGate, MixtureOfReadouts
 from torch_esn.checks import all_finite
 
 from ..streams import StreamRNG
-from ._common import check_observation, first_observation, trial_mask
+from ._common import first_observation, trial_mask
 from .echo import EchoStateFeatures
 from .protocol import StatisticsLayout
 
@@ -315,12 +315,6 @@ class MixtureCritic(EchoStateFeatures):
         return {"component": self.chosen_component, "gate_extra": self.chosen_gate_extra}
 
     # ------------------------------------------------------------------ Q
-    @torch.no_grad()
-    def q_values(self, obs: torch.Tensor) -> torch.Tensor:
-        """Q of each candidate action, (B, C), for observations (B, M)."""
-        obs = check_observation(obs, len(self.h), self.observation_size, self.h)
-        return self.q_of(self.candidate_features(obs))
-
     def q_of(self, z: torch.Tensor) -> torch.Tensor:
         """Q of features z (B, C, F) → (B, C), each row read by its component's readout."""
         B, K = len(self.h), self.components
