@@ -49,6 +49,7 @@ nav:
       - Hyperparameter search: search.md
       - Environments: environments.md
       - Critics and trainers: critics-and-trainers.md
+      - Memory for RL libraries: memory.md
       - Chapter 6: chapter6.md
       - Analysis: analysis.md
       - Time series: timeseries.md
@@ -61,6 +62,7 @@ nav:
       - rl.envs: api/rl-envs.md
       - rl.critics: api/rl-critics.md
       - rl.trainers: api/rl-trainers.md
+      - rl.wrappers and rl.agents: api/rl-wrappers.md
       - rl.analysis: api/rl-analysis.md
       - rl.metrics: api/rl-metrics.md
       - rl.optimal: api/rl-optimal.md

@@ -293,29 +293,50 @@ class Reservoir(nn.Module):
         return new.reshape(B, C, self.hidden_size) if out is None else out
 
     def rest_state(
-        self, u: torch.Tensor, *, instances: torch.Tensor | None = None, iterations: int = 30
+        self,
+        u: torch.Tensor,
+        *,
+        instances: torch.Tensor | None = None,
+        iterations: int = 30,
+        tolerance: float | None = 1e-6,
+        max_iterations: int = 10_000,
     ) -> torch.Tensor:
         r"""The fixed point of the update under an input held constant,
 
         .. math:: x^* = (1 - a\lambda)\,x^* + \lambda \tanh\big(W_{ih}[u, b] + W_{hh} x^*\big),
 
         i.e. the echo state of a history in which u never changed. It starts from the fixed
-        point of the linearised update (tanh z ≈ z), (aI − W_hh)⁻¹ W_ih[u, b], and refines it
-        with ``iterations`` steps of the update itself; each step shrinks the error by about
-        1 − λ(a − ρ(W_hh)·tanh′). The linearised start is a constant for autograd.
-        Reservoirs with output feedback have no input-only fixed point and are refused.
+        point of the linearised update (tanh z ≈ z), (aI − W_hh)⁻¹ W_ih[u, b] — or from the
+        zero state where that start leaves the box ±1/a every fixed point lies in (aI − W_hh
+        near singular: spectral radius near the decay) — and refines it with ``iterations``
+        steps of the update itself, then, with a ``tolerance``, with more steps until a step
+        moves a state by at most ``tolerance`` (max-norm; each state stops on its own, so a
+        result does not depend on the rows beside it), up to ``max_iterations`` in all, with
+        a RuntimeWarning for states still moving. Each step shrinks the error by about
+        1 − λ(a − ρ(W_hh)·tanh′). The start is a constant for autograd. Reservoirs with
+        output feedback have no input-only fixed point and are refused.
 
         Args:
             u: (B, M) inputs; element b uses instance b // k as in :meth:`step`, unless
                 ``instances`` is given.
             instances: optional (B,) int64 instance indices, one per row of ``u`` (to
                 compute the fixed points of a few elements only).
-            iterations: refinement steps after the linearised start.
+            iterations: refinement steps after the start, always taken.
+            tolerance: then step until a step moves each state by at most this much; None:
+                exactly ``iterations`` steps.
+            max_iterations: the most steps in all.
 
         Returns:
             (B, N) states.
         """
-        return _rest_state(self, u, instances=instances, iterations=iterations)
+        return _rest_state(
+            self,
+            u,
+            instances=instances,
+            iterations=iterations,
+            tolerance=tolerance,
+            max_iterations=max_iterations,
+        )
 
     def forward(
         self,

@@ -8,6 +8,8 @@ steps of the update itself. See :meth:`torch_esn.Reservoir.rest_state`.
 
 from __future__ import annotations
 
+import warnings
+
 import torch
 from torch import nn
 
@@ -20,12 +22,17 @@ def rest_state(
     *,
     instances: torch.Tensor | None = None,
     iterations: int = 30,
+    tolerance: float | None = None,
+    max_iterations: int = 10_000,
 ) -> torch.Tensor:
     """(B, N) fixed points of ``reservoir`` (a :class:`torch_esn.Reservoir`, which calls
     this; imported by neither) for inputs ``u`` (B, M); see :meth:`Reservoir.rest_state`."""
     if reservoir.feedback_size:
         raise ValueError("rest_state needs a reservoir without output feedback")
     iterations = checks.non_negative_int("iterations", iterations)
+    max_iterations = checks.non_negative_int("max_iterations", max_iterations)
+    if tolerance is not None:
+        tolerance = checks.finite_number("tolerance", tolerance, minimum=0.0)
     M = reservoir.input_size
     u = checks.tensor("u", u, ndim=2, last=M, like=reservoir.recurrent_basis)
     if instances is not None:  # one "instance" per row: the rows' own weights, gathered
@@ -46,13 +53,48 @@ def rest_state(
         bias = select(reservoir.input_bias)[:, None]  # (E, 1)
         drive = drive + (bias * w_in[..., M]).unsqueeze(1)
     x = torch.bmm(drive.detach(), select(operator.linear_rest()).mT)
+    # Every fixed point lies within ±1/a (|tanh| < 1, x* = tanh(·)/a). A linearised start
+    # outside that box comes from a near-singular aI − W_hh and is no estimate (it can be
+    # 1e4 and more); such rows start from the zero state instead.
+    bound = (1.0 / select(reservoir.decay))[:, None, None]
+    wild = ~(x.abs() <= bound * (1 + 1e-6)).all(-1, keepdim=True)  # NaN and inf included
+    x = torch.where(wild, 0.0, x)
     weight_t = select(reservoir.weight_hh if live else operator.weight).mT
     if not live and operator.plain:  # every instance: x ← tanh(·)
-        for _ in range(iterations):
-            x = torch.baddbmm(drive, x, weight_t).tanh_()
+
+        def update(x: torch.Tensor) -> torch.Tensor:
+            return torch.baddbmm(drive, x, weight_t).tanh_()
     else:
         retention = select(reservoir.retention)[:, None, None]
         rate = select(reservoir.leak_rate)[:, None, None]
-        for _ in range(iterations):
-            x = retention * x + rate * torch.tanh(torch.baddbmm(drive, x, weight_t))
+
+        def update(x: torch.Tensor) -> torch.Tensor:
+            return retention * x + rate * torch.tanh(torch.baddbmm(drive, x, weight_t))
+
+    for _ in range(iterations):
+        x = update(x)
+    if tolerance is not None:
+        x = _iterate_to(update, x, tolerance, max_iterations - iterations)
     return x.reshape(u.shape[0], reservoir.hidden_size)
+
+
+def _iterate_to(update, x: torch.Tensor, tolerance: float, steps: int) -> torch.Tensor:
+    """Step each row until one step moves it by at most ``tolerance`` (max-norm), then
+    hold it: a row's result does not depend on the rows solved beside it. Warns about rows
+    still moving after ``steps`` more steps."""
+    moving = torch.ones(x.shape[:-1], dtype=torch.bool, device=x.device).unsqueeze(-1)
+    for _ in range(max(steps, 0)):
+        new = update(x)
+        moving = moving & ((new - x).abs().amax(-1, keepdim=True) > tolerance)
+        x = torch.where(moving, new, x)
+        if not bool(moving.any()):
+            return x
+    if bool(moving.any()):
+        warnings.warn(
+            f"rest_state: {int(moving.sum())} of {moving.numel()} states still move by more "
+            f"than tolerance={tolerance} after {steps} more steps (the update is barely "
+            "contracting: spectral radius near the decay); they are the last iterates",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+    return x

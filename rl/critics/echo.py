@@ -57,7 +57,8 @@ class EchoStateFeatures(nn.Module):
     ``episode_start`` is where the echo state starts an episode: ``"zero"`` (the thesis,
     ch. 5.1.5) or ``"rest"``, the reservoir's rest state under the first observation with the
     zero action input held (:meth:`torch_esn.Reservoir.rest_state`, ``rest_iterations``
-    refinement steps): from the zero state the first steps see the input jump from 0 to s₀,
+    refinement steps, then more until a step moves it by at most ``rest_tolerance`` if one
+    is given): from the zero state the first steps see the input jump from 0 to s₀,
     which a reservoir reads as motion. ``rest_grid=(low, high, points)`` (one-dimensional
     observations) tabulates every trial's rest state once and interpolates at each reset
     (:class:`~rl.critics.rest.RestStateTable`); observations outside [low, high] are solved
@@ -69,7 +70,8 @@ class EchoStateFeatures(nn.Module):
             one-hot actions (:func:`~rl.critics.action_encoding`).
         bias: b, the constant input (the reservoir's ``input_bias``).
         squares: features [u, x, u², x²] (else [u, x]).
-        episode_start, rest_iterations, rest_grid: where episodes start (above).
+        episode_start, rest_iterations, rest_tolerance, rest_grid: where episodes start
+            (above).
         seed: trial b's reservoir is drawn from ``seed + b`` (or ``seed[b]``).
         reservoir: the reservoir's settings (``spectral_radius``, ``density``,
             ``distribution``, ``input_scale``, ``input_density``, ``leak_rate``,
@@ -91,6 +93,7 @@ class EchoStateFeatures(nn.Module):
         squares: bool = True,
         episode_start: str = "zero",
         rest_iterations: int = 30,
+        rest_tolerance: float | None = None,
         rest_grid: tuple[float, float, int] | None = None,
         seed: int | Sequence[int] | None = None,
         dtype: torch.dtype = torch.float64,
@@ -106,6 +109,7 @@ class EchoStateFeatures(nn.Module):
         ):
             raise ValueError(f"rest_iterations must be a non-negative int, got {rest_iterations!r}")
         self.rest_iterations = rest_iterations
+        self.rest_tolerance = rest_tolerance
         self.rest_grid = None if rest_grid is None else check_rest_grid(rest_grid, observation_size)
         encoding = action_encoding(actions).to(dtype=dtype, device=device)  # (C, A)
         self.num_actions, action_size = encoding.shape
@@ -141,27 +145,45 @@ class EchoStateFeatures(nn.Module):
         self._rest_action = torch.zeros(action_size, dtype=dtype, device=device)
         self._rest_table = None
         if self.rest_grid is not None:
-            self._rest_table = RestStateTable(self.rest_grid, self._rest_action, rest_iterations)
+            self._rest_table = RestStateTable(
+                self.rest_grid, self._rest_action, rest_iterations, rest_tolerance
+            )
         self._rest_cache = RestStateCache()
 
     def candidate_features(self, obs: torch.Tensor) -> torch.Tensor:
-        """Tentative next states for the C actions and their features (B, C, F)."""
-        B, C = self.h.shape[0], self.num_actions
-        state = obs.unsqueeze(1).expand(B, C, obs.shape[-1])
-        u = torch.cat([state, self.action_bias.expand(B, C, -1)], -1)  # (B, C, M + A + 1)
+        """Tentative next states for the C actions and their features (B, C, F), kept for
+        :meth:`commit`."""
+        self._features = self.features_of(obs, self.h)
+        return self._features
+
+    def features_of(self, obs: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
+        """The features (R, C, F) of the C candidate next states from echo states ``h``
+        (R, N) under observations ``obs`` (R, M); row r uses reservoir instance r // (R/B)
+        (any R when there is one trial). No checks, no state kept."""
+        R, C = h.shape[0], self.num_actions
+        state = obs.unsqueeze(1).expand(R, C, obs.shape[-1])
+        u = torch.cat([state, self.action_bias.expand(R, C, -1)], -1)  # (R, C, M + A + 1)
         # z = [u, x, u², x²] written in place: the fused kernel puts x and x² straight into
-        # their columns (no concatenation of B·C·F values at every step)
+        # their columns (no concatenation of R·C·F values at every step)
         columns = self._columns
-        z = u.new_empty(B, C, self.num_features)
+        z = u.new_empty(R, C, self.num_features)
         z[..., columns["u"]] = u
         if "u2" in columns:
             torch.mul(u, u, out=z[..., columns["u2"]])
         squares = z[..., columns["x2"]] if "x2" in columns else None
-        self.reservoir.candidate_steps(
-            u[..., :-1], self.h, out=z[..., columns["x"]], squares=squares
-        )
-        self._features = z
+        self.reservoir.candidate_steps(u[..., :-1], h, out=z[..., columns["x"]], squares=squares)
         return z
+
+    def start_states(self, obs: torch.Tensor) -> torch.Tensor:
+        """Echo states (R, N) that episodes with first observations ``obs`` (R, M) start
+        from (``episode_start``: zero, or the exact rest state; no table, no cache); row r
+        uses instance r // (R/B)."""
+        if self.episode_start == "zero":
+            return self.h.new_zeros(obs.shape[0], self.h.shape[1])
+        u = torch.cat([obs, self._rest_action.expand(len(obs), -1)], -1)  # (s, a = 0)
+        return self.reservoir.rest_state(
+            u, iterations=self.rest_iterations, tolerance=self.rest_tolerance
+        )
 
     @torch.no_grad()
     def q_values(self, obs: torch.Tensor) -> torch.Tensor:
@@ -210,12 +232,14 @@ class EchoStateFeatures(nn.Module):
         mask = torch.ones(B, dtype=torch.bool, device=self.h.device) if mask is None else mask
         if self._rest_table is not None:
             self._rest_table.iterations = self.rest_iterations
+            self._rest_table.tolerance = self.rest_tolerance
             rest, outside = self._rest_table(self.reservoir, obs)
             self.h.copy_(torch.where(mask.unsqueeze(-1), rest, self.h))
             mask = mask & outside  # left for the exact solve
             if not bool(mask.any()):
                 return
-        cached, hit = self._rest_cache.lookup(self.reservoir, obs, self.rest_iterations)
+        solve = (self.rest_iterations, self.rest_tolerance)
+        cached, hit = self._rest_cache.lookup(self.reservoir, obs, solve)
         self.h.copy_(torch.where((mask & hit).unsqueeze(-1), cached, self.h))
         mask = mask & ~hit
         if not bool(mask.any()):
@@ -223,6 +247,8 @@ class EchoStateFeatures(nn.Module):
         trials = mask.nonzero()[:, 0]
         first = obs[trials]
         u = torch.cat([first, self._rest_action.expand(len(first), -1)], -1)  # (s, a = 0)
-        rest = self.reservoir.rest_state(u, instances=trials, iterations=self.rest_iterations)
+        rest = self.reservoir.rest_state(
+            u, instances=trials, iterations=self.rest_iterations, tolerance=self.rest_tolerance
+        )
         self.h[trials] = rest
         self._rest_cache.store(trials, first, rest)

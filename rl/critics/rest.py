@@ -39,8 +39,15 @@ class RestStateTable:
         iterations: refinement steps of each fixed-point solve.
     """
 
-    def __init__(self, grid: tuple[float, float, int], action: torch.Tensor, iterations: int):
-        self.grid, self.action, self.iterations = grid, action, iterations
+    def __init__(
+        self,
+        grid: tuple[float, float, int],
+        action: torch.Tensor,
+        iterations: int,
+        tolerance: float | None = None,
+    ):
+        self.grid, self.action = grid, action
+        self.iterations, self.tolerance = iterations, tolerance
         self._key: tuple | None = None
         self._base = self._segments = None
 
@@ -61,7 +68,8 @@ class RestStateTable:
         """``(base, segments)``: the table as segments, (B·(points − 1), 2, N), whose row
         base[b] + g holds instance b's rest state at grid point g and the step to point
         g + 1; base (B,) = b·(points − 1). Rebuilt when the reservoir changes."""
-        key = (self.iterations, *((t.data_ptr(), t._version) for t in reservoir.buffers()))
+        solve = (self.iterations, self.tolerance)
+        key = (solve, *((t.data_ptr(), t._version) for t in reservoir.buffers()))
         if self._key != key:
             low, high, points = self.grid
             B, N = reservoir.instances, reservoir.hidden_size
@@ -69,7 +77,9 @@ class RestStateTable:
             action = self.action.to(grid).expand(points, -1)
             u = torch.cat([grid.unsqueeze(-1), action], -1).repeat(B, 1)
             with torch.no_grad():  # rows instance-major: row b·points + g is instance b
-                table = reservoir.rest_state(u, iterations=self.iterations)
+                table = reservoir.rest_state(
+                    u, iterations=self.iterations, tolerance=self.tolerance
+                )
             table = table.view(B, points, N)
             self._segments = torch.stack([table[:, :-1], table.diff(dim=1)], 2).view(-1, 2, N)
             self._base = torch.arange(B, device=grid.device) * (points - 1)
@@ -86,7 +96,7 @@ class RestStateCache:
     A cached state is bit for bit the fresh solve: the solve is per instance
     (:meth:`torch_esn.Reservoir.rest_state` with ``instances``), so its result does not
     depend on which trials reset beside it. Forgotten when the reservoir's tensors or the
-    iteration count change; never used for a reservoir with trainable weights (its rest
+    solve's settings change; never used for a reservoir with trainable weights (its rest
     state must carry their gradient).
     """
 
@@ -94,11 +104,11 @@ class RestStateCache:
         self._key: tuple | None = None
         self._obs = self._rest = None
 
-    def lookup(self, reservoir: Reservoir, obs: torch.Tensor, iterations: int):
+    def lookup(self, reservoir: Reservoir, obs: torch.Tensor, solve):
         """``(rest, hit)``: the cached states (B, N) and which of them hold for ``obs``
-        (B, M), (B,)."""
+        (B, M), (B,); ``solve`` names the solve's settings (its iterations, tolerance)."""
         tensors = (*reservoir.buffers(), *reservoir.parameters())
-        key = (iterations, obs.shape, *((t.data_ptr(), t._version) for t in tensors))
+        key = (solve, obs.shape, *((t.data_ptr(), t._version) for t in tensors))
         if self._key != key or any(t.requires_grad for t in tensors):
             B, N = obs.shape[0], reservoir.hidden_size
             self._obs = torch.full_like(obs, float("nan"))  # NaN equals nothing: no hits

@@ -38,9 +38,9 @@ class TrainingLoop:
     process occupies a core (:mod:`torch_esn.threads`). Trainers run their periodic large
     operations (readout fits) with the thread count torch had when :meth:`run` was called.
 
-    TensorBoard tags (aggregated over trials): ``rollout/escapes_per_1000_steps``,
-    ``rollout/steps_per_goal``, ``rollout/ep_len_mean``, ``train/epsilon``, ``time/fps``,
-    and each trainer's own.
+    TensorBoard tags (aggregated over trials; Stable-Baselines3's where it has them):
+    ``rollout/escapes_per_1000_steps``, ``rollout/steps_per_goal``, ``rollout/ep_len_mean``,
+    ``rollout/ep_rew_mean``, ``train/epsilon``, ``time/fps``, and each trainer's own.
     """
 
     # the readout selection of a trainer that judges its refits (WindowedFitTrainer), or None
@@ -80,6 +80,8 @@ class TrainingLoop:
         self.held_action = torch.zeros(B, dtype=torch.int64, device=env.device)
         self.episode_steps = torch.zeros(B, dtype=torch.int64, device=env.device)
         self.episode_lengths: list[torch.Tensor] = []
+        self.episode_return = torch.zeros(B, dtype=torch.float64, device=env.device)
+        self.episode_returns: list[torch.Tensor] = []  # ended episodes' returns, till logged
         # per trial, the fewest steps an episode took to reach the goal (0: none yet);
         # zero it to measure from a later step on
         self.shortest_goal_episode = torch.zeros(B, dtype=torch.int64, device=env.device)
@@ -107,6 +109,7 @@ class TrainingLoop:
         critic). Returns the next observations, rewards, goal flags and episode ends."""
         next_obs, reward, terminated, truncated, _ = self.env.step(action)
         done = terminated | truncated
+        self.episode_return += reward
         self.finish(step, terminated, done)
         if bool(done.any()):
             next_obs = self.env.reset(done)
@@ -125,7 +128,9 @@ class TrainingLoop:
             self._episodes_ended(done, terminated, self.episode_steps)
             if self.writer is not None:  # kept for the next log line only
                 self.episode_lengths.append(self.episode_steps[done].cpu())
+                self.episode_returns.append(self.episode_return[done].cpu())
             self.episode_steps = torch.where(done, 0, self.episode_steps)
+            self.episode_return = torch.where(done, 0.0, self.episode_return)
         record = self.recorder.update(terminated)
         if record is not None:
             if self.writer is not None:
@@ -158,6 +163,9 @@ class TrainingLoop:
                 "rollout/ep_len_mean", float(torch.cat(self.episode_lengths).double().mean()), step
             )
             self.episode_lengths.clear()
+        if self.episode_returns:
+            w.add_scalar("rollout/ep_rew_mean", float(torch.cat(self.episode_returns).mean()), step)
+            self.episode_returns.clear()
         w.add_scalar("train/epsilon", self.exploration.epsilon(step - 1), step)
         w.add_scalar(
             "time/fps",
@@ -177,6 +185,7 @@ class TrainingLoop:
         """Re-initialise every trial's episode (the start of a stage repetition)."""
         self.held.zero_()
         self.episode_steps.zero_()
+        self.episode_return.zero_()
         obs = self.env.reset()
         self.critic.reset(None, obs)
         return obs
@@ -257,6 +266,8 @@ class TrainingLoop:
             "held_action": self.held_action.clone(),
             "episode_steps": self.episode_steps.clone(),
             "episode_lengths": list(self.episode_lengths),
+            "episode_return": self.episode_return.clone(),
+            "episode_returns": list(self.episode_returns),
             "shortest_goal_episode": self.shortest_goal_episode.clone(),
             "recorder": self.recorder.state_dict(),
             "episodes": None if self.episodes is None else self.episodes.state_dict(),
@@ -286,6 +297,8 @@ class TrainingLoop:
         self.held_action.copy_(state["held_action"])
         self.episode_steps.copy_(state["episode_steps"])
         self.episode_lengths = list(state["episode_lengths"])
+        self.episode_return.copy_(state["episode_return"])
+        self.episode_returns = list(state["episode_returns"])
         self.shortest_goal_episode.copy_(state["shortest_goal_episode"])
         self.recorder.load_state_dict(state["recorder"])
         self.episodes = None

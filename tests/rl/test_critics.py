@@ -221,12 +221,15 @@ def test_a_reset_at_a_seen_first_observation_reuses_its_rest_state_exactly():
     critic.reset(torch.tensor([True, False, True]), hang)
     assert torch.equal(critic.h[[0, 2]], first[[0, 2]])
     u = torch.cat([hang, torch.zeros_like(hang)], -1)
-    assert torch.equal(first, critic.reservoir.rest_state(u, instances=torch.arange(3)))
-    alone = critic.reservoir.rest_state(u[2:], instances=torch.tensor([2]))  # another batch
+    solve = dict(tolerance=None)  # the critic's: rest_iterations steps exactly
+    assert torch.equal(first, critic.reservoir.rest_state(u, instances=torch.arange(3), **solve))
+    alone = critic.reservoir.rest_state(u[2:], instances=torch.tensor([2]), **solve)
     assert torch.equal(first[2:], alone)
     moved = torch.tensor([[0.5], [0.2], [0.5]], dtype=torch.float64)
     critic.reset(None, moved)
-    fresh = critic.reservoir.rest_state(torch.cat([moved, torch.zeros_like(moved)], -1))
+    fresh = critic.reservoir.rest_state(
+        torch.cat([moved, torch.zeros_like(moved)], -1), tolerance=None
+    )
     torch.testing.assert_close(critic.h, fresh, rtol=0, atol=1e-12)
     assert not torch.equal(critic.h[1], first[1])
     with torch.no_grad():
@@ -235,7 +238,9 @@ def test_a_reset_at_a_seen_first_observation_reuses_its_rest_state_exactly():
     assert not torch.equal(critic.h, fresh)
     torch.testing.assert_close(
         critic.h,
-        critic.reservoir.rest_state(torch.cat([moved, torch.zeros_like(moved)], -1)),
+        critic.reservoir.rest_state(
+            torch.cat([moved, torch.zeros_like(moved)], -1), tolerance=None
+        ),
         rtol=0,
         atol=1e-12,
     )

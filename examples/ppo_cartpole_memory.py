@@ -1,0 +1,108 @@
+"""Stable-Baselines3's PPO with reservoir memory on CartPole-v1 without velocities.
+
+    pip install -e ".[gym,peers]"
+    python examples/ppo_cartpole_memory.py                 # 50k steps, one seed (~1 min)
+    python examples/ppo_cartpole_memory.py --no-memory     # the same PPO, memoryless
+
+The RL Zoo's CartPoleNoVel task: the cart's and the pole's velocities are zeroed
+(:class:`rl.wrappers.MaskVelocity`), so the observation (x, 0, θ, 0) does not say where
+the pole is going. :class:`rl.wrappers.EchoStateObservation` appends the echo state of a
+100-unit reservoir driven by the observations so far: a fixed random recurrent network
+whose state holds the recent history, read by PPO's MLP like any other input — memory
+without backpropagation through time. PPO's settings are the Zoo's tuned CartPole-v1 ones
+(with its observation normalisation); the score is the mean return of deterministic
+episodes (500 is the most an episode can return).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+from rl.wrappers import EchoStateObservation, MaskVelocity
+
+# ---------------------------------------------------------------- hyperparameters
+STEPS = 50_000  # half the Zoo's budget
+N_ENVS = 8
+PPO = dict(  # rl-zoo3 ppo.yml, CartPole-v1
+    n_steps=32,
+    batch_size=256,
+    gae_lambda=0.8,
+    gamma=0.98,
+    n_epochs=20,
+    ent_coef=0.0,
+)
+LEARNING_RATE, CLIP_RANGE = 1e-3, 0.2  # decayed linearly to 0
+MEMORY = dict(hidden_size=100, spectral_radius=0.9, leak_rate=0.5, input_scale=1.0)
+EVAL_EPISODES = 10
+
+
+def make_env(memory: bool):
+    def make(env):
+        env = MaskVelocity(env)
+        return EchoStateObservation(env, **MEMORY) if memory else env
+
+    return make
+
+
+def train(seed: int, steps: int = STEPS, memory: bool = True):
+    """A trained PPO model, its VecNormalize statistics and its training seconds."""
+    from stable_baselines3 import PPO as PPOModel
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    torch.set_num_threads(1)
+    env = make_vec_env("CartPole-v1", n_envs=N_ENVS, seed=seed, wrapper_class=make_env(memory))
+    env = VecNormalize(env, norm_obs=True, norm_reward=False)
+    model = PPOModel(
+        "MlpPolicy",
+        env,
+        learning_rate=lambda remaining: remaining * LEARNING_RATE,
+        clip_range=lambda remaining: remaining * CLIP_RANGE,
+        seed=seed,
+        device="cpu",
+        **PPO,
+    )
+    start = time.perf_counter()
+    model.learn(steps)
+    return model, env, time.perf_counter() - start
+
+
+def evaluate(model, train_env, seed: int, memory: bool = True, episodes: int = EVAL_EPISODES):
+    """Mean return of deterministic episodes on fresh environments."""
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    env = make_vec_env("CartPole-v1", n_envs=1, seed=seed + 10_000, wrapper_class=make_env(memory))
+    env = VecNormalize(env, norm_obs=True, norm_reward=False, training=False)
+    env.obs_rms = train_env.obs_rms
+    returns, total = [], 0.0
+    obs = env.reset()
+    while len(returns) < episodes:
+        action, _ = model.predict(obs, deterministic=True)
+        obs, reward, done, _ = env.step(action)
+        total += float(reward[0])
+        if done[0]:
+            returns.append(total)
+            total = 0.0
+    return float(np.mean(returns))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=STEPS)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--no-memory", action="store_true", help="PPO on the masked state")
+    args = parser.parse_args()
+    memory = not args.no_memory
+    model, env, seconds = train(args.seed, args.steps, memory)
+    score = evaluate(model, env, args.seed, memory)
+    label = "PPO + echo state" if memory else "PPO, memoryless"
+    print(f"{label}: mean return {score:.1f} of 500 after {args.steps} steps ({seconds:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
