@@ -4,6 +4,7 @@ CartPole-v1 without velocities, seed by seed.
     pip install -e ".[gym,peers]"
     python benchmarks/memory_wrapper.py cost                      # the wrapper's share
     python benchmarks/memory_wrapper.py cartpole --seeds 0 1 2    # scores at 50k steps
+    python benchmarks/memory_wrapper.py cartpole --observe full   # the Markov reference
 
 ``cost``: sb3 PPO (the Zoo's CartPole-v1 settings, 8 envs) on CartPole with a
 ``hidden_size``-unit :class:`rl.wrappers.EchoStateObservation` around each env; the time
@@ -95,18 +96,18 @@ def cost(hidden_size: int, steps: int, seed: int) -> dict:
     )
 
 
-def cartpole(seeds, steps: int, memory: bool) -> list[dict]:
+def cartpole(seeds, steps: int, observe: str) -> list[dict]:
     ex = example()
     rows = []
     for seed in seeds:
-        model, env, seconds = ex.train(seed, steps, memory)
-        score = ex.evaluate(model, env, seed, memory)
-        rows.append(dict(seed=seed, steps=steps, memory=memory, score=score, seconds=seconds))
+        model, env, seconds = ex.train(seed, steps, observe)
+        score = ex.evaluate(model, env, seed, observe)
+        rows.append(dict(seed=seed, steps=steps, observe=observe, score=score, seconds=seconds))
         print(json.dumps(rows[-1]), flush=True)
     scores = [r["score"] for r in rows]
     perfect = sum(s >= 500 for s in scores)
     print(
-        f"{'PPO + echo state' if memory else 'PPO, memoryless'}: {perfect} of {len(rows)} "
+        f"PPO ({observe}): {perfect} of {len(rows)} "
         f"seeds at 500; scores {scores}; seconds a seed "
         f"{min(r['seconds'] for r in rows):.0f}–{max(r['seconds'] for r in rows):.0f}"
     )
@@ -119,7 +120,7 @@ def main() -> None:
     parser.add_argument("--hidden-size", type=int, default=200)
     parser.add_argument("--steps", type=int, default=None)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
-    parser.add_argument("--no-memory", action="store_true")
+    parser.add_argument("--observe", choices=["memory", "masked", "full"], default="memory")
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
     if args.what == "cost":
@@ -130,7 +131,7 @@ def main() -> None:
             f"= {100 * out['share']:.1f} % ({out['wrapper_us_per_env_step']:.0f} µs an env step)"
         )
     else:
-        out = cartpole(args.seeds, args.steps or example().STEPS, not args.no_memory)
+        out = cartpole(args.seeds, args.steps or example().STEPS, args.observe)
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))
 

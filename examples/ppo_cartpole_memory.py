@@ -2,7 +2,8 @@
 
     pip install -e ".[gym,peers]"
     python examples/ppo_cartpole_memory.py                 # 50k steps, one seed (~1 min)
-    python examples/ppo_cartpole_memory.py --no-memory     # the same PPO, memoryless
+    python examples/ppo_cartpole_memory.py --observe masked   # the same PPO, memoryless
+    python examples/ppo_cartpole_memory.py --observe full     # the Markov reference
 
 The RL Zoo's CartPoleNoVel task: the cart's and the pole's velocities are zeroed
 (:class:`rl.wrappers.MaskVelocity`), so the observation (x, 0, θ, 0) does not say where
@@ -38,24 +39,27 @@ PPO = dict(  # rl-zoo3 ppo.yml, CartPole-v1
 LEARNING_RATE, CLIP_RANGE = 1e-3, 0.2  # decayed linearly to 0
 MEMORY = dict(hidden_size=100, spectral_radius=0.9, leak_rate=0.5, input_scale=1.0)
 EVAL_EPISODES = 10
+OBSERVATIONS = ("memory", "masked", "full")
 
 
-def make_env(memory: bool):
+def make_env(observe: str):
     def make(env):
+        if observe == "full":
+            return env
         env = MaskVelocity(env)
-        return EchoStateObservation(env, **MEMORY) if memory else env
+        return EchoStateObservation(env, **MEMORY) if observe == "memory" else env
 
     return make
 
 
-def train(seed: int, steps: int = STEPS, memory: bool = True):
+def train(seed: int, steps: int = STEPS, observe: str = "memory"):
     """A trained PPO model, its VecNormalize statistics and its training seconds."""
     from stable_baselines3 import PPO as PPOModel
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import VecNormalize
 
     torch.set_num_threads(1)
-    env = make_vec_env("CartPole-v1", n_envs=N_ENVS, seed=seed, wrapper_class=make_env(memory))
+    env = make_vec_env("CartPole-v1", n_envs=N_ENVS, seed=seed, wrapper_class=make_env(observe))
     env = VecNormalize(env, norm_obs=True, norm_reward=False)
     model = PPOModel(
         "MlpPolicy",
@@ -71,12 +75,12 @@ def train(seed: int, steps: int = STEPS, memory: bool = True):
     return model, env, time.perf_counter() - start
 
 
-def evaluate(model, train_env, seed: int, memory: bool = True, episodes: int = EVAL_EPISODES):
+def evaluate(model, train_env, seed: int, observe: str = "memory", episodes=EVAL_EPISODES):
     """Mean return of deterministic episodes on fresh environments."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import VecNormalize
 
-    env = make_vec_env("CartPole-v1", n_envs=1, seed=seed + 10_000, wrapper_class=make_env(memory))
+    env = make_vec_env("CartPole-v1", n_envs=1, seed=seed + 10_000, wrapper_class=make_env(observe))
     env = VecNormalize(env, norm_obs=True, norm_reward=False, training=False)
     env.obs_rms = train_env.obs_rms
     returns, total = [], 0.0
@@ -95,13 +99,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=STEPS)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--no-memory", action="store_true", help="PPO on the masked state")
+    parser.add_argument("--observe", choices=OBSERVATIONS, default="memory")
     args = parser.parse_args()
-    memory = not args.no_memory
-    model, env, seconds = train(args.seed, args.steps, memory)
-    score = evaluate(model, env, args.seed, memory)
-    label = "PPO + echo state" if memory else "PPO, memoryless"
-    print(f"{label}: mean return {score:.1f} of 500 after {args.steps} steps ({seconds:.0f} s)")
+    model, env, seconds = train(args.seed, args.steps, args.observe)
+    score = evaluate(model, env, args.seed, args.observe)
+    print(
+        f"PPO ({args.observe}): mean return {score:.1f} of 500 after {args.steps} steps "
+        f"({seconds:.0f} s)"
+    )
 
 
 if __name__ == "__main__":

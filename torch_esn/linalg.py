@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import functools
 
+import numpy as np
 import torch
 
 from . import _native, checks
@@ -192,7 +193,9 @@ def symmetric_product(a: torch.Tensor) -> torch.Tensor:
     """
     if a.device.type == "cpu" and a.shape[0] == 1 and not a.requires_grad:
         matrix = a[0].numpy()
-        return torch.from_numpy(matrix.T @ matrix).unsqueeze(0)
+        with np.errstate(over="ignore", invalid="ignore"):  # inf/NaN as torch gives them
+            product = matrix.T @ matrix
+        return torch.from_numpy(product).unsqueeze(0)
     return a.mT @ a
 
 

@@ -302,6 +302,7 @@ class RidgeStatistics:
             checks.finite_number("ridge", r, minimum=0.0) for r in (ridge if many else [ridge])
         ]
         f = self.gram.shape[-1]
+        self._check_finite()
         penalty = self.penalty(standardize)
         if self.bias and not regularize_bias:
             penalty[..., -1] = 0.0
@@ -319,6 +320,21 @@ class RidgeStatistics:
                 )
             solutions.append(solution)
         return torch.stack(solutions) if many else solutions[0]
+
+    def _check_finite(self) -> None:
+        """A clear error for statistics that overflowed (|z| ≳ 1e154 in float64 squares
+        past the largest float) or hold NaN, instead of LAPACK's rank error."""
+        finite = torch.isfinite(self.gram).flatten(1).all(1) & torch.isfinite(
+            self.cross
+        ).flatten(1).all(1)
+        if not bool(finite.all()):
+            bad = (~finite).nonzero()[:, 0].tolist()
+            raise ValueError(
+                f"the statistics of instance(s) {bad[:8]} are not finite: the features or "
+                f"targets overflow {self.gram.dtype} when squared (|z| above "
+                f"{torch.finfo(self.gram.dtype).max ** 0.5:.0e}) or hold NaN/inf; scale them "
+                "before fitting"
+            )
 
     def solve_towards(
         self,

@@ -47,6 +47,20 @@ class _RunningTotal:
             raise ValueError("no block has been pushed yet")
         return self._total
 
+    def _check_shapes(self, block) -> None:
+        """A block joins only statistics of its own problem (as many features and outputs
+        per instance): another shape would broadcast or fail deep inside the sum."""
+        if self._total is None:
+            return
+        for name, tensor in tensor_fields(self._total):
+            other = getattr(block, name)
+            if other.shape[1:] != tensor.shape[1:]:
+                raise ValueError(
+                    f"a block whose {name} is {tuple(other.shape[1:])} per instance cannot "
+                    f"join statistics whose {name} is {tuple(tensor.shape[1:])} (another "
+                    "problem: other features or outputs)"
+                )
+
     def _take_parts(self, first, parts, instances: int, update, after=None) -> None:
         """Take a block given as consecutive ``(slice, block)`` parts (``first``, then the
         rest of ``parts``) into the total a slice at a time: copied into a new total, else
@@ -107,6 +121,7 @@ class WindowedStatistics(_RunningTotal):
     def push(self, block) -> None:
         """Add the newest block; the oldest leaves once the window holds ``blocks``."""
         self._check_instances(block.count.shape[0])
+        self._check_shapes(block)
         if getattr(self.store, "pack_part", None) is not None:
             self.push_parts([(slice(0, block.count.shape[0]), block)], block.count.shape[0])
             return
@@ -156,6 +171,7 @@ class WindowedStatistics(_RunningTotal):
             return
         parts = consecutive_parts(parts, instances)
         first = next(parts)
+        self._check_shapes(first[1])
         # Every block lives in memory reserved at the first push (a leaving block's memory
         # stores the next): nothing a push stores is allocated between a refit's
         # temporaries, where it would fragment the heap.
@@ -265,6 +281,7 @@ class DecayingStatistics(_RunningTotal):
                 f"a block of {instances} instances cannot join statistics of "
                 f"{self._total.count.shape[0]}"
             )
+        self._check_shapes(first[1])
 
         def decay_and_add(total, block):
             for name, tensor in tensor_fields(total):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from torch_esn import Readout, RidgeStatistics, WindowedStatistics
+from torch_esn import DecayingStatistics, Readout, RidgeStatistics, WindowedStatistics
 from torch_esn.threads import threads
 
 
@@ -470,3 +470,40 @@ def test_a_window_refuses_a_block_of_another_number_of_instances(packed):
         with pytest.raises(ValueError, match="a block of 1 instances cannot join"):
             window.push(one)
         assert torch.equal(window.total.count, four.count)  # unchanged by the refusal
+
+
+def test_statistics_that_overflow_are_refused_naming_the_cause():
+    """Features of 1e160 square past float64's largest number: the solve names that, not
+    LAPACK's rank error."""
+    z = torch.randn(50, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    y = z.sum(-1, keepdim=True)
+    readout = Readout(3, 1, dtype=torch.float64)
+    with pytest.raises(ValueError, match=r"instance\(s\) \[0\] are not finite.*overflow"):
+        readout.fit(z * 1e160, y)
+    with pytest.raises(ValueError, match="are not finite"):
+        readout.fit(z * 1e160, y, ridge=1e-3)
+    readout.fit(z * 1e150, y)  # large but squarable: fitted
+    torch.testing.assert_close(readout(z * 1e150), y)
+
+
+def test_a_window_refuses_a_block_of_another_problem():
+    g = torch.Generator().manual_seed(0)
+
+    def block(features, outputs=1):
+        z = torch.randn(2, 5, features, dtype=torch.float64, generator=g)
+        y = torch.randn(2, 5, outputs, dtype=torch.float64, generator=g)
+        return RidgeStatistics.from_data(z, y, instances=2)
+
+    for window in (WindowedStatistics(3), DecayingStatistics(0.9)):
+        window.push(block(3))
+        with pytest.raises(
+            ValueError, match=r"gram is \(5, 5\) per instance cannot join .* \(4, 4\)"
+        ):
+            window.push(block(4))
+        with pytest.raises(ValueError, match=r"cross is \(4, 2\) per instance"):
+            window.push(block(3, outputs=2))
+        window.push(block(3))  # the window is as it was: it takes its own problem's blocks
+        expected = 10.0 if isinstance(window, WindowedStatistics) else 0.9 * 5 + 5
+        torch.testing.assert_close(
+            window.total.count, torch.full((2,), expected, dtype=torch.float64)
+        )
