@@ -5,13 +5,15 @@ CartPole-v1 without velocities, seed by seed.
     python benchmarks/memory_wrapper.py cost                      # the wrapper's share
     python benchmarks/memory_wrapper.py cartpole --seeds 0 1 2    # scores at 50k steps
     python benchmarks/memory_wrapper.py cartpole --observe full   # the Markov reference
+    python benchmarks/memory_wrapper.py pendulum --seeds 0 1 2 3 4
 
 ``cost``: sb3 PPO (the Zoo's CartPole-v1 settings, 8 envs) on CartPole with a
 ``hidden_size``-unit :class:`rl.wrappers.EchoStateObservation` around each env; the time
 spent inside the wrappers' own ``reset``/``step`` (the environment's step excluded) over
 the whole ``learn`` is the wrapper's share of a training step.
-``cartpole``: examples/ppo_cartpole_memory.py's run per seed — its mean deterministic
-return over 10 episodes and its training seconds (one core), optionally with a JSON file.
+``cartpole``, ``pendulum``: examples/ppo_cartpole_memory.py's (50k steps) or
+examples/ppo_pendulum_memory.py's (100k) run per seed — its mean deterministic return over
+10 episodes and its training seconds (one core); ``--observe memory|masked|full``.
 """
 
 from __future__ import annotations
@@ -30,9 +32,9 @@ from rl.wrappers import EchoStateObservation, MaskVelocity
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def example():
-    path = ROOT / "examples" / "ppo_cartpole_memory.py"
-    spec = importlib.util.spec_from_file_location("ppo_cartpole_memory", path)
+def example(name: str = "ppo_cartpole_memory"):
+    path = ROOT / "examples" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -96,27 +98,35 @@ def cost(hidden_size: int, steps: int, seed: int) -> dict:
     )
 
 
-def cartpole(seeds, steps: int, observe: str) -> list[dict]:
-    ex = example()
+def scores(task: str, seeds, steps: int | None, observe: str) -> list[dict]:
+    """The example's run per seed: its score and its training seconds."""
+    ex = example(EXAMPLES[task])
+    steps = steps or ex.STEPS
     rows = []
     for seed in seeds:
         model, env, seconds = ex.train(seed, steps, observe)
         score = ex.evaluate(model, env, seed, observe)
         rows.append(dict(seed=seed, steps=steps, observe=observe, score=score, seconds=seconds))
         print(json.dumps(rows[-1]), flush=True)
-    scores = [r["score"] for r in rows]
-    perfect = sum(s >= 500 for s in scores)
+    values = [r["score"] for r in rows]
+    perfect = (
+        f"{sum(v >= 500 for v in values)} of {len(rows)} seeds at 500; "
+        if task == "cartpole"
+        else ""
+    )
     print(
-        f"PPO ({observe}): {perfect} of {len(rows)} "
-        f"seeds at 500; scores {scores}; seconds a seed "
+        f"{task}, PPO ({observe}): {perfect}scores {values}; seconds a seed "
         f"{min(r['seconds'] for r in rows):.0f}–{max(r['seconds'] for r in rows):.0f}"
     )
     return rows
 
 
+EXAMPLES = {"cartpole": "ppo_cartpole_memory", "pendulum": "ppo_pendulum_memory"}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("what", choices=["cost", "cartpole"])
+    parser.add_argument("what", choices=["cost", *EXAMPLES])
     parser.add_argument("--hidden-size", type=int, default=200)
     parser.add_argument("--steps", type=int, default=None)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
@@ -131,7 +141,7 @@ def main() -> None:
             f"= {100 * out['share']:.1f} % ({out['wrapper_us_per_env_step']:.0f} µs an env step)"
         )
     else:
-        out = cartpole(args.seeds, args.steps or example().STEPS, args.observe)
+        out = scores(args.what, args.seeds, args.steps, args.observe)
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))
 

@@ -31,6 +31,10 @@ def rest_state(
         raise ValueError("rest_state needs a reservoir without output feedback")
     iterations = checks.non_negative_int("iterations", iterations)
     max_iterations = checks.non_negative_int("max_iterations", max_iterations)
+    if max_iterations < iterations:
+        raise ValueError(
+            f"max_iterations must be at least iterations ({iterations}), got {max_iterations}"
+        )
     if tolerance is not None:
         tolerance = checks.finite_number("tolerance", tolerance, minimum=0.0)
     M = reservoir.input_size
@@ -53,12 +57,12 @@ def rest_state(
         bias = select(reservoir.input_bias)[:, None]  # (E, 1)
         drive = drive + (bias * w_in[..., M]).unsqueeze(1)
     x = torch.bmm(drive.detach(), select(operator.linear_rest()).mT)
-    # Every fixed point lies within ±1/a (|tanh| < 1, x* = tanh(·)/a). A linearised start
-    # outside that box comes from a near-singular aI − W_hh and is no estimate (it can be
-    # 1e4 and more); such rows start from the zero state instead.
+    # Every fixed point lies within ±1/a (|tanh| < 1, x* = tanh(·)/a). The linearised start
+    # leaves that box where tanh saturates, and by far (1e4 and more) where aI − W_hh is
+    # near singular: it is clipped into the box (a NaN or inf start is the zero state).
     bound = (1.0 / select(reservoir.decay))[:, None, None]
-    wild = ~(x.abs() <= bound * (1 + 1e-6)).all(-1, keepdim=True)  # NaN and inf included
-    x = torch.where(wild, 0.0, x)
+    x = torch.where(torch.isfinite(x), x, 0.0)
+    x = torch.minimum(torch.maximum(x, -bound), bound)
     weight_t = select(reservoir.weight_hh if live else operator.weight).mT
     if not live and operator.plain:  # every instance: x ← tanh(·)
 
@@ -95,6 +99,6 @@ def _iterate_to(update, x: torch.Tensor, tolerance: float, steps: int) -> torch.
             f"than tolerance={tolerance} after {steps} more steps (the update is barely "
             "contracting: spectral radius near the decay); they are the last iterates",
             RuntimeWarning,
-            stacklevel=3,
+            stacklevel=4,
         )
     return x

@@ -324,9 +324,9 @@ class RidgeStatistics:
     def _check_finite(self) -> None:
         """A clear error for statistics that overflowed (|z| ≳ 1e154 in float64 squares
         past the largest float) or hold NaN, instead of LAPACK's rank error."""
-        finite = torch.isfinite(self.gram).flatten(1).all(1) & torch.isfinite(
-            self.cross
-        ).flatten(1).all(1)
+        finite = torch.isfinite(self.gram).flatten(1).all(1) & torch.isfinite(self.cross).flatten(
+            1
+        ).all(1)
         if not bool(finite.all()):
             bad = (~finite).nonzero()[:, 0].tolist()
             raise ValueError(

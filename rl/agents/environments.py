@@ -30,6 +30,9 @@ def as_batched(env, *, observe=None, action_values=None, seed: int = 0, device="
                 f"an ESNAgent learns from one environment, got a vector env of {env.num_envs}"
             )
         _check_spaces(env.single_observation_space, env.single_action_space)
+        size = env.single_observation_space.shape[0]
+        if observe is not None and any(not 0 <= i < size for i in observe):
+            raise ValueError(f"observe must index the {size} observation entries, got {observe}")
         center, scale = input_normalisation(env.single_observation_space)
         env = TransformObservation(env, lambda obs: (obs - center) / scale, env.observation_space)
         batched = FromGymnasium(

@@ -97,7 +97,8 @@ class ESNAgent:
             raise ValueError(f"seed must be an int, got {seed!r}")
         if epsilon is not None and not callable(epsilon):
             epsilon = checks.finite_number("epsilon", epsilon, minimum=0.0, maximum=1.0)
-        self.seed, self.epsilon, self.hold = int(seed), epsilon, hold
+        self.seed, self.epsilon = int(seed), epsilon
+        self.hold = checks.positive_int("hold", hold)
         self.shaping = dict(shaping or {})
         self.tensorboard_log, self.verbose = tensorboard_log, verbose
         self.trainer_settings = {
@@ -114,6 +115,7 @@ class ESNAgent:
         }
         self.env = None
         self.observe = None if observe is None else [int(i) for i in observe]
+        self.action_values = None if action_values is None else tuple(action_values)
         if env is not None:
             self.env, spaces = as_batched(
                 env,
@@ -212,8 +214,8 @@ class ESNAgent:
     def _summary(self) -> str:
         records = self.trainer.recorder.records
         if not len(records):
-            return "no episodes scored yet"
-        return f"{int(records[-1].sum())} episodes ended in the last {self.trainer.log_every}"
+            return "no goal record yet"
+        return f"{int(records[-1].sum())} terminations in the last {self.trainer.log_every} steps"
 
     # ------------------------------------------------------------------ acting
     @torch.no_grad()
@@ -223,8 +225,10 @@ class ESNAgent:
         ``state`` (n, N) is what the last call returned (None: every row starts an
         episode); ``episode_start`` (n,) marks rows whose episode starts with this
         observation. ``deterministic=False`` takes ε-greedy actions at the training's
-        current ε. Returns ``(action, state)``: the env's actions, () or (n,), and the
-        echo states (n, N), as Stable-Baselines3's recurrent policies do."""
+        current ε. Unlike Stable-Baselines3, ``deterministic`` defaults to True: ESN_lr's
+        policy is the greedy one; its ε-greedy actions are for exploring. Returns
+        ``(action, state)``: the env's actions, () or (n,), and the echo states (n, N), as
+        Stable-Baselines3's recurrent policies do."""
         obs = np.asarray(observation, dtype=np.float64)
         single = obs.ndim == 1
         obs = obs.reshape(1, -1) if single else obs
@@ -236,6 +240,7 @@ class ESNAgent:
                     f"observation must have {len(self.center)} entries, got shape {obs.shape}"
                 )
             obs = (obs - self.center) / self.scale
+        if self.observe is not None:
             obs = obs[:, self.observe]
         critic = self.critic
         M, N = critic.observation_size, critic.h.shape[1]
@@ -274,6 +279,8 @@ class ESNAgent:
     def _current_epsilon(self) -> float:
         if self.trainer is not None:
             return float(self.trainer.exploration.epsilon(self.num_timesteps))
+        if self.schedule_steps is None and self.epsilon is None:
+            return EPSILON_VALUES[0]  # the default schedule's start, before any learn
         return float(self._epsilon_schedule(self.schedule_steps or 1)(self.num_timesteps))
 
     # ------------------------------------------------------------------ saving
@@ -287,6 +294,7 @@ class ESNAgent:
             epsilon=None if callable(self.epsilon) else self.epsilon,
             hold=self.hold,
             observe=self.observe,
+            action_values=self.action_values,
             seed=self.seed,
             device=str(self.device),
             critic_kwargs={

@@ -30,8 +30,8 @@ def _observation_box(space) -> spaces.Box:
 
 
 def input_normalisation(space: spaces.Box) -> tuple[np.ndarray, np.ndarray]:
-    """Centre c and half-width s of a Box's bounds where they are finite and at most 1e6
-    wide (0 and 1 elsewhere): (o − c)/s then lies in [−1, 1]."""
+    """Centre c and half-width s of a Box's bounds where they are finite with a half-width
+    of at most 1e6 (0 and 1 elsewhere): (o − c)/s then lies in [−1, 1]."""
     low, high = space.low.astype(np.float64), space.high.astype(np.float64)
     bounded = np.isfinite(low) & np.isfinite(high) & (high - low <= 2 * _WIDEST_SCALED_BOUND)
     bounded &= high > low
@@ -79,6 +79,8 @@ class ActionEncoding:
 
 
 def _memory(observation_space, encoding, hidden_size, episode_start, seed, dtype, kw):
+    if dtype in ("float32", "float64"):  # as a recorded spec gives it back
+        dtype = getattr(torch, dtype)
     center, scale = input_normalisation(observation_space)
     return EchoStateMemory(
         observation_space.shape[0],
@@ -148,7 +150,13 @@ class _EchoStateAugmentation:
         the environment's own state to resume its episodes."""
         if self.echo_state is None:
             raise RuntimeError("reset the environment before saving its echo state")
-        return {"echo_state": torch.from_numpy(self.echo_state.copy())}
+        return {"echo_state": torch.from_numpy(self.echo_state.copy()), **self._extra_state()}
+
+    def _extra_state(self) -> dict:
+        return {}
+
+    def _load_extra_state(self, state: dict) -> None:
+        pass
 
     def load_state_dict(self, state: dict) -> None:
         """Restore :meth:`state_dict`'s echo states."""
@@ -157,6 +165,7 @@ class _EchoStateAugmentation:
         if not isinstance(echo, torch.Tensor) or tuple(echo.shape) != shape:
             got = tuple(echo.shape) if isinstance(echo, torch.Tensor) else type(echo).__name__
             raise ValueError(f"echo_state must be a tensor of shape {shape}, got {got}")
+        self._load_extra_state(state)
         self.echo_state = echo.detach().cpu().numpy().astype(self.update.dtype)
 
 
@@ -175,8 +184,8 @@ class EchoStateObservation(
         episode_start: ``"zero"`` or ``"rest"`` (:class:`~rl.wrappers.EchoStateMemory`).
         seed: the reservoir's draw: every copy of an environment wrapped with the same seed
             has the same reservoir, whatever the environment's own seed.
-        dtype: of the reservoir and the echo states (float32 or float64; the update runs
-            in NumPy, on the CPU).
+        dtype: of the reservoir and the echo states, ``torch.float32`` or ``torch.float64``
+            (or their names; the update runs in NumPy, on the CPU).
         reservoir: the reservoir's settings (``spectral_radius``, ``leak_rate``,
             ``input_scale``, ``density``, …; :class:`torch_esn.Reservoir`).
 
@@ -205,7 +214,7 @@ class EchoStateObservation(
             include_observation=include_observation,
             episode_start=episode_start,
             seed=seed,
-            dtype=dtype,
+            dtype=str(dtype).removeprefix("torch."),  # JSON-able, as Gymnasium's specs need
             **reservoir,
         )
         gymnasium.Wrapper.__init__(self, env)
@@ -274,6 +283,15 @@ class VectorEchoStateObservation(_EchoStateAugmentation, VectorWrapper):
         )
         self.observation_space = batch_space(self.single_observation_space, env.num_envs)
         self._restarting = np.zeros(env.num_envs, dtype=bool)  # NEXT_STEP: reset next step
+
+    def _extra_state(self) -> dict:  # which elements' next observation starts an episode
+        return {"restarting": torch.from_numpy(self._restarting.copy())}
+
+    def _load_extra_state(self, state: dict) -> None:
+        restarting = state.get("restarting")
+        if not isinstance(restarting, torch.Tensor) or restarting.shape != (self._batch,):
+            raise ValueError(f"restarting must be a bool tensor of shape ({self._batch},)")
+        self._restarting = restarting.cpu().numpy().astype(bool)
 
     def reset(self, *, seed=None, options=None):
         # read before the env's reset, which takes the mask out of options

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.data import Bounded, Categorical, OneHot
+from torchrl.data import Binary, Bounded, Categorical, MultiCategorical, MultiOneHot, OneHot
 from torchrl.envs.transforms import Transform
 
 from .memory import EchoStateMemory
@@ -38,7 +38,8 @@ class EchoStateTransform(Transform):
 
     Example::
 
-        env = TransformedEnv(GymEnv("CartPole-v1"), EchoStateTransform.for_env(base, 100))
+        base = GymEnv("CartPole-v1")
+        env = TransformedEnv(base, EchoStateTransform.for_env(base, 100))
     """
 
     def __init__(
@@ -164,6 +165,11 @@ class EchoStateTransform(Transform):
 
 
 def _encoded_size(spec) -> int:
+    if isinstance(spec, (Binary, MultiCategorical, MultiOneHot)):
+        raise ValueError(
+            f"previous_action=True supports OneHot, Categorical, Bounded and Unbounded action "
+            f"specs, got {type(spec).__name__}"
+        )
     if isinstance(spec, Categorical):
         return int(spec.space.n)
     if isinstance(spec, OneHot):

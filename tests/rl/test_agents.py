@@ -151,3 +151,18 @@ def test_unsupported_environments_are_refused_naming_what_they_are():
         agent.predict(np.zeros((2, 4)), np.zeros((2, 5)))
     with pytest.raises(ValueError, match="total_timesteps"):
         agent.learn(0)
+
+
+def test_the_agent_predicts_on_all_entries_and_reloads_with_its_env(tmp_path):
+    """No ``observe``: every entry is fed; action values survive save and load with an env."""
+    env = gym.make("CartPole-v1")
+    agent = ESNAgent(env, hidden_size=40, action_values=(-1.0, 1.0), fit_every=500, window=1000)
+    assert agent._current_epsilon() == 0.3  # the default schedule's start, before learn
+    agent.learn(500)
+    action, state = agent.predict(np.zeros(4))
+    assert action in (0, 1) and state.shape == (1, 40)
+    agent.save(tmp_path / "a.pt")
+    again = ESNAgent.load(tmp_path / "a.pt", env=gym.make("CartPole-v1"))
+    np.testing.assert_array_equal(again.predict(np.zeros(4))[1], state)
+    with pytest.raises(ValueError, match=r"observe must index the 4 observation entries"):
+        ESNAgent(gym.make("CartPole-v1"), observe=[0, 7])

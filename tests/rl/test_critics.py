@@ -280,3 +280,18 @@ def test_per_trial_reservoir_settings_equal_critics_built_with_each_setting():
     # the same seed under two settings: the same unit-radius draw, scaled differently
     basis = batch.reservoir.recurrent_basis.to_dense()
     assert torch.equal(basis[0], basis[1]) and not torch.equal(basis[0], basis[2])
+
+
+def test_rest_starts_of_near_singular_reservoirs_stay_bounded():
+    """Time constant 0.44, decay 0.9, Δt 0.05 and radius 0.9: the linearised start of some
+    trials' rest states was 1e10; every start now lies in the ±1/decay box, and with a
+    tolerance it is the fixed point."""
+    settings = dict(time_constant=0.44, decay=0.9, dt=0.05, spectral_radius=0.9, seed=0)
+    obs = torch.full((30, 1), -0.5, dtype=torch.float64)
+    critic = ESNCritic(30, 100, episode_start="rest", **settings)
+    critic.reset(None, obs)
+    assert critic.h.abs().max() <= 1 / 0.9
+    solved = ESNCritic(30, 100, episode_start="rest", rest_tolerance=1e-6, **settings)
+    solved.reset(None, obs)
+    u = torch.cat([obs, torch.zeros_like(obs)], -1)
+    assert (solved.reservoir.step(u, solved.h) - solved.h).abs().max() <= 1e-6

@@ -232,3 +232,20 @@ def test_sb3_ppo_and_sac_train_on_wrapped_envs():
     sac.learn(64)
     action, _ = sac.predict(env.reset(seed=0)[0], deterministic=True)
     assert env.action_space.contains(action)
+
+
+def test_a_restored_vector_wrapper_restarts_the_elements_it_was_about_to():
+    vec = gym.make_vec("CartPole-v1", 2, vectorization_mode="sync")
+    env = VectorEchoStateObservation(vec, 16)
+    env.reset(seed=0)
+    ended = np.zeros(2, bool)
+    while not ended.any():
+        _, _, terminated, truncated, _ = env.step(np.ones(2, dtype=np.int64))
+        ended = terminated | truncated
+    saved = env.state_dict()
+    fresh = VectorEchoStateObservation(vec, 16)
+    fresh.load_state_dict(saved)
+    obs, *_ = fresh.step(np.zeros(2, dtype=np.int64))  # the NEXT_STEP reset of the ended ones
+    rows = np.flatnonzero(ended)
+    np.testing.assert_array_equal(obs[rows, 4:], fresh.update.start(obs[rows, :4]))
+    assert "EchoStateObservation" in EchoStateObservation(gym.make("CartPole-v1"), 8).spec.to_json()
