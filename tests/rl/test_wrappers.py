@@ -248,4 +248,6 @@ def test_a_restored_vector_wrapper_restarts_the_elements_it_was_about_to():
     obs, *_ = fresh.step(np.zeros(2, dtype=np.int64))  # the NEXT_STEP reset of the ended ones
     rows = np.flatnonzero(ended)
     np.testing.assert_array_equal(obs[rows, 4:], fresh.update.start(obs[rows, :4]))
-    assert "EchoStateObservation" in EchoStateObservation(gym.make("CartPole-v1"), 16).spec.to_json()
+    assert (
+        "EchoStateObservation" in EchoStateObservation(gym.make("CartPole-v1"), 16).spec.to_json()
+    )
