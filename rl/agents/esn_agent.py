@@ -65,8 +65,8 @@ class ESNAgent:
         device: of the critic (the library's envs on that device too).
         critic_kwargs, trainer_kwargs: further settings of the critic and the trainer
             (the reservoir's ``spectral_radius``, ``input_scale``, …; ``select_readouts``).
-        spaces: without an env, ``{"observation_size", "actions", "action_start"}`` of
-            the env the agent was made for (:meth:`load` gives it).
+        spaces: without an env, what :meth:`load` saved of the env the agent was made for
+            (its observation size, actions, action start and observation normalisation).
     """
 
     def __init__(
@@ -101,17 +101,13 @@ class ESNAgent:
         self.hold = checks.positive_int("hold", hold)
         self.shaping = dict(shaping or {})
         self.tensorboard_log, self.verbose = tensorboard_log, verbose
+        named = dict(horizon=horizon, gamma=gamma, window=window, fit_every=fit_every, ridge=ridge)
+        _refuse_overlap("trainer_kwargs", trainer_kwargs, named)
         self.trainer_settings = {
-            **dict(
-                horizon=horizon,
-                gamma=gamma,
-                window=window,
-                fit_every=fit_every,
-                ridge=ridge,
-                standardize=True,
-                fit_random=True,
-            ),
+            "standardize": True,
+            "fit_random": True,
             **(trainer_kwargs or {}),
+            **named,
         }
         self.env = None
         self.observe = None if observe is None else [int(i) for i in observe]
@@ -134,6 +130,11 @@ class ESNAgent:
         # Gymnasium observations arrive normalised to [−1, 1]: a unit input scale for them,
         # the thesis's reservoir (ESNCritic's defaults) for the library's environments
         normalised = {"input_scale": 1.0} if self.center is not None else {}
+        _refuse_overlap(
+            "critic_kwargs",
+            critic_kwargs,
+            ("hidden_size", "observation_size", "actions", "episode_start", "seed", "device"),
+        )
         self.critic_settings = {
             **normalised,
             **(critic_kwargs or {}),
@@ -288,7 +289,10 @@ class ESNAgent:
         """The arguments that rebuild this agent (a schedule given as a function is not
         saved: ε then falls back to a number given, or the default)."""
         critic = dict(self.critic_settings)
+        trainer = dict(self.trainer_settings)
+        named = {k: trainer.pop(k) for k in ("horizon", "gamma", "window", "fit_every", "ridge")}
         return dict(
+            **named,
             hidden_size=critic.pop("hidden_size"),
             episode_start=critic.pop("episode_start"),
             epsilon=None if callable(self.epsilon) else self.epsilon,
@@ -300,7 +304,7 @@ class ESNAgent:
             critic_kwargs={
                 k: v for k, v in critic.items() if k not in ("observation_size", "actions")
             },
-            trainer_kwargs=dict(self.trainer_settings),
+            trainer_kwargs=trainer,
             spaces=dict(self.spaces),
         )
 
@@ -361,6 +365,12 @@ class ESNAgent:
         self._setup(state["schedule_steps"], "ESNAgent")
         self.trainer.load_state_dict(state["trainer"])
         self.num_timesteps = self.trainer.step_count
+
+
+def _refuse_overlap(name: str, given: dict | None, own) -> None:
+    both = sorted(set(given or {}) & set(own))
+    if both:
+        raise ValueError(f"{name} must not set {both}: they are ESNAgent's own arguments")
 
 
 def _next_run(folder: Path, name: str) -> str:

@@ -34,6 +34,8 @@ def test_the_agent_reproduces_the_harness_on_acrobot():
     run = build("acrobot", recipe, 1, seed=seed, scale=0.02)
     harness, _ = run.train()
     critic = dict(recipe.critic_kwargs)
+    trainer = {**TRAINER_DEFAULTS, **recipe.trainer_kwargs}
+    named = {k: trainer.pop(k) for k in ("horizon", "gamma", "window", "fit_every", "ridge")}
     agent = ESNAgent(
         task.make(1, seed, recipe.observe, "cpu"),
         hidden_size=critic.pop("hidden_size"),
@@ -43,7 +45,8 @@ def test_the_agent_reproduces_the_harness_on_acrobot():
         shaping=dict(task.shaping),
         seed=seed,
         critic_kwargs=critic,
-        trainer_kwargs={**TRAINER_DEFAULTS, **recipe.trainer_kwargs},
+        trainer_kwargs=trainer,
+        **named,
     )
     agent.learn(task.steps)
     assert harness.sum() > 0  # goals reached: the comparison is not of two empty records
@@ -151,6 +154,8 @@ def test_unsupported_environments_are_refused_naming_what_they_are():
         agent.predict(np.zeros((2, 4)), np.zeros((2, 5)))
     with pytest.raises(ValueError, match="total_timesteps"):
         agent.learn(0)
+    with pytest.raises(ValueError, match=r"trainer_kwargs must not set \['horizon'\]"):
+        ESNAgent(gym.make("CartPole-v1"), trainer_kwargs={"horizon": 5})
 
 
 def test_the_agent_predicts_on_all_entries_and_reloads_with_its_env(tmp_path):
