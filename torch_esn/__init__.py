@@ -3,6 +3,7 @@
 from . import checks, metrics, threads
 from ._native import NativeStatus
 from ._native import status as native_status
+from .classification import SequenceClassifier
 from .esn import ESN, ClosedLoopState
 from .features import DelayEmbedding, EchoStateGate, EmbellishedState, GateFunction, delay_embed
 from .gates import GaussianMixtureGate, KMeansGate
@@ -35,6 +36,7 @@ __all__ = [
     "ReadoutProtocol",
     "Reservoir",
     "RidgeStatistics",
+    "SequenceClassifier",
     "StepOperator",
     "WindowedStatistics",
     "checks",

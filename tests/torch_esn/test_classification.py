@@ -1,0 +1,115 @@
+import numpy as np
+import pytest
+import torch
+from sklearn.linear_model import LogisticRegression, Ridge
+
+from torch_esn import Reservoir
+from torch_esn.classification import SequenceClassifier
+
+
+def reservoir(instances=1, seed=0):
+    return Reservoir(
+        2,
+        30,
+        instances=instances,
+        density=0.2,
+        leak_rate=0.5,
+        input_scale=0.8,
+        input_bias=0.3,
+        seed=seed,
+        dtype=torch.float64,
+    )
+
+
+def data(B=40, T=25, seed=0):
+    """Padded sequences of random lengths whose class is the sign pattern of their mean."""
+    g = torch.Generator().manual_seed(seed)
+    lengths = torch.randint(8, T + 1, (B,), generator=g)
+    u = torch.randn(B, T, 2, generator=g, dtype=torch.float64)
+    labels = torch.zeros(B, dtype=torch.int64)
+    for b in range(B):  # the reference labels, one sequence at a time
+        m = u[b, : lengths[b]].mean(0)
+        labels[b] = int(m[0] > 0) + 2 * int(m[1] > 0)
+        u[b, lengths[b] :] = 99.0  # padding: must not matter
+    return u, lengths, labels
+
+
+def pooled_by_hand(res, u, lengths, pooling):
+    """The features by running each unpadded sequence alone."""
+    rows = []
+    for b in range(len(u)):
+        x, _ = res(u[b : b + 1, : lengths[b]])
+        rows.append(x[0, -1] if pooling == "last" else x[0].mean(0))
+    return torch.stack(rows).numpy()
+
+
+@pytest.mark.parametrize("pooling", ["last", "mean"])
+def test_the_ridge_readout_equals_scikit_learns_ridge_on_the_pooled_states(pooling):
+    u, lengths, labels = data()
+    model = SequenceClassifier(reservoir(), 4, pooling=pooling, ridge=0.1).fit(u, labels, lengths)
+    z = pooled_by_hand(model.reservoir, u, lengths, pooling)
+    reference = Ridge(alpha=0.1).fit(z, np.eye(4)[labels.numpy()])
+    np.testing.assert_allclose(
+        model.decision_function(u, lengths).numpy(), reference.predict(z), rtol=1e-8, atol=1e-10
+    )
+
+
+def test_votes_sum_a_per_step_readout_over_each_sequence():
+    u, lengths, labels = data()
+    model = SequenceClassifier(reservoir(), 4, pooling="votes", ridge=0.1).fit(u, labels, lengths)
+    steps, targets, owner = [], [], []
+    for b in range(len(u)):
+        x, _ = model.reservoir(u[b : b + 1, : lengths[b]])
+        steps.append(x[0].numpy())
+        targets += [int(labels[b])] * int(lengths[b])
+        owner += [b] * int(lengths[b])
+    steps = np.concatenate(steps)
+    reference = Ridge(alpha=0.1).fit(steps, np.eye(4)[targets])
+    summed = np.zeros((len(u), 4))
+    np.add.at(summed, owner, reference.predict(steps))
+    np.testing.assert_allclose(
+        model.decision_function(u, lengths).numpy(), summed, rtol=1e-8, atol=1e-8
+    )
+
+
+def test_the_logistic_readout_equals_scikit_learns_and_gives_probabilities():
+    u, lengths, labels = data()
+    lam = 0.05
+    model = SequenceClassifier(reservoir(), 4, pooling="mean", readout="logistic", ridge=lam)
+    model.fit(u, labels, lengths)
+    z = pooled_by_hand(model.reservoir, u, lengths, "mean")
+    # scikit-learn minimises ½‖W‖² + C Σ log-loss: the same optimum for C = 1 / (2λ)
+    reference = LogisticRegression(C=1 / (2 * lam), tol=1e-10, max_iter=5000).fit(z, labels)
+    p = model.predict_proba(u, lengths)
+    torch.testing.assert_close(p.sum(-1), torch.ones(len(u), dtype=torch.float64))
+    np.testing.assert_allclose(p.numpy(), reference.predict_proba(z), atol=1e-5)
+    assert (model.predict(u, lengths) == labels).double().mean() > 0.8
+    with pytest.raises(ValueError, match="predict_proba needs readout='logistic'"):
+        SequenceClassifier(reservoir(), 4).fit(u, labels, lengths).predict_proba(u, lengths)
+
+
+def test_many_instances_fit_as_separate_classifiers():
+    u, lengths, labels = data(B=40)
+    both = SequenceClassifier(reservoir(instances=2, seed=4), 4, ridge=0.1)
+    both.fit(u, labels, lengths)
+    scores = both.decision_function(u, lengths)
+    for e in range(2):
+        alone = SequenceClassifier(reservoir(seed=4 + e), 4, ridge=0.1)
+        rows = slice(20 * e, 20 * (e + 1))
+        alone.fit(u[rows], labels[rows], lengths[rows])
+        torch.testing.assert_close(
+            scores[rows], alone.decision_function(u[rows], lengths[rows]), rtol=1e-9, atol=1e-10
+        )
+
+
+def test_bad_lengths_and_labels_are_refused():
+    u, lengths, labels = data(B=6)
+    model = SequenceClassifier(reservoir(), 4)
+    with pytest.raises(ValueError, match=r"lengths must lie in \[1, 25\]"):
+        model.fit(u, labels, lengths * 0)
+    with pytest.raises(ValueError, match=r"lengths must be an int64 tensor of shape \(6,\)"):
+        model.fit(u, labels, lengths.int())
+    with pytest.raises(ValueError, match=r"labels must lie in \[0, 4\)"):
+        model.fit(u, labels + 4, lengths)
+    with pytest.raises(ValueError, match="pooling must be one of"):
+        SequenceClassifier(reservoir(), 4, pooling="max")

@@ -1,0 +1,200 @@
+r"""Classification of whole sequences from a reservoir's states: variable lengths in one
+padded batch, many reservoir instances at once, a closed-form or a logistic readout.
+
+For sequence b of length :math:`T_b` with echo states x(1..T_b) the features are
+
+* ``pooling="last"``: :math:`z_b = x(T_b)`;
+* ``pooling="mean"``: :math:`z_b = \frac1{T_b}\sum_{t \le T_b} x(t)`;
+* ``pooling="votes"``: every step votes: a readout is fitted on each step's
+  :math:`x(t)` with the sequence's label, and the class scores are summed over the steps,
+  :math:`s_b = \sum_{t \le T_b} W x(t) + c`.
+
+The readout is ridge regression onto one-hot targets (``readout="ridge"``: closed form, from
+the same sufficient statistics as :class:`~torch_esn.Readout`) or multinomial logistic
+regression (``readout="logistic"``: :math:`\sum_b -\log p_{y_b}(z_b) + \lambda\|W\|^2`,
+L-BFGS in float64), whose ``predict_proba`` are probabilities.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from . import checks
+from .readout import Readout
+from .reservoir import Reservoir
+from .statistics import RidgeStatistics
+
+POOLINGS = ("last", "mean", "votes")
+READOUTS = ("ridge", "logistic")
+
+
+class SequenceClassifier(nn.Module):
+    """Sequence classes from a :class:`~torch_esn.Reservoir`'s states.
+
+    Shapes: inputs ``u`` (B, T, M) padded after each sequence's end, ``lengths`` (B,) int64
+    in [1, T] (all T when omitted), labels (B,) int64 in [0, C). With a reservoir of E
+    instances, B = k·E and sequence b is read by instance b // k (its own readout): E
+    classifiers fitted at once.
+
+    Args:
+        reservoir: the reservoir (no output feedback).
+        num_classes: C.
+        pooling: ``"last"``, ``"mean"`` or ``"votes"`` (module docstring).
+        readout: ``"ridge"`` or ``"logistic"``.
+        ridge: λ ≥ 0 (ridge: on the standardised features when ``standardize``).
+        standardize: scale the ridge penalty by each feature's variance (ridge readout).
+        max_iterations: L-BFGS iterations of the logistic readout.
+    """
+
+    def __init__(
+        self,
+        reservoir: Reservoir,
+        num_classes: int,
+        *,
+        pooling: str = "last",
+        readout: str = "ridge",
+        ridge: float = 1e-6,
+        standardize: bool = False,
+        max_iterations: int = 200,
+    ) -> None:
+        super().__init__()
+        if not isinstance(reservoir, Reservoir) or reservoir.feedback_size:
+            raise ValueError("reservoir must be a torch_esn.Reservoir without output feedback")
+        self.reservoir = reservoir
+        self.num_classes = checks.positive_int("num_classes", num_classes)
+        if self.num_classes < 2:
+            raise ValueError(f"num_classes must be at least 2, got {num_classes}")
+        self.pooling = checks.choice("pooling", pooling, POOLINGS)
+        self.readout_kind = checks.choice("readout", readout, READOUTS)
+        self.ridge = checks.finite_number("ridge", ridge, minimum=0.0)
+        self.standardize = bool(standardize)
+        self.max_iterations = checks.positive_int("max_iterations", max_iterations)
+        self.readout = Readout(
+            reservoir.hidden_size,
+            self.num_classes,
+            instances=reservoir.instances,
+            dtype=torch.float64,
+            device=reservoir.device,
+        )
+
+    # ------------------------------------------------------------------ features
+    def _inputs(self, u: torch.Tensor, lengths: torch.Tensor | None):
+        u = checks.tensor("u", u, ndim=3, last=self.reservoir.input_size)
+        B, T = u.shape[:2]
+        checks.batch_for_instances("u", B, self.reservoir.instances)
+        if lengths is None:
+            lengths = torch.full((B,), T, dtype=torch.int64, device=u.device)
+        elif (
+            not isinstance(lengths, torch.Tensor)
+            or lengths.dtype != torch.int64
+            or lengths.shape != (B,)
+        ):
+            raise ValueError(f"lengths must be an int64 tensor of shape ({B},)")
+        elif bool((lengths < 1).any()) or bool((lengths > T).any()):
+            raise ValueError(f"lengths must lie in [1, {T}], got {checks.short(lengths)}")
+        return u, lengths.to(u.device)
+
+    @torch.no_grad()
+    def features(self, u: torch.Tensor, lengths: torch.Tensor | None = None):
+        """``(z, weight)``: pooled features (B, 1, N) with weight (B, 1) of ones, or for
+        votes every step's state (B, T, N) with weight 1 on the valid steps, 0 after."""
+        u, lengths = self._inputs(u, lengths)
+        x, _ = self.reservoir(u.to(self.reservoir.dtype))
+        x = x.double()
+        T = x.shape[1]
+        valid = (torch.arange(T, device=x.device) < lengths[:, None]).double()  # (B, T)
+        if self.pooling == "votes":
+            return x, valid
+        if self.pooling == "last":
+            z = x[torch.arange(len(x), device=x.device), lengths - 1]
+        else:
+            z = (x * valid.unsqueeze(-1)).sum(1) / lengths[:, None].double()
+        return z.unsqueeze(1), torch.ones(len(z), 1, dtype=torch.float64, device=z.device)
+
+    def _per_instance(self, t: torch.Tensor) -> torch.Tensor:
+        """(B, T, ·) → (E, k·T, ·): each instance's rows together."""
+        E = self.reservoir.instances
+        return t.reshape(E, -1, *t.shape[2:])
+
+    # ------------------------------------------------------------------ fitting
+    @torch.no_grad()
+    def _fit_ridge(self, z, w, targets) -> None:
+        stats = RidgeStatistics.from_data(
+            self._per_instance(z),
+            self._per_instance(targets),
+            self._per_instance(w),
+            instances=self.reservoir.instances,
+        )
+        self.readout.fit_statistics(stats, ridge=self.ridge, standardize=self.standardize)
+
+    def _fit_logistic(self, z, w, labels) -> None:
+        E, C = self.reservoir.instances, self.num_classes
+        zs, ws = self._per_instance(z), self._per_instance(w)  # (E, R, N), (E, R)
+        ys = self._per_instance(labels.unsqueeze(1).expand(w.shape))  # (E, R)
+        weight = zs.new_zeros(E, zs.shape[-1], C).requires_grad_()
+        bias = zs.new_zeros(E, 1, C).requires_grad_()
+        optimiser = torch.optim.LBFGS(
+            [weight, bias],
+            max_iter=self.max_iterations,
+            line_search_fn="strong_wolfe",
+            tolerance_grad=1e-10,
+            tolerance_change=1e-14,
+        )
+
+        def loss():
+            optimiser.zero_grad()
+            logits = torch.baddbmm(bias, zs, weight)  # (E, R, C)
+            nll = nn.functional.cross_entropy(
+                logits.reshape(-1, C), ys.reshape(-1), reduction="none"
+            )
+            value = (nll * ws.reshape(-1)).sum() + self.ridge * (weight * weight).sum()
+            value.backward()
+            return value
+
+        optimiser.step(loss)
+        with torch.no_grad():
+            self.readout.weight.copy_(weight.mT)
+            self.readout.bias.copy_(bias[:, 0])
+
+    def fit(self, u: torch.Tensor, labels: torch.Tensor, lengths=None) -> SequenceClassifier:
+        """Fit every instance's readout on its sequences; returns ``self``."""
+        z, w = self.features(u, lengths)
+        if (
+            not isinstance(labels, torch.Tensor)
+            or labels.dtype != torch.int64
+            or labels.shape != (len(z),)
+        ):
+            raise ValueError(f"labels must be an int64 tensor of shape ({len(z)},)")
+        labels = labels.to(z.device)
+        if bool((labels < 0).any()) or bool((labels >= self.num_classes).any()):
+            raise ValueError(f"labels must lie in [0, {self.num_classes})")
+        if self.readout_kind == "logistic":
+            self._fit_logistic(z, w, labels)
+        else:
+            one_hot = nn.functional.one_hot(labels, self.num_classes).double()
+            self._fit_ridge(z, w, one_hot.unsqueeze(1).expand(*w.shape, -1))
+        return self
+
+    # ------------------------------------------------------------------ predicting
+    @torch.no_grad()
+    def decision_function(self, u: torch.Tensor, lengths=None) -> torch.Tensor:
+        """Class scores (B, C): the readout of the pooled features (votes: summed over the
+        valid steps)."""
+        z, w = self.features(u, lengths)
+        scores = self.readout(self._per_instance(z)).reshape(*w.shape, -1)  # (B, T', C)
+        return (scores * w.unsqueeze(-1)).sum(1)
+
+    def predict(self, u: torch.Tensor, lengths=None) -> torch.Tensor:
+        """The class of the largest score, (B,) int64."""
+        return self.decision_function(u, lengths).argmax(-1)
+
+    @torch.no_grad()
+    def predict_proba(self, u: torch.Tensor, lengths=None) -> torch.Tensor:
+        """Class probabilities (B, C) of the logistic readout (votes: of the summed
+        scores)."""
+        if self.readout_kind != "logistic":
+            raise ValueError(
+                "predict_proba needs readout='logistic' (ridge scores are no probabilities)"
+            )
+        return self.decision_function(u, lengths).softmax(-1)
