@@ -4,6 +4,7 @@ from . import checks, metrics, threads
 from ._native import NativeStatus
 from ._native import status as native_status
 from .classification import SequenceClassifier
+from .deep import DeepReservoir
 from .esn import ESN, ClosedLoopState
 from .features import DelayEmbedding, EchoStateGate, EmbellishedState, GateFunction, delay_embed
 from .gates import GaussianMixtureGate, KMeansGate
@@ -21,6 +22,7 @@ __all__ = [
     "ESN",
     "ClosedLoopState",
     "DecayingStatistics",
+    "DeepReservoir",
     "DelayEmbedding",
     "EchoStateGate",
     "EmbellishedState",

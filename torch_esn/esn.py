@@ -18,6 +18,7 @@ import torch
 from torch import nn
 
 from . import checks
+from .deep import DeepReservoir
 from .features import DelayEmbedding, EchoStateGate, EmbellishedState, GateFunction
 from .readout import Readout, ReadoutProtocol
 from .reservoir import Reservoir
@@ -82,8 +83,10 @@ class ESN(nn.Module):
         gate_input: GateInput | None = None,
     ) -> None:
         super().__init__()
-        if not isinstance(reservoir, Reservoir):
-            raise TypeError(f"reservoir must be a Reservoir, got {type(reservoir).__name__}")
+        if not isinstance(reservoir, (Reservoir, DeepReservoir)):
+            raise TypeError(
+                f"reservoir must be a Reservoir or DeepReservoir, got {type(reservoir).__name__}"
+            )
         self.output_size = checks.positive_int("output_size", output_size)
         O = self.output_size  # noqa: E741 - the thesis's name for the output size
         if reservoir.feedback_size not in (0, O):
