@@ -62,3 +62,11 @@ def test_layers_that_do_not_stack_are_refused():
         DeepReservoir([bottom, Reservoir(40, 10, seed=0)])
     with pytest.raises(TypeError, match="non-empty sequence"):
         DeepReservoir([])
+
+
+def test_a_one_layer_deep_reservoir_is_the_plain_reservoir():
+    res = Reservoir(2, 30, leak_rate=0.4, seed=3, dtype=torch.float64)
+    u = torch.randn(2, 40, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
+    deep_states, deep_last = DeepReservoir([res])(u)
+    states, last = res(u)
+    assert torch.equal(deep_states, states) and torch.equal(deep_last, last)

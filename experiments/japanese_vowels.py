@@ -1,0 +1,108 @@
+"""Japanese Vowels (Kudo et al. 1999; the classic echo-state classification benchmark):
+test errors of `torch_esn.SequenceClassifier` over many reservoirs at once.
+
+    pip install -e ".[datasets]"
+    python -m experiments.japanese_vowels --reservoirs 10 --seed 100     # unseen seeds
+    python -m experiments.japanese_vowels --validate --reservoirs 5      # a training-set split
+
+270 training and 370 test utterances of 9 speakers, 12 cepstrum channels, 7–29 steps.
+Jaeger, Lukoševičius, Popovici & Siewert (Neural Networks 2007) report no test error with
+leaky-integrator ESNs. ``--validate`` fits on three quarters of the training set and scores
+the other quarter (every fourth utterance), so settings are chosen without the test set.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import torch
+
+from timeseries.datasets import japanese_vowels
+from torch_esn import Reservoir, SequenceClassifier
+
+SETTINGS = dict(
+    hidden_size=200,
+    leak_rate=0.1,
+    spectral_radius=0.9,
+    input_scale=0.5,
+    input_bias=0.5,
+    density=0.1,
+)
+POOLING, READOUT, RIDGE = "mean", "logistic", 1e-3
+
+
+def errors(train, test, reservoirs: int, seed: int, settings: dict, pooling, readout, ridge):
+    """Misclassified test sequences per reservoir (E,), and by the ensemble of the E
+    (the class of the largest mean probability; the mean score for the ridge readout)."""
+    settings = dict(settings)
+    N = settings.pop("hidden_size")
+    E = reservoirs
+    reservoir = Reservoir(
+        train.values.shape[-1], N, instances=E, seed=seed, dtype=torch.float64, **settings
+    )
+    model = SequenceClassifier(
+        reservoir, len(train.classes), pooling=pooling, readout=readout, ridge=ridge
+    )
+
+    def repeat(t):  # every reservoir sees every sequence: instance-major rows
+        return t.repeat(E, *([1] * (t.ndim - 1)))
+
+    model.fit(repeat(train.values), repeat(train.labels), repeat(train.lengths))
+    if readout == "logistic":
+        scores = model.predict_proba(repeat(test.values), repeat(test.lengths))
+    else:
+        scores = model.decision_function(repeat(test.values), repeat(test.lengths))
+    scores = scores.view(E, len(test.labels), -1)
+    each = (scores.argmax(-1) != test.labels).sum(1)
+    ensemble = int((scores.mean(0).argmax(-1) != test.labels).sum())
+    return each, ensemble
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--reservoirs", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=100)
+    parser.add_argument("--validate", action="store_true")
+    parser.add_argument("--leak-rate", type=float, default=SETTINGS["leak_rate"])
+    parser.add_argument("--input-scale", type=float, default=SETTINGS["input_scale"])
+    parser.add_argument("--hidden-size", type=int, default=SETTINGS["hidden_size"])
+    parser.add_argument("--pooling", default=POOLING)
+    parser.add_argument("--readout", default=READOUT)
+    parser.add_argument("--ridge", type=float, default=RIDGE)
+    parser.add_argument("--json", default=None)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    settings = {
+        **SETTINGS,
+        "leak_rate": args.leak_rate,
+        "input_scale": args.input_scale,
+        "hidden_size": args.hidden_size,
+    }
+    train, test = japanese_vowels("train"), japanese_vowels("test")
+    if args.validate:
+        held = torch.arange(len(train.labels)) % 4 == 3
+
+        def part(d, m):
+            return type(d)(d.values[m], d.lengths[m], d.labels[m], d.classes, d.name)
+
+        train, test = part(train, ~held), part(train, held)
+    wrong, ensemble = errors(
+        train, test, args.reservoirs, args.seed, settings, args.pooling, args.readout, args.ridge
+    )
+    accuracy = 1 - wrong.double() / len(test.labels)
+    print(
+        f"{'validation' if args.validate else 'test'} errors of {len(test.labels)} per "
+        f"reservoir (seeds {args.seed}…{args.seed + args.reservoirs - 1}): {wrong.tolist()}; "
+        f"accuracy mean {accuracy.mean():.4f}, best {accuracy.max():.4f}; the ensemble of "
+        f"{args.reservoirs}: {ensemble} errors, accuracy {1 - ensemble / len(test.labels):.4f}"
+    )
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(
+                dict(settings=settings, errors=wrong.tolist(), ensemble=ensemble, seed=args.seed), f
+            )
+
+
+if __name__ == "__main__":
+    main()
