@@ -106,11 +106,6 @@ class _EchoStateEstimator(BaseEstimator):
         with torch.no_grad():
             return self.readout_(self._features(X)).numpy()
 
-    def __sklearn_tags__(self):
-        tags = super().__sklearn_tags__()
-        tags.non_deterministic = False
-        return tags
-
 
 class ESNRegressor(RegressorMixin, _EchoStateEstimator):
     """An echo state network regressor: X (n_samples, n_features) rows of one time series,

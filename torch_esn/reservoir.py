@@ -305,17 +305,10 @@ class Reservoir(nn.Module):
 
         .. math:: x^* = (1 - a\lambda)\,x^* + \lambda \tanh\big(W_{ih}[u, b] + W_{hh} x^*\big),
 
-        i.e. the echo state of a history in which u never changed. It starts from the fixed
-        point of the linearised update (tanh z ≈ z), (aI − W_hh)⁻¹ W_ih[u, b], clipped into
-        the box ±1/a every fixed point lies in (that start leaves it where tanh saturates,
-        and by far where aI − W_hh is near singular: spectral radius near the decay), and
-        refines it with ``iterations`` steps of the update itself, then, with a
-        ``tolerance``, with more steps until a step moves a state by at most ``tolerance``
-        (max-norm; each state stops on its own, so a result does not depend on the rows
-        beside it), up to ``max_iterations`` in all, with a RuntimeWarning for states still
-        moving. Each step shrinks the error by about
-        1 − λ(a − ρ(W_hh)·tanh′). The start is a constant for autograd. Reservoirs with
-        output feedback have no input-only fixed point and are refused.
+        i.e. the echo state of a history in which u never changed: the linearised fixed
+        point clipped into the box ±1/a every fixed point lies in, refined by steps of the
+        update (:mod:`torch_esn.rest` says how and how fast). Reservoirs with output
+        feedback have none and are refused.
 
         Args:
             u: (B, M) inputs; element b uses instance b // k as in :meth:`step`, unless

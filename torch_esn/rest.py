@@ -2,8 +2,15 @@ r"""The fixed point of a reservoir under a constant input (its "rest state").
 
 .. math:: x^* = (1 - a\lambda)\,x^* + \lambda \tanh\big(W_{ih}[u, b] + W_{hh} x^*\big)
 
-found from the fixed point of the linearised update, (aI − W_hh)⁻¹ W_ih[u, b], refined by
-steps of the update itself. See :meth:`torch_esn.Reservoir.rest_state`.
+It starts from the fixed point of the linearised update (tanh z ≈ z),
+(aI − W_hh)⁻¹ W_ih[u, b], clipped into the box ±1/a every fixed point lies in (that start
+leaves it where tanh saturates, and by far where aI − W_hh is near singular: spectral radius
+near the decay; a NaN or inf start is the zero state). It refines it with ``iterations``
+steps of the update itself, then, with a ``tolerance``, with more steps until a step moves a
+state by at most ``tolerance`` (max-norm; each state stops on its own, so a result does not
+depend on the rows beside it), up to ``max_iterations`` in all, with a RuntimeWarning for
+states still moving. Each step shrinks the error by about 1 − λ(a − ρ(W_hh)·tanh′). The
+start is a constant for autograd. See :meth:`torch_esn.Reservoir.rest_state`.
 """
 
 from __future__ import annotations

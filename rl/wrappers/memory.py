@@ -149,18 +149,6 @@ class EchoStateMemory(nn.Module):
             )
         return self.reservoir.step(self.inputs(obs, previous_action), h, check=False)
 
-    @torch.no_grad()
-    def restart(self, h: torch.Tensor, mask: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
-        """``h`` with the rows of ``mask`` (B,) bool replaced by :meth:`start` of their
-        first observations ``obs`` (B, M) (the other rows of ``obs`` are not read)."""
-        mask = checks.mask("mask", mask, h.shape[0]).to(h.device)
-        if not bool(mask.any()):
-            return h
-        rows = mask.nonzero()[:, 0]
-        h = h.clone()
-        h[rows] = self.start(obs[rows])
-        return h
-
     def _check_obs(self, obs: torch.Tensor) -> torch.Tensor:
         return checks.tensor("obs", obs, ndim=2, last=self.observation_size)
 

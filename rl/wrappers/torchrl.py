@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.data import Binary, Bounded, Categorical, MultiCategorical, MultiOneHot, OneHot
+from torchrl.data import Binary, Bounded, Categorical, MultiCategorical, MultiOneHot
 from torchrl.envs.transforms import Transform
 
 from .memory import EchoStateMemory
@@ -172,6 +172,4 @@ def _encoded_size(spec) -> int:
         )
     if isinstance(spec, Categorical):
         return int(spec.space.n)
-    if isinstance(spec, OneHot):
-        return int(spec.shape[-1])
-    return int(spec.shape[-1])
+    return int(spec.shape[-1])  # OneHot, Bounded, Unbounded: the action as it is

@@ -7,28 +7,13 @@ from torchrl.envs import CatTensors, Compose, GymEnv, SerialEnv, TransformedEnv 
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
 from rl.wrappers.torchrl import EchoStateTransform  # noqa: E402
-from torch_esn import Reservoir  # noqa: E402
+
+from .memory_reference import reference_reservoir  # noqa: E402
 
 try:
     from torchrl.collectors import Collector
 except ImportError:  # torchrl before 0.15
     from torchrl.collectors import SyncDataCollector as Collector
-
-
-def reference(transform: EchoStateTransform) -> Reservoir:
-    memory = transform.memory
-    return Reservoir(
-        memory.observation_size + memory.action_size,
-        memory.hidden_size,
-        spectral_radius=0.9,
-        density=0.1,
-        distribution="uniform",
-        input_scale=1.0,
-        leak_rate=0.5,
-        input_bias=0.2,
-        seed=0,
-        dtype=torch.float64,
-    )
 
 
 def test_the_transform_matches_a_hand_loop_and_restarts_at_episode_ends():
@@ -37,7 +22,7 @@ def test_the_transform_matches_a_hand_loop_and_restarts_at_episode_ends():
     env = TransformedEnv(base, transform)
     env.set_seed(0)
     rollout = env.rollout(200, break_when_any_done=False)  # resets inside, TorchRL's way
-    memory, res = transform.memory, reference(transform)
+    memory, res = transform.memory, reference_reservoir(transform.memory)
     h = None
     obs, states = rollout["observation"], rollout["echo_state"]
     actions, done = rollout["action"], rollout["next", "done"].squeeze(-1)

@@ -8,29 +8,13 @@ from gymnasium.utils.env_checker import check_env
 from gymnasium.vector import AutoresetMode
 
 from rl.wrappers import (
-    EchoStateMemory,
     EchoStateObservation,
     MaskVelocity,
     VectorEchoStateObservation,
     input_normalisation,
 )
-from torch_esn import Reservoir
 
-
-def reference_reservoir(memory: EchoStateMemory) -> Reservoir:
-    """A reservoir built directly with the wrapper's settings (the independent reference)."""
-    return Reservoir(
-        memory.observation_size + memory.action_size,
-        memory.hidden_size,
-        spectral_radius=0.9,
-        density=0.1,
-        distribution="uniform",
-        input_scale=1.0,
-        leak_rate=0.5,
-        input_bias=0.2,
-        seed=0,
-        dtype=torch.float64,
-    )
+from .memory_reference import reference_reservoir
 
 
 def hand_loop(reservoir, center, scale, steps, num_actions=None):
