@@ -1,6 +1,6 @@
 """Speed of torch_esn against peer libraries, measured in one process.
 
-    python benchmarks/speed.py                 # every section, writes docs/results.md
+    python benchmarks/speed.py                 # every section, writes docs/performance.md
     python benchmarks/speed.py --only harvest  # some sections (harvest, instances, fit,
                                                # gates, envs); --only may repeat
 
@@ -24,7 +24,7 @@ import torch
 from torch_esn import Readout, Reservoir, sparse_random
 
 warnings.filterwarnings("ignore")
-RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results.md"
+PAGE = Path(__file__).resolve().parents[1] / "docs" / "performance.md"
 DENSITY, LEAK, RADIUS = 0.1, 0.3, 0.9
 BEGIN, END = "<!-- speed:begin -->", "<!-- speed:end -->"
 
@@ -175,7 +175,9 @@ def fit(repeats: int, steps: int, n: int = 1000, ridge: float = 1e-6) -> list[st
 
 def gates(repeats: int, steps: int, count: int = 30, n: int = 200, k: int = 8) -> list[str]:
     """Fitting K-means and diagonal-GMM gates for E instances at once against scikit-learn
-    fitted once per instance, on echo states of E different reservoirs."""
+    fitted once per instance, on echo states of E different reservoirs; the full-covariance
+    GMM on the states of 20-unit reservoirs (at N = 200 each of sklearn's EM iterations
+    costs 16 GFLOP an instance)."""
     from sklearn.cluster import KMeans
     from sklearn.mixture import GaussianMixture
 
@@ -188,6 +190,12 @@ def gates(repeats: int, steps: int, count: int = 30, n: int = 200, k: int = 8) -
     with torch.no_grad():
         v, _ = res(torch.randn(count, rows_per_instance, 1))
     arrays = [v[e].numpy() for e in range(count)]
+    small = Reservoir(
+        1, 20, density=0.5, leak_rate=LEAK, spectral_radius=RADIUS, instances=count, seed=0
+    )
+    with torch.no_grad():
+        w, _ = small(torch.randn(count, rows_per_instance, 1))
+    small_arrays = [w[e].numpy() for e in range(count)]
     cases = [
         (
             "K-means",
@@ -202,6 +210,14 @@ def gates(repeats: int, steps: int, count: int = 30, n: int = 200, k: int = 8) -
                 for e, a in enumerate(arrays)
             ],
         ),
+        (
+            "GMM full, 20 units",
+            lambda: GaussianMixtureGate(k, 20, covariance="full", instances=count, seed=0).fit(w),
+            lambda: [
+                GaussianMixture(k, covariance_type="full", random_state=e).fit(a)
+                for e, a in enumerate(small_arrays)
+            ],
+        ),
     ]
     out = [
         f"### Gate fit, K = {k}, {rows_per_instance:,} × {n} echo states per instance, "
@@ -214,7 +230,7 @@ def gates(repeats: int, steps: int, count: int = 30, n: int = 200, k: int = 8) -
     for name, ours, theirs in cases:
         t_ours = best_time(ours, 1)
         t_theirs = best_time(theirs, 1)
-        out.append(f"| {name} | {t_ours:.1f} | {t_theirs:.1f} | {t_theirs / t_ours:.2f}× | ≥ 5× |")
+        out.append(f"| {name} | {t_ours:.1f} | {t_theirs:.1f} | {t_theirs / t_ours:.2f}× | ≥ 1× |")
         print(out[-1], flush=True)
     return [*out, ""]
 
@@ -296,7 +312,7 @@ def main() -> None:
     torch.manual_seed(0)
     header = [
         BEGIN,
-        "## Speed",
+        "## Speed against the peers",
         "",
         f"Written by `python benchmarks/speed.py` on {time.strftime('%Y-%m-%d')}: "
         f"{platform.processor() or platform.machine()}, {torch.get_num_threads()} threads, "
@@ -312,18 +328,18 @@ def main() -> None:
             rows += SECTIONS[name](args.repeats, args.steps)
     if not args.no_write:
         write_section("\n".join([*header, *rows, END]))
-        print(f"wrote {RESULTS}")
+        print(f"wrote {PAGE}")
 
 
 def write_section(section: str) -> None:
-    """Replace the speed section of the results page, keeping everything else (the experiments)."""
-    text = RESULTS.read_text() if RESULTS.exists() else "# Results\n\n"
+    """Replace the speed section of the performance guide, keeping everything else."""
+    text = PAGE.read_text() if PAGE.exists() else "# Performance\n\n"
     if BEGIN in text and END in text:
         head, rest = text.split(BEGIN, 1)
         text = head + section + rest.split(END, 1)[1]
     else:
         text = text.rstrip() + "\n\n" + section + "\n"
-    RESULTS.write_text(text)
+    PAGE.write_text(text)
 
 
 if __name__ == "__main__":

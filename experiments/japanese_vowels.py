@@ -9,6 +9,9 @@ test errors of `torch_esn.SequenceClassifier` over many reservoirs at once.
 Jaeger, Lukoševičius, Popovici & Siewert (Neural Networks 2007) report no test error with
 leaky-integrator ESNs. ``--validate`` fits on three quarters of the training set and scores
 the other quarter (every fourth utterance), so settings are chosen without the test set.
+The settings below were chosen by 5-fold cross-validation on the training set over
+reservoir seeds 0–2 (N ∈ {200, 500}, leak, radius, input scale, pooling, ridge); the test
+figures use seeds 100 on.
 """
 
 from __future__ import annotations
@@ -22,17 +25,20 @@ from timeseries.datasets import japanese_vowels
 from torch_esn import Reservoir, SequenceClassifier
 
 SETTINGS = dict(
-    hidden_size=200,
+    hidden_size=500,
     leak_rate=0.1,
     spectral_radius=0.9,
-    input_scale=0.5,
+    input_scale=0.25,
     input_bias=0.5,
     density=0.1,
 )
-POOLING, READOUT, RIDGE = "mean", "logistic", 1e-3
+# ridge on standardised features: λ per unit of mean squared error (RidgeStatistics.solve)
+POOLING, READOUT, RIDGE, STANDARDIZE = "mean+last", "ridge", 5e-3, True
 
 
-def errors(train, test, reservoirs: int, seed: int, settings: dict, pooling, readout, ridge):
+def errors(
+    train, test, reservoirs: int, seed: int, settings: dict, pooling, readout, ridge, standardize
+):
     """Misclassified test sequences per reservoir (E,), and by the ensemble of the E
     (the class of the largest mean probability; the mean score for the ridge readout)."""
     settings = dict(settings)
@@ -42,7 +48,12 @@ def errors(train, test, reservoirs: int, seed: int, settings: dict, pooling, rea
         train.values.shape[-1], N, instances=E, seed=seed, dtype=torch.float64, **settings
     )
     model = SequenceClassifier(
-        reservoir, len(train.classes), pooling=pooling, readout=readout, ridge=ridge
+        reservoir,
+        len(train.classes),
+        pooling=pooling,
+        readout=readout,
+        ridge=ridge,
+        standardize=standardize,
     )
 
     def repeat(t):  # every reservoir sees every sequence: instance-major rows
@@ -70,6 +81,7 @@ def main() -> None:
     parser.add_argument("--pooling", default=POOLING)
     parser.add_argument("--readout", default=READOUT)
     parser.add_argument("--ridge", type=float, default=RIDGE)
+    parser.add_argument("--standardize", action=argparse.BooleanOptionalAction, default=STANDARDIZE)
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -88,7 +100,15 @@ def main() -> None:
 
         train, test = part(train, ~held), part(train, held)
     wrong, ensemble = errors(
-        train, test, args.reservoirs, args.seed, settings, args.pooling, args.readout, args.ridge
+        train,
+        test,
+        args.reservoirs,
+        args.seed,
+        settings,
+        args.pooling,
+        args.readout,
+        args.ridge,
+        args.standardize,
     )
     accuracy = 1 - wrong.double() / len(test.labels)
     print(

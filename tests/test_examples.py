@@ -485,3 +485,27 @@ def test_the_crossed_design_runs_the_harness_trials_and_analyses_every_pair():
     assert result["settled"]["analysis"] is None and "additive" in result["settled"]["reason"]
     with pytest.raises(ValueError, match=r"every \(reservoir, stream\) pair exactly once"):
         crossed.analyse(made[:1] + made[:1])
+
+
+def run_example(name, argv, monkeypatch, capsys):
+    monkeypatch.setattr("sys.argv", [name, *argv])
+    load_example(name).main()
+    return capsys.readouterr().out
+
+
+def test_the_intrinsic_plasticity_example_brings_the_units_spread_to_its_target(
+    monkeypatch, capsys
+):
+    out = run_example("intrinsic_plasticity", ["--reservoirs", "2"], monkeypatch, capsys)
+    rows = [line.split() for line in out.splitlines() if line.split()[:1] in (["0"], ["1"])]
+    assert len(rows) == 2
+    for _, before, after, nrmse_before, nrmse_after in rows:
+        assert abs(float(after) - 0.2) < abs(float(before) - 0.2)  # towards σ = 0.2
+        assert float(nrmse_after) < float(nrmse_before)  # the over-driven reservoir mended
+
+
+def test_the_sklearn_pipeline_example_beats_a_memoryless_ridge(monkeypatch, capsys):
+    out = run_example("sklearn_pipeline", [], monkeypatch, capsys)
+    held_out = [float(line.rsplit(" ", 1)[1]) for line in out.splitlines() if "held-out" in line]
+    esn, memoryless = held_out
+    assert esn > memoryless + 0.2

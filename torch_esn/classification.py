@@ -5,6 +5,8 @@ For sequence b of length :math:`T_b` with echo states x(1..T_b) the features are
 
 * ``pooling="last"``: :math:`z_b = x(T_b)`;
 * ``pooling="mean"``: :math:`z_b = \frac1{T_b}\sum_{t \le T_b} x(t)`;
+* ``pooling="mean+last"``: both, side by side, :math:`z_b = [\bar x_b, x(T_b)]` (2N
+  features: the mean keeps the whole sequence, the last state its end);
 * ``pooling="votes"``: every step votes: a readout is fitted on each step's
   :math:`x(t)` with the sequence's label, and the class scores are summed over the steps,
   :math:`s_b = \sum_{t \le T_b} W x(t) + c`.
@@ -25,7 +27,7 @@ from .readout import Readout
 from .reservoir import Reservoir
 from .statistics import RidgeStatistics
 
-POOLINGS = ("last", "mean", "votes")
+POOLINGS = ("last", "mean", "mean+last", "votes")
 READOUTS = ("ridge", "logistic")
 
 
@@ -40,7 +42,8 @@ class SequenceClassifier(nn.Module):
     Args:
         reservoir: the reservoir (no output feedback).
         num_classes: C.
-        pooling: ``"last"``, ``"mean"`` or ``"votes"`` (module docstring).
+        pooling: ``"last"``, ``"mean"``, ``"mean+last"`` or ``"votes"`` (module
+            docstring).
         readout: ``"ridge"`` or ``"logistic"``.
         ridge: λ ≥ 0 (ridge: on the standardised features when ``standardize``).
         standardize: scale the ridge penalty by each feature's variance (ridge readout).
@@ -71,7 +74,7 @@ class SequenceClassifier(nn.Module):
         self.standardize = bool(standardize)
         self.max_iterations = checks.positive_int("max_iterations", max_iterations)
         self.readout = Readout(
-            reservoir.hidden_size,
+            reservoir.hidden_size * (2 if self.pooling == "mean+last" else 1),
             self.num_classes,
             instances=reservoir.instances,
             dtype=torch.float64,
@@ -97,8 +100,9 @@ class SequenceClassifier(nn.Module):
 
     @torch.no_grad()
     def features(self, u: torch.Tensor, lengths: torch.Tensor | None = None):
-        """``(z, weight)``: pooled features (B, 1, N) with weight (B, 1) of ones, or for
-        votes every step's state (B, T, N) with weight 1 on the valid steps, 0 after."""
+        """``(z, weight)``: pooled features (B, 1, N) ((B, 1, 2N) for ``"mean+last"``)
+        with weight (B, 1) of ones, or for votes every step's state (B, T, N) with weight 1
+        on the valid steps, 0 after."""
         u, lengths = self._inputs(u, lengths)
         x, _ = self.reservoir(u.to(self.reservoir.dtype))
         x = x.double()
@@ -106,10 +110,9 @@ class SequenceClassifier(nn.Module):
         valid = (torch.arange(T, device=x.device) < lengths[:, None]).double()  # (B, T)
         if self.pooling == "votes":
             return x, valid
-        if self.pooling == "last":
-            z = x[torch.arange(len(x), device=x.device), lengths - 1]
-        else:
-            z = (x * valid.unsqueeze(-1)).sum(1) / lengths[:, None].double()
+        last = x[torch.arange(len(x), device=x.device), lengths - 1]
+        mean = (x * valid.unsqueeze(-1)).sum(1) / lengths[:, None].double()
+        z = {"last": last, "mean": mean, "mean+last": torch.cat([mean, last], -1)}[self.pooling]
         return z.unsqueeze(1), torch.ones(len(z), 1, dtype=torch.float64, device=z.device)
 
     def _per_instance(self, t: torch.Tensor) -> torch.Tensor:

@@ -39,11 +39,12 @@ def pooled_by_hand(res, u, lengths, pooling):
     rows = []
     for b in range(len(u)):
         x, _ = res(u[b : b + 1, : lengths[b]])
-        rows.append(x[0, -1] if pooling == "last" else x[0].mean(0))
+        last, mean = x[0, -1], x[0].mean(0)
+        rows.append({"last": last, "mean": mean, "mean+last": torch.cat([mean, last])}[pooling])
     return torch.stack(rows).numpy()
 
 
-@pytest.mark.parametrize("pooling", ["last", "mean"])
+@pytest.mark.parametrize("pooling", ["last", "mean", "mean+last"])
 def test_the_ridge_readout_equals_scikit_learns_ridge_on_the_pooled_states(pooling):
     u, lengths, labels = data()
     model = SequenceClassifier(reservoir(), 4, pooling=pooling, ridge=0.1).fit(u, labels, lengths)

@@ -43,6 +43,21 @@ def test_kmeans_instances_equal_separate_fits():
     assert batched(data).shape == (3, 600, 4)
 
 
+def test_kmeans_is_translation_invariant_and_its_tolerance_exact_far_from_the_origin():
+    """The stopping tolerance is tol × the mean feature variance; far from the origin the
+    cheap form of that variance cancels, and the exact one must be taken."""
+    from torch_esn.gates._common import mean_feature_variance, squared_norms
+
+    x = torch.stack([blobs(spread=3.0), blobs(seed=1, spread=3.0) + 1e7])
+    exact = x.var(dim=1, unbiased=False).mean(-1)
+    torch.testing.assert_close(mean_feature_variance(x, squared_norms(x)), exact, rtol=1e-9, atol=0)
+    init = x[:, :4].clone()
+    gate = KMeansGate(4, 5, instances=2, dtype=torch.float64).fit(x, init=init)
+    moved = KMeansGate(4, 5, dtype=torch.float64).fit(x[1] - 1e7, init=init[1] - 1e7)
+    assert torch.equal(gate.n_iter[1:], moved.n_iter)
+    torch.testing.assert_close(gate.centers[1] - 1e7, moved.centers[0], rtol=0, atol=1e-6)
+
+
 def test_kmeans_same_seed_same_fit_and_state_dict_round_trip():
     x = blobs(spread=3.0).float()
     a = KMeansGate(4, 5, seed=3).fit(x)

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from torch_esn import Readout, Reservoir, _native, native_status
-from torch_esn.operator import CSR
+from torch_esn.csr import CSR
 
 needs_compiler = pytest.mark.skipif(
     not _native.available(), reason="no C compiler: the fused kernel is unavailable"

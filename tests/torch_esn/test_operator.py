@@ -2,7 +2,7 @@ import pytest
 import torch
 
 from torch_esn import Reservoir
-from torch_esn.operator import CSR, prefer_dense
+from torch_esn.csr import CSR, prefer_dense, prefer_dense_blocks
 
 
 def test_one_dense_or_sparse_rule():
@@ -12,6 +12,22 @@ def test_one_dense_or_sparse_rule():
     sparse = Reservoir(1, 100, density=0.04, seed=0).operator()
     dense = Reservoir(1, 100, density=0.5, seed=0).operator()
     assert sparse.csr is not None and dense.csr is None
+
+
+def test_the_block_kernels_take_csr_up_to_a_third_dense():
+    assert not prefer_dense_blocks(1, 100, 3000)  # density 0.3
+    assert prefer_dense_blocks(1, 100, 5000)  # density 0.5
+    # density 0.1 at N = 100: dense for one state per instance, CSR for blocks of them
+    res = Reservoir(3, 100, density=0.1, leak_rate=0.5, seed=0, dtype=torch.float64)
+    operator = res.operator()
+    assert operator.csr is None and operator.block_csr() is not None
+    assert Reservoir(3, 100, density=0.5, seed=0).operator().block_csr() is None
+    # the block path (8 sequences) gives the per-element path's states, each run alone
+    u = torch.randn(8, 40, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        together, _ = res(u)
+        alone = torch.cat([res(u[b : b + 1])[0] for b in range(8)])
+    torch.testing.assert_close(together, alone, rtol=1e-12, atol=1e-13)
 
 
 def test_csr_form_equals_the_dense_weights():

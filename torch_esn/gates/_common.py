@@ -39,8 +39,25 @@ def squared_distances(
 
 
 def center_scores(v: torch.Tensor, centers: torch.Tensor) -> torch.Tensor:
-    """||c_j||² − 2 v_n·c_j: the squared distance less ||v_n||², which argmin ignores."""
-    return torch.baddbmm(centers.square().sum(-1)[:, None], v, centers.mT, alpha=-2)
+    """||c_j||² − 2 v_n·c_j: the squared distance less ||v_n||², which argmin ignores.
+    (A plain product with −2c, then the norms added, runs faster than ``baddbmm``'s
+    scaled form on a CPU; the scaling by −2 is exact.)"""
+    return torch.matmul(v, (-2 * centers).mT).add_(centers.square().sum(-1)[:, None])
+
+
+def mean_feature_variance(v: torch.Tensor, v_norms: torch.Tensor) -> torch.Tensor:
+    r"""The mean over features of each problem's variance, (E, N, D) → (E,) float64:
+    :math:`\frac1D\big(\frac1N\sum_n\|v_n\|^2 - \|\bar v\|^2\big)` from the row norms
+    (E, N, 1), one cheap pass instead of a reduction over rows. Where the mean dominates
+    the spread, the difference loses its digits, and the exact two-pass variance is taken."""
+    squares = v_norms.double().sum((1, 2)) / v.shape[1]
+    mean_square = v.mean(1).double().square().sum(-1)
+    variance = (squares - mean_square) / v.shape[2]
+    lossy = variance * 1e3 < mean_square / v.shape[2]
+    if bool(lossy.any()):
+        exact = v[lossy].var(dim=1, unbiased=False).mean(-1).double()
+        variance = variance.masked_scatter(lossy, exact)
+    return variance
 
 
 class ActiveSet:

@@ -12,6 +12,7 @@ from ._common import (
     ActiveSet,
     center_scores,
     mark_non_finite,
+    mean_feature_variance,
     problems,
     squared_distances,
     squared_norms,
@@ -73,28 +74,33 @@ class KMeansGate(nn.Module):
         K = self.num_components
         if N < K:
             raise ValueError(f"v has {N} rows per instance, fewer than num_components={K}")
+        norms = squared_norms(v)
         if init is not None:
             init = checks.tensor("init", init, ndim=(2, 3), last=D, like=self.centers)
             centers = init.expand(E, K, D).reshape(E, 1, K, D).clone()
         else:
-            centers = self._kmeans_plus_plus(v)  # (E, R, K, D)
+            centers = self._kmeans_plus_plus(v, norms)  # (E, R, K, D)
         R = centers.shape[1]
-        tolerance = self.tol * v.var(dim=1, unbiased=False).mean(-1)  # (E,)
+        tolerance = self.tol * mean_feature_variance(v, norms).to(v.dtype)  # (E,)
         n_iter = torch.zeros(E, R, dtype=torch.int64, device=v.device)
         done = torch.zeros(E, R, dtype=torch.bool, device=v.device)
+        sums = CenterSums(E, R, K, D, v.device)
+        labels_before = torch.full((E, N, R), -1, dtype=torch.int64, device=v.device)
         work = ActiveSet(v)
         for _ in range(self.max_iter):  # each problem stops at its own convergence
             (rows,), i = work.data, work.index
             current, finished = centers[i], done[i]
             labels = center_scores(rows, current.flatten(1, 2)).view(-1, N, R, K).argmin(-1)
-            new = self._centers(rows, labels, current)
+            sums.move(rows, i, labels_before[i], labels)
+            labels_before[i] = labels
+            new = sums.centers(i, current)
             shift = (new - current).square().sum((-1, -2))  # (A, R)
             centers[i] = torch.where(finished[..., None, None], current, new)
             n_iter[i] += (~finished).long()
             done[i] = finished | (shift <= tolerance[i, None])
             if not work.update(~done.all(-1)):
                 break
-        distances = squared_distances(v, centers.flatten(1, 2)).view(E, N, R, K)
+        distances = squared_distances(v, centers.flatten(1, 2), norms).view(E, N, R, K)
         inertia = distances.min(-1).values.sum(1)  # (E, R)
         best = inertia.argmin(-1)
         pick = torch.arange(E, device=v.device)
@@ -104,7 +110,7 @@ class KMeansGate(nn.Module):
         self.fitted.fill_(True)
         return self
 
-    def _kmeans_plus_plus(self, v: torch.Tensor) -> torch.Tensor:
+    def _kmeans_plus_plus(self, v: torch.Tensor, norms: torch.Tensor) -> torch.Tensor:
         E, N, _ = v.shape
         R, K = self.n_init, self.num_components
         generator = torch.Generator(device=v.device)
@@ -112,7 +118,6 @@ class KMeansGate(nn.Module):
         pick = torch.arange(E, device=v.device)[:, None]
         first = torch.randint(N, (E, R), generator=generator, device=v.device)
         chosen = [v[pick, first]]  # (E, R, D) each
-        norms = squared_norms(v)
         closest = squared_distances(v, chosen[0], norms).mT  # (E, R, N)
         for _ in range(1, K):
             weights = closest.reshape(E * R, N)
@@ -124,18 +129,6 @@ class KMeansGate(nn.Module):
             chosen.append(v[pick, index])
             closest = torch.minimum(closest, squared_distances(v, chosen[-1], norms).mT)
         return torch.stack(chosen, dim=2)  # (E, R, K, D)
-
-    @staticmethod
-    def _centers(v: torch.Tensor, labels: torch.Tensor, previous: torch.Tensor) -> torch.Tensor:
-        E, N, R, K, D = *labels.shape, previous.shape[2], v.shape[-1]
-        # each row added to its centre's sum (E·N·R·D work; a one-hot product costs K times
-        # that): sum slot (e, r, k) of row n of instance e
-        slots = labels + (torch.arange(E * R, device=v.device) * K).view(E, 1, R)
-        rows = v.unsqueeze(2).expand(E, N, R, D).reshape(-1, D)
-        sums = v.new_zeros(E * R * K, D).index_add_(0, slots.flatten(), rows)
-        counts = torch.bincount(slots.flatten(), minlength=E * R * K).to(v.dtype)
-        sums, counts = sums.view(E, R, K, D), counts.view(E, R, K, 1)
-        return torch.where(counts > 0, sums / counts.clamp(min=1), previous)
 
     def predict(self, v: torch.Tensor) -> torch.Tensor:
         """Index of the nearest centre, int64 of v's leading shape; −1 for rows whose
@@ -162,3 +155,49 @@ class KMeansGate(nn.Module):
             f"num_components={self.num_components}, in_features={self.in_features}, "
             f"instances={self.instances}"
         )
+
+
+class CenterSums:
+    """Each centre's sum of rows and count, kept across Lloyd iterations: an iteration adds
+    and subtracts only the rows whose label changed, which after the first few iterations
+    are a small fraction of them. The running sums are float64, so they do not drift; rows
+    are summed in their own dtype a chunk at a time (as a from-scratch sum would be) and
+    each chunk's sums added in float64.
+
+    Slot (e, r, k) holds restart r's centre k of instance e.
+    """
+
+    CHUNK = 1 << 14  # rows summed in the rows' dtype before a float64 addition
+
+    def __init__(self, E: int, R: int, K: int, D: int, device) -> None:
+        self.R, self.K = R, K
+        self.sums = torch.zeros(E * R * K, D, dtype=torch.float64, device=device)
+        self.counts = torch.zeros(E * R * K, dtype=torch.int64, device=device)
+
+    def move(self, v, index, before, after) -> None:
+        """Rows v (A, N, D) of instances ``index`` (A,) change labels (A, N, R) from
+        ``before`` (−1: in no centre yet) to ``after``."""
+        a, n, r = (after != before).nonzero(as_tuple=True)
+        base = (index[a] * self.R + r) * self.K
+        old, new = before[a, n, r], after[a, n, r]
+        had = old >= 0
+        self.counts.index_add_(0, base + new, torch.ones_like(base))
+        self.counts.index_add_(0, (base + old)[had], torch.full_like(base[had], -1))
+        part_sums = v.new_empty(self.sums.shape)
+        for lo in range(0, len(a), self.CHUNK):
+            part = slice(lo, lo + self.CHUNK)
+            rows = v[a[part], n[part]]
+            part_sums.zero_().index_add_(0, base[part] + new[part], rows)
+            keep = had[part]
+            part_sums.index_add_(0, (base[part] + old[part])[keep], rows[keep], alpha=-1)
+            self.sums += part_sums
+
+    def centers(self, index, previous) -> torch.Tensor:
+        """The mean of each centre's rows for instances ``index``, (A, R, K, D) in
+        ``previous``'s dtype; a centre without rows keeps ``previous``."""
+        A, R, K, D = previous.shape
+        slots = (index[:, None] * (R * K) + torch.arange(R * K, device=index.device)).flatten()
+        sums = self.sums[slots].view(A, R, K, D)
+        counts = self.counts[slots].view(A, R, K, 1)
+        means = (sums / counts.clamp(min=1)).to(previous.dtype)
+        return torch.where(counts > 0, means, previous)
