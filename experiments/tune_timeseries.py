@@ -2,17 +2,23 @@
 
     python -m experiments.tune_timeseries --size 200 --trials 200 --steps 100 --seeds 0 1 2
     python -m experiments.tune_timeseries --size 200 --mode refine --refine-trials 50
+    python -m experiments.tune_timeseries --task narma10 --size 200 --seeds 0 1 2
 
 Both tune the same five hyperparameters in the same box (``timeseries.tuning``'s
 ``suggest_reservoir``) on the same reservoir draws (``--seeds``; a setting scores the mean
 over them) for the same score: log10 NRMSE84 of Mackey-Glass τ = 17 (3000 training
-steps). TPE evaluates that score directly; the gradient descends a differentiable
-stand-in (:func:`torch_esn.tune.forecast_loss`: 84-step closed loops from ``--loss-starts``
-starts after training), and its settings are scored every ``--score-every`` steps
-(outside the timed descent). ``--mode refine`` lets a shorter TPE search propose and the
-gradient refine its best ``--refine`` trials (what :func:`torch_esn.tune.search_and_refine`
-does in one call; timed here in its two parts). Then the best setting of each is scored
-at the unseen reservoir seeds ``--test-seeds`` on another stretch of the attractor.
+steps), or with ``--task narma10`` the log10 validation NRMSE of NARMA-10 (a one-step
+readout fitted on 2800 rows after a washout of 200, scored on the next 2000). TPE evaluates
+that score directly; the gradient descends a differentiable stand-in
+(:func:`torch_esn.tune.forecast_loss`: 84-step closed loops from ``--loss-starts`` starts
+after training; for NARMA-10 :func:`torch_esn.tune.readout_loss`, the same validation
+error per instance, averaged over the seeds as the NMSE rather than the log10 NRMSE),
+and its settings are scored every ``--score-every`` steps (outside the timed descent).
+``--mode refine`` lets a shorter TPE search propose and the gradient refine its best
+``--refine`` trials (what :func:`torch_esn.tune.search_and_refine` does in one call; timed
+here in its two parts). Then the best setting of each is scored at the unseen reservoir
+seeds ``--test-seeds`` on another stretch of the attractor (for
+NARMA-10: on another draw of its input).
 """
 
 from __future__ import annotations
@@ -25,10 +31,11 @@ import torch
 from scipy.stats import qmc
 
 from experiments.search_timeseries import evaluate_mackey_glass, mackey_glass_series
-from timeseries.tuning import MackeyGlassNRMSE84, suggest_reservoir
+from timeseries.tasks import narma
+from timeseries.tuning import MackeyGlassNRMSE84, NarmaNRMSE, suggest_reservoir
 from torch_esn import Reservoir
 from torch_esn.search import batched_search
-from torch_esn.tune import TUNABLE, Hyperparameters, descend, forecast_loss
+from torch_esn.tune import TUNABLE, Hyperparameters, descend, forecast_loss, readout_loss
 
 # the box of suggest_reservoir's defaults
 BOUNDS = dict(
@@ -42,6 +49,42 @@ DEFAULT_START = dict(
     spectral_radius=0.9, leak_rate=0.5, input_scale=0.5, input_bias=0.2, ridge=1e-8
 )
 ANOTHER_STRETCH = 20_500  # transient of the test series: 20k samples after the search's
+NARMA_STEPS, NARMA_TRAIN, NARMA_WASHOUT = 5000, 3000, 200
+NARMA_SEARCH_DRAW, NARMA_TEST_DRAW = 0, 1  # the input's seeds: searched on, tested on
+
+
+def narma_objective(size: int, seeds, draw: int) -> NarmaNRMSE:
+    u, y = narma(NARMA_STEPS + 1, 10, seed=draw)
+    return NarmaNRMSE(
+        size=size,
+        seeds=tuple(seeds),
+        inputs=u[:, :-1],  # the state after u(t) reads y(t + 1)
+        targets=y[:, 1:],
+        train=NARMA_TRAIN,
+        washout=NARMA_WASHOUT,
+    )
+
+
+def forecast_stand_in(series, loss_starts):
+    """Mackey-Glass: 84-step closed loops from ``loss_starts`` starts after training."""
+    s = series[0, :5000]
+
+    def loss(reservoir, h):
+        return forecast_loss(
+            reservoir, h, s, train=3000, washout=1000, starts=loss_starts, horizon=84
+        )
+
+    return loss
+
+
+def readout_stand_in(objective: NarmaNRMSE):
+    """NARMA-10: the objective's own validation error per instance, differentiable."""
+    u, y, T = objective.inputs[0], objective.targets[0], objective.train
+
+    def loss(reservoir, h):
+        return readout_loss(reservoir, h, (u[:T], y[:T]), (u[T:], y[T:]), washout=objective.washout)
+
+    return loss
 
 
 def starts(count: int, seed: int) -> list[dict]:
@@ -62,7 +105,7 @@ def starts(count: int, seed: int) -> list[dict]:
     return settings
 
 
-def gradient(hyper, series, size, seeds, score, score_every, steps, lr, loss_starts):
+def gradient(hyper, stand_in, size, seeds, score, score_every, steps, lr):
     """Descend from ``hyper``; returns the timed curve [(seconds, best score)] and the best
     setting found (by ``score``)."""
     E = hyper.instances
@@ -75,7 +118,6 @@ def gradient(hyper, series, size, seeds, score, score_every, steps, lr, loss_sta
         seed=[s for _ in range(E) for s in seeds],  # setting e on every search seed
         dtype=torch.float64,
     )
-    s = series[0, :5000]
     curve, best = [], (float("inf"), None)
     timed = [0.0]
     last = [time.perf_counter()]
@@ -90,13 +132,11 @@ def gradient(hyper, series, size, seeds, score, score_every, steps, lr, loss_sta
                 if value < best[0]:
                     best = (value, setting)
             curve.append((timed[0], best[0]))
-            print(f"  gradient step {step + 1}: {timed[0]:.0f} s, best log10 NRMSE84 {best[0]:.3f}")
+            print(f"  gradient step {step + 1}: {timed[0]:.0f} s, best score {best[0]:.3f}")
         last[0] = time.perf_counter()
 
     def loss(h):
-        return forecast_loss(
-            reservoir, h, s, train=3000, washout=1000, starts=loss_starts, horizon=84
-        )
+        return stand_in(reservoir, h)
 
     descend(loss, hyper, steps=steps, lr=lr, callback=checkpoint)
     return curve, best
@@ -117,6 +157,7 @@ def tpe(objective, trials, batch, seed):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", choices=["mackey-glass", "narma10"], default="mackey-glass")
     parser.add_argument("--size", type=int, default=200)
     parser.add_argument("--mode", choices=["gradient", "refine"], default="gradient")
     parser.add_argument("--trials", type=int, default=200, help="TPE trials")
@@ -135,8 +176,14 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
 
-    series = mackey_glass_series()
-    objective = MackeyGlassNRMSE84(size=args.size, seeds=tuple(args.seeds), series=series)
+    if args.task == "narma10":
+        objective = narma_objective(args.size, args.seeds, NARMA_SEARCH_DRAW)
+        stand_in = readout_stand_in(objective)
+    else:
+        series = mackey_glass_series()
+        objective = MackeyGlassNRMSE84(size=args.size, seeds=tuple(args.seeds), series=series)
+        stand_in = forecast_stand_in(series, args.loss_starts)
+    score_name = "log10 NRMSE" if args.task == "narma10" else "log10 NRMSE84"
 
     def score(settings):
         with torch.no_grad():
@@ -145,7 +192,7 @@ def main() -> None:
     print(f"TPE, {args.trials} trials in batches of {args.batch}:")
     study, tpe_curve = tpe(objective, args.trials, args.batch, args.seed)
     tpe_seconds, tpe_best = tpe_curve[-1]
-    print(f"  {tpe_seconds:.0f} s, best log10 NRMSE84 {tpe_best:.3f}")
+    print(f"  {tpe_seconds:.0f} s, best {score_name} {tpe_best:.3f}")
 
     if args.mode == "gradient":
         hyper = Hyperparameters.from_settings(starts(args.starts, args.seed), bounds=BOUNDS)
@@ -168,15 +215,7 @@ def main() -> None:
         print(f"  {search_seconds:.0f} s, best {ranked[0].value:.3f}")
     print(f"gradient, {hyper.instances} instances, {args.steps} steps:")
     curve, (grad_best, grad_setting) = gradient(
-        hyper,
-        series,
-        args.size,
-        args.seeds,
-        score,
-        args.score_every,
-        args.steps,
-        args.lr,
-        args.loss_starts,
+        hyper, stand_in, args.size, args.seeds, score, args.score_every, args.steps, args.lr
     )
     curve = [(search_seconds + t, v) for t, v in curve]
     reached = next((t for t, v in curve if v <= tpe_best), None)
@@ -185,10 +224,15 @@ def main() -> None:
 
     tests = {}
     for name, setting in (("tpe", study.best_trial.params), ("gradient", grad_setting)):
-        errors = evaluate_mackey_glass(setting, args.size, args.test_seeds, ANOTHER_STRETCH)
-        tests[name] = dict(setting=setting, nrmse84=errors.tolist())
+        if args.task == "narma10":
+            test = narma_objective(args.size, args.test_seeds, NARMA_TEST_DRAW)
+            with torch.no_grad():
+                errors = test.nrmse([setting])
+        else:
+            errors = evaluate_mackey_glass(setting, args.size, args.test_seeds, ANOTHER_STRETCH)
+        tests[name] = dict(setting=setting, nrmse=errors.tolist())
         print(
-            f"{name:>8} at unseen seeds: NRMSE84 median {errors.median():.2e}, mean "
+            f"{name:>8} at unseen seeds: NRMSE median {errors.median():.2e}, mean "
             f"{errors.mean():.2e}, worst {errors.max():.2e}"
         )
     out = dict(

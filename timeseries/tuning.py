@@ -1,5 +1,5 @@
 """Batched objectives for hyperparameter search (:mod:`torch_esn.search`) on the thesis's
-time-series benchmarks: Mackey-Glass NRMSE84 and the Lorenz valid time.
+time-series benchmarks — Mackey-Glass NRMSE84 and the Lorenz valid time — and on NARMA-10.
 
 Each objective takes a batch of E settings — spectral radius, leak rate, input scale,
 input bias and ridge per setting — builds *one* reservoir module holding E·R reservoirs
@@ -153,6 +153,65 @@ class LorenzValidTime(ReservoirObjective):
             if report is not None:
                 report(k, [-v for v in self.per_setting(times / (k + 1))])
         return [-v for v in self.per_setting(times / len(offsets))]
+
+
+@dataclass
+class NarmaNRMSE(ReservoirObjective):
+    """log10 validation NRMSE of a one-step readout on an input-output task such as NARMA-10:
+    ``inputs`` u (1, T, M) and ``targets`` y (1, T, O), aligned (row t's target is read from
+    the state after u(t)); fitted on rows ``washout … train``, scored on rows ``train …``,
+    whose states continue from the training ones, as :func:`torch_esn.tune.readout_loss`
+    (whose NMSE per instance is this NRMSE squared; over the R seeds this score averages the
+    log10 NRMSE, that loss the NMSE)."""
+
+    inputs: torch.Tensor | None = None
+    targets: torch.Tensor | None = None
+    train: int = 3000
+    washout: int = 200
+
+    def __post_init__(self) -> None:
+        for name in ("inputs", "targets"):
+            value = getattr(self, name)
+            if not isinstance(value, torch.Tensor) or value.ndim != 3 or value.shape[0] != 1:
+                raise ValueError(f"{name} must be a tensor of shape (1, T, ·), got {value!r:.80}")
+        T = self.inputs.shape[1]
+        if self.targets.shape[1] != T:
+            raise ValueError(f"targets have {self.targets.shape[1]} rows but inputs {T}")
+        if self.inputs.shape[2] != self.input_size:
+            raise ValueError(
+                f"inputs have {self.inputs.shape[2]} channels but input_size={self.input_size}"
+            )
+        if not 0 <= self.washout < self.train < T - 1:
+            raise ValueError(
+                f"need 0 <= washout < train < T - 1 (fit rows and at least 2 validation rows),"
+                f" got washout={self.washout}, train={self.train}, T={T}"
+            )
+
+    def predictions(self, params: list[dict]) -> torch.Tensor:
+        """The validation predictions (E·R, T − train, O) of every instance."""
+        reservoir = self.reservoir(params)
+        E = reservoir.instances
+        features = EmbellishedState(squares=self.squares)
+        u = self.inputs.to(torch.float64).expand(E, -1, -1)
+        y = self.targets.to(torch.float64).expand(E, -1, -1)
+        with torch.no_grad():
+            x, _ = reservoir(u)
+            z = features(u, x)
+        fit = slice(self.washout, self.train)
+        stats = RidgeStatistics.from_data(z[:, fit], y[:, fit], instances=E)
+        ridges = [float(p["ridge"]) for p in params for _ in self.seeds]
+        coefficients = ridge_path(stats, ridges)  # (E, F + 1, O), the bias row last
+        rows = z[:, self.train :]
+        return rows @ coefficients[:, :-1] + coefficients[:, -1:]
+
+    def nrmse(self, params: list[dict]) -> torch.Tensor:
+        """The validation NRMSE (E·R,) of every instance (setting-major)."""
+        truth = self.targets[:, self.train :].to(torch.float64)
+        error = (self.predictions(params) - truth).square().mean((1, 2))
+        return (error / truth.var()).sqrt()  # the spread as readout_loss takes it
+
+    def __call__(self, params: list[dict], report=None) -> list[float]:
+        return self.per_setting(torch.log10(self.nrmse(params)))
 
 
 def best_settings(study) -> dict:

@@ -43,6 +43,32 @@ def test_kmeans_instances_equal_separate_fits():
     assert batched(data).shape == (3, 600, 4)
 
 
+def test_kmeans_float32_instances_equal_separate_fits_bit_for_bit():
+    """More changed rows than one chunk of the running sums, across two instances: each
+    instance's centres must not depend on the other's rows."""
+    g = torch.Generator().manual_seed(0)
+    v = torch.randn(2, 10_000, 4, generator=g) * 3 + 10
+    init = v[:, :5].clone()
+    both = KMeansGate(5, 4, instances=2).fit(v, init=init)
+    alone = KMeansGate(5, 4).fit(v[1], init=init[1])
+    assert torch.equal(both.n_iter[1:], alone.n_iter)
+    assert torch.equal(both.centers[1], alone.centers[0])
+
+
+def test_kmeans_centres_are_the_means_of_their_rows_after_a_cluster_shrinks():
+    """A centre that once held many rows and ends with few: its running sum must not keep
+    the rounding of the rows that left (float32 rows, float64 sums)."""
+    g = torch.Generator().manual_seed(1)
+    v = torch.cat(
+        [1000 + torch.randn(60_000, 1, generator=g), 1020 + torch.randn(600, 1, generator=g)]
+    )
+    init = torch.tensor([[999.0], [1005.0]])
+    gate = KMeansGate(2, 1, tol=0.0).fit(v, init=init)
+    labels = gate.predict(v)
+    exact = torch.stack([v[labels == k].double().mean(0) for k in range(2)])
+    torch.testing.assert_close(gate.centers[0].double(), exact, rtol=0, atol=1e-4)
+
+
 def test_kmeans_is_translation_invariant_and_its_tolerance_exact_far_from_the_origin():
     """The stopping tolerance is tol × the mean feature variance; far from the origin the
     cheap form of that variance cancels, and the exact one must be taken."""
@@ -167,3 +193,9 @@ def test_bad_arguments():
         KMeansGate(2, 2).fit(torch.zeros(10, 3))
     with pytest.raises(TypeError, match=r"v must be a torch\.Tensor"):
         KMeansGate(2, 2).fit([[0.0, 1.0]])
+
+
+def test_kmeans_refuses_initial_centres_of_the_wrong_shape():
+    x = blobs()
+    with pytest.raises(ValueError, match=r"init must be \(K, D\)"):
+        KMeansGate(4, 5, dtype=torch.float64).fit(x, init=x[:3])

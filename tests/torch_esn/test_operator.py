@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from torch_esn import Reservoir
+from torch_esn import Reservoir, _native
 from torch_esn.csr import CSR, prefer_dense, prefer_dense_blocks
 
 
@@ -14,7 +14,7 @@ def test_one_dense_or_sparse_rule():
     assert sparse.csr is not None and dense.csr is None
 
 
-def test_the_block_kernels_take_csr_up_to_a_third_dense():
+def test_the_block_kernels_take_csr_up_to_a_third_dense(monkeypatch):
     assert not prefer_dense_blocks(1, 100, 3000)  # density 0.3
     assert prefer_dense_blocks(1, 100, 5000)  # density 0.5
     # density 0.1 at N = 100: dense for one state per instance, CSR for blocks of them
@@ -22,11 +22,21 @@ def test_the_block_kernels_take_csr_up_to_a_third_dense():
     operator = res.operator()
     assert operator.csr is None and operator.block_csr() is not None
     assert Reservoir(3, 100, density=0.5, seed=0).operator().block_csr() is None
-    # the block path (8 sequences) gives the per-element path's states, each run alone
+    # the block path (8 sequences) runs on CSR and gives the per-element path's (dense)
+    # states, each sequence run alone
+    taken = []
+
+    def spy(*arguments, **keywords):
+        taken.append(arguments[4] is not None)  # the csr argument
+        return leaky_sequence(*arguments, **keywords)
+
+    leaky_sequence = _native.leaky_sequence
+    monkeypatch.setattr(_native, "leaky_sequence", spy)
     u = torch.randn(8, 40, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():
         together, _ = res(u)
         alone = torch.cat([res(u[b : b + 1])[0] for b in range(8)])
+    assert taken == [True] + [False] * 8
     torch.testing.assert_close(together, alone, rtol=1e-12, atol=1e-13)
 
 

@@ -77,6 +77,11 @@ class KMeansGate(nn.Module):
         norms = squared_norms(v)
         if init is not None:
             init = checks.tensor("init", init, ndim=(2, 3), last=D, like=self.centers)
+            if init.shape[-2] != K or (init.ndim == 3 and init.shape[0] not in (1, E)):
+                raise ValueError(
+                    f"init must be (K, D) or (E, K, D) = ({K}, {D}) or ({E}, {K}, {D}), got "
+                    f"{tuple(init.shape)}"
+                )
             centers = init.expand(E, K, D).reshape(E, 1, K, D).clone()
         else:
             centers = self._kmeans_plus_plus(v, norms)  # (E, R, K, D)
@@ -160,14 +165,14 @@ class KMeansGate(nn.Module):
 class CenterSums:
     """Each centre's sum of rows and count, kept across Lloyd iterations: an iteration adds
     and subtracts only the rows whose label changed, which after the first few iterations
-    are a small fraction of them. The running sums are float64, so they do not drift; rows
-    are summed in their own dtype a chunk at a time (as a from-scratch sum would be) and
-    each chunk's sums added in float64.
+    are a small fraction of them. The sums are float64 and the rows are added to them one by
+    one in order, so they do not drift, and an instance's sums do not depend on the other
+    instances fitted beside it.
 
     Slot (e, r, k) holds restart r's centre k of instance e.
     """
 
-    CHUNK = 1 << 14  # rows summed in the rows' dtype before a float64 addition
+    CHUNK = 1 << 14  # changed rows converted to float64 at a time
 
     def __init__(self, E: int, R: int, K: int, D: int, device) -> None:
         self.R, self.K = R, K
@@ -183,14 +188,12 @@ class CenterSums:
         had = old >= 0
         self.counts.index_add_(0, base + new, torch.ones_like(base))
         self.counts.index_add_(0, (base + old)[had], torch.full_like(base[had], -1))
-        part_sums = v.new_empty(self.sums.shape)
         for lo in range(0, len(a), self.CHUNK):
             part = slice(lo, lo + self.CHUNK)
-            rows = v[a[part], n[part]]
-            part_sums.zero_().index_add_(0, base[part] + new[part], rows)
+            rows = v[a[part], n[part]].double()
+            self.sums.index_add_(0, base[part] + new[part], rows)
             keep = had[part]
-            part_sums.index_add_(0, (base[part] + old[part])[keep], rows[keep], alpha=-1)
-            self.sums += part_sums
+            self.sums.index_add_(0, (base[part] + old[part])[keep], rows[keep], alpha=-1)
 
     def centers(self, index, previous) -> torch.Tensor:
         """The mean of each centre's rows for instances ``index``, (A, R, K, D) in
