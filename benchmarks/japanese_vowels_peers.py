@@ -13,7 +13,7 @@
   unequal lengths) + `RidgeClassifierCV`, the usual pairing; seeded by ``--seed``.
 
 Fit time is harvest + readout on the 270 training utterances; the test time is not counted.
-Needs the ``bench`` and ``datasets`` extras.
+Needs the ``bench`` (ReservoirPy; numba for MiniRocket) and ``datasets`` (sktime) extras.
 """
 
 from __future__ import annotations
