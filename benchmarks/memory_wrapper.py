@@ -6,6 +6,7 @@ CartPole-v1 without velocities, seed by seed.
     python benchmarks/memory_wrapper.py cartpole --seeds 0 1 2    # scores at 50k steps
     python benchmarks/memory_wrapper.py cartpole --observe full   # the Markov reference
     python benchmarks/memory_wrapper.py pendulum --seeds 0 1 2 3 4
+    python benchmarks/memory_wrapper.py pendulum --observe lstm   # RecurrentPPO beside it
 
 ``cost``: sb3 PPO (the Zoo's CartPole-v1 settings, 8 envs) on CartPole with a
 ``hidden_size``-unit :class:`rl.wrappers.EchoStateObservation` around each env; the time
@@ -13,7 +14,9 @@ spent inside the wrappers' own ``reset``/``step`` (the environment's step exclud
 the whole ``learn`` is the wrapper's share of a training step.
 ``cartpole``, ``pendulum``: examples/ppo_cartpole_memory.py's (50k steps) or
 examples/ppo_pendulum_memory.py's (100k) run per seed — its mean deterministic return over
-10 episodes and its training seconds (one core); ``--observe memory|masked|full``.
+10 episodes and its training seconds (one core); ``--observe memory|masked|full``, and
+``lstm`` for Pendulum (sb3-contrib's RecurrentPPO on the masked observation, the Zoo's
+PendulumNoVel-v1 settings).
 """
 
 from __future__ import annotations
@@ -130,9 +133,11 @@ def main() -> None:
     parser.add_argument("--hidden-size", type=int, default=200)
     parser.add_argument("--steps", type=int, default=None)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
-    parser.add_argument("--observe", choices=["memory", "masked", "full"], default="memory")
+    parser.add_argument("--observe", choices=["memory", "masked", "full", "lstm"], default="memory")
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
+    if args.observe == "lstm" and args.what != "pendulum":
+        parser.error(f"--observe lstm is Pendulum's RecurrentPPO peer, got {args.what!r}")
     if args.what == "cost":
         out = cost(args.hidden_size, args.steps or 20_000, args.seeds[0])
         print(

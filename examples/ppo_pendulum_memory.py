@@ -4,6 +4,7 @@
     python examples/ppo_pendulum_memory.py               # 100k steps, one seed (~2 min)
     python examples/ppo_pendulum_memory.py --observe full     # the Markov reference
     python examples/ppo_pendulum_memory.py --observe masked   # memoryless on the masked task
+    python examples/ppo_pendulum_memory.py --observe lstm     # sb3-contrib's RecurrentPPO
 
 The RL Zoo's PendulumNoVel task: the angular velocity is zeroed
 (:class:`rl.wrappers.MaskVelocity`), so (cos θ, sin θ) alone cannot say which way the
@@ -13,6 +14,9 @@ reservoir driven by the observations and the previous torque
 the observation. PPO's settings are the Zoo's tuned Pendulum-v1 ones (4 envs, n_steps
 1024, γ 0.9, gSDE, observations normalised); the score is the mean return of deterministic
 episodes (about −150 to −200 is swung up and held; a random policy returns about −1200).
+``--observe lstm`` is the peer: sb3-contrib's RecurrentPPO on the masked observation with
+the Zoo's PendulumNoVel-v1 settings (the same PPO ones, its LSTM policy below; the
+``peers`` extra).
 """
 
 from __future__ import annotations
@@ -40,8 +44,15 @@ PPO = dict(  # rl-zoo3 ppo.yml, Pendulum-v1
     sde_sample_freq=4,
 )
 MEMORY = dict(hidden_size=100, previous_action="value", spectral_radius=0.9, leak_rate=0.5)
+LSTM_POLICY = dict(  # rl-zoo3 ppo_lstm.yml, PendulumNoVel-v1
+    ortho_init=False,
+    activation_fn=torch.nn.ReLU,
+    lstm_hidden_size=64,
+    enable_critic_lstm=True,
+    net_arch=dict(pi=[64], vf=[64]),
+)
 EVAL_EPISODES = 10
-OBSERVATIONS = ("memory", "masked", "full")
+OBSERVATIONS = ("memory", "masked", "full", "lstm")
 
 
 def make_env(observe: str):
@@ -49,7 +60,7 @@ def make_env(observe: str):
         if observe == "full":
             return env
         env = MaskVelocity(env)
-        return EchoStateObservation(env, **MEMORY) if observe == "memory" else env
+        return EchoStateObservation(env, **MEMORY) if observe == "memory" else env  # lstm: masked
 
     return make
 
@@ -63,7 +74,14 @@ def train(seed: int, steps: int = STEPS, observe: str = "memory"):
     torch.set_num_threads(1)
     env = make_vec_env("Pendulum-v1", n_envs=N_ENVS, seed=seed, wrapper_class=make_env(observe))
     env = VecNormalize(env, norm_obs=True, norm_reward=True, gamma=PPO["gamma"])
-    model = PPOModel("MlpPolicy", env, seed=seed, device="cpu", **PPO)
+    if observe == "lstm":
+        from sb3_contrib import RecurrentPPO
+
+        model = RecurrentPPO(
+            "MlpLstmPolicy", env, seed=seed, device="cpu", policy_kwargs=LSTM_POLICY, **PPO
+        )
+    else:
+        model = PPOModel("MlpPolicy", env, seed=seed, device="cpu", **PPO)
     start = time.perf_counter()
     model.learn(steps)
     return model, env, time.perf_counter() - start
@@ -79,10 +97,12 @@ def evaluate(model, train_env, seed: int, observe: str = "memory", episodes=EVAL
     env.obs_rms = train_env.obs_rms
     returns, total = [], 0.0
     obs = env.reset()
+    state, start = None, np.ones(1, dtype=bool)  # the LSTM's state; unused by PPO's MLP
     while len(returns) < episodes:
-        action, _ = model.predict(obs, deterministic=True)
+        action, state = model.predict(obs, state=state, episode_start=start, deterministic=True)
         obs, reward, done, _ = env.step(action)
         total += float(reward[0])
+        start = done
         if done[0]:
             returns.append(total)
             total = 0.0

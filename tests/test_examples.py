@@ -509,3 +509,26 @@ def test_the_sklearn_pipeline_example_beats_a_memoryless_ridge(monkeypatch, caps
     held_out = [float(line.rsplit(" ", 1)[1]) for line in out.splitlines() if "held-out" in line]
     esn, memoryless = held_out
     assert esn > memoryless + 0.2
+
+
+@pytest.mark.parametrize("observe", ["memory", "lstm"])
+def test_the_pendulum_example_scores_as_stable_baselines3_evaluates(observe, monkeypatch):
+    """The example's deterministic evaluation (the LSTM's state carried, reset at episode
+    starts) against sb3's own ``evaluate_policy`` on the same fresh environments."""
+    pytest.importorskip("sb3_contrib")
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    example = load_example("ppo_pendulum_memory")
+    monkeypatch.setattr(example, "PPO", dict(example.PPO, n_steps=64, n_epochs=2))
+    model, train_env, _ = example.train(0, 256, observe)
+    ours = example.evaluate(model, train_env, 0, observe, episodes=2)
+    env = make_vec_env(
+        "Pendulum-v1", n_envs=1, seed=10_000, wrapper_class=example.make_env(observe)
+    )
+    env = VecNormalize(env, norm_obs=True, norm_reward=False, training=False)
+    env.obs_rms = train_env.obs_rms
+    reference, _ = evaluate_policy(model, env, n_eval_episodes=2, deterministic=True)
+    assert ours == pytest.approx(reference, rel=1e-6)  # sb3 sums the rewards in float32
+    assert -16.3 * 200 <= ours <= 0  # Pendulum's reward bounds over 200 steps

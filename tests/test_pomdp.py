@@ -10,7 +10,13 @@ from scipy.stats import trim_mean
 from experiments.pomdp import cells as cells_module
 from experiments.pomdp.cells import Cell, cells, read, run_cells, shard
 from experiments.pomdp.contenders import run
-from experiments.pomdp.report import aggregates, improvements, per_task, score_matrices
+from experiments.pomdp.report import (
+    aggregates,
+    improvements,
+    per_task,
+    score_matrices,
+    tables,
+)
 from experiments.pomdp.tasks import TASKS, normalised
 
 
@@ -120,6 +126,20 @@ def test_score_matrices_normalise_and_leave_out_a_contender_without_a_task():
     table = per_task(results)
     cell = table[("cartpole-novel", "ppo")]
     assert cell["n"] == 5 and cell["low"] <= cell["mean"] <= cell["high"]
+
+
+def test_a_report_over_continuous_tasks_only_has_no_discrete_group(monkeypatch):
+    """Pendulum alone: the ESN_lr agent plays none of the tasks, so the report has the
+    one aggregate over all tasks and no empty discrete-action group."""
+    pytest.importorskip("rliable")
+    monkeypatch.setattr("experiments.pomdp.report.REPS", 100)
+    task = TASKS["pendulum-novel"]
+    results = [fake_result(c, task, s, 100) for c in ("ppo-reservoir", "ppo") for s in range(3)]
+    report = tables(results, {task.name: (-1200.0, -150.0)}, [task.name])
+    assert "Aggregate over all tasks (1)" in report
+    assert "discrete-action" not in report
+    with pytest.raises(ValueError, match="tasks must name at least one task"):
+        score_matrices(results, {}, [])
 
 
 def test_the_command_line_runs_a_small_suite_and_reports(tmp_path, monkeypatch, capsys):

@@ -20,6 +20,8 @@ warnings.filterwarnings("ignore", "random_state is deprecated", FutureWarning)
 def score_matrices(results: list[dict], normalisation: dict, tasks: list[str]) -> dict:
     """contender → (runs, tasks) normalised final scores, over ``tasks`` (contenders that
     lack a task, or a seed of one, are left out); runs are seeds in order."""
+    if not tasks:
+        raise ValueError("tasks must name at least one task, got none")
     by = {}
     for r in results:
         by.setdefault(r["contender"], {}).setdefault(r["task"], {})[r["seed"]] = r["score"]
@@ -147,7 +149,7 @@ def tables(results: list[dict], normalisation: dict, tasks: list[str]) -> str:
             )
     out = ["\n".join(lines)]
     groups = [("all tasks", tasks)]
-    if discrete(tasks) != list(tasks):  # the ESN_lr agent plays these only
+    if discrete(tasks) and discrete(tasks) != list(tasks):  # the ESN_lr agent plays these only
         groups.append(("discrete-action tasks", discrete(tasks)))
     for label, names in groups:
         matrices = score_matrices(results, normalisation, names)

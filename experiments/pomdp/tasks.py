@@ -40,7 +40,8 @@ PENDULUM_PPO = dict(
     use_sde=True,
     sde_sample_freq=4,
 )
-# ppo_lstm.yml MountainCarContinuousNoVel-v0
+# ppo_lstm.yml MountainCarContinuousNoVel-v0 (the Zoo runs 8 envs and a 32-unit LSTM; the
+# suite runs 1 env and its one LSTM policy)
 MOUNTAIN_CAR_CONTINUOUS_PPO = dict(
     batch_size=256,
     n_steps=1024,
