@@ -117,9 +117,8 @@ def main() -> None:
     args = parser.parse_args()
     model, env, seconds = train(args.seed, args.steps, args.observe)
     score = evaluate(model, env, args.seed, args.observe)
-    print(
-        f"PPO ({args.observe}): mean return {score:.1f} after {args.steps} steps ({seconds:.0f} s)"
-    )
+    learner = "RecurrentPPO" if args.observe == "lstm" else f"PPO ({args.observe})"
+    print(f"{learner}: mean return {score:.1f} after {args.steps} steps ({seconds:.0f} s)")
 
 
 if __name__ == "__main__":

@@ -515,7 +515,7 @@ def test_the_sklearn_pipeline_example_beats_a_memoryless_ridge(monkeypatch, caps
 def test_the_pendulum_example_scores_as_stable_baselines3_evaluates(observe, monkeypatch):
     """The example's deterministic evaluation (the LSTM's state carried, reset at episode
     starts) against sb3's own ``evaluate_policy`` on the same fresh environments."""
-    pytest.importorskip("sb3_contrib")
+    pytest.importorskip("sb3_contrib" if observe == "lstm" else "stable_baselines3")
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.evaluation import evaluate_policy
     from stable_baselines3.common.vec_env import VecNormalize
