@@ -55,12 +55,15 @@ EVAL_EPISODES = 10
 OBSERVATIONS = ("memory", "masked", "full", "lstm")
 
 
-def make_env(observe: str):
+def make_env(observe: str, seed: int = 0):
+    """The wrapper for one run: its reservoir drawn from the run's seed (the evaluation
+    environments take the same draw the policy was trained on)."""
+
     def make(env):
         if observe == "full":
             return env
-        env = MaskVelocity(env)
-        return EchoStateObservation(env, **MEMORY) if observe == "memory" else env  # lstm: masked
+        env = MaskVelocity(env)  # what "masked" and "lstm" observe
+        return EchoStateObservation(env, **MEMORY, seed=seed) if observe == "memory" else env
 
     return make
 
@@ -72,7 +75,9 @@ def train(seed: int, steps: int = STEPS, observe: str = "memory"):
     from stable_baselines3.common.vec_env import VecNormalize
 
     torch.set_num_threads(1)
-    env = make_vec_env("Pendulum-v1", n_envs=N_ENVS, seed=seed, wrapper_class=make_env(observe))
+    env = make_vec_env(
+        "Pendulum-v1", n_envs=N_ENVS, seed=seed, wrapper_class=make_env(observe, seed)
+    )
     env = VecNormalize(env, norm_obs=True, norm_reward=True, gamma=PPO["gamma"])
     if observe == "lstm":
         from sb3_contrib import RecurrentPPO
@@ -92,7 +97,9 @@ def evaluate(model, train_env, seed: int, observe: str = "memory", episodes=EVAL
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import VecNormalize
 
-    env = make_vec_env("Pendulum-v1", n_envs=1, seed=seed + 10_000, wrapper_class=make_env(observe))
+    env = make_vec_env(
+        "Pendulum-v1", n_envs=1, seed=seed + 10_000, wrapper_class=make_env(observe, seed)
+    )
     env = VecNormalize(env, norm_obs=True, norm_reward=False, training=False)
     env.obs_rms = train_env.obs_rms
     returns, total = [], 0.0

@@ -525,7 +525,7 @@ def test_the_pendulum_example_scores_as_stable_baselines3_evaluates(observe, mon
     model, train_env, _ = example.train(0, 256, observe)
     ours = example.evaluate(model, train_env, 0, observe, episodes=2)
     env = make_vec_env(
-        "Pendulum-v1", n_envs=1, seed=10_000, wrapper_class=example.make_env(observe)
+        "Pendulum-v1", n_envs=1, seed=10_000, wrapper_class=example.make_env(observe, 0)
     )
     env = VecNormalize(env, norm_obs=True, norm_reward=False, training=False)
     env.obs_rms = train_env.obs_rms
