@@ -36,31 +36,23 @@ SETTINGS = dict(
 POOLING, READOUT, RIDGE, STANDARDIZE = "mean+last", "ridge", 5e-3, True
 
 
-def errors(
-    train, test, reservoirs: int, seed: int, settings: dict, pooling, readout, ridge, standardize
-):
+def errors(train, test, reservoirs: int, seed: int, settings: dict, classifier: dict):
     """Misclassified test sequences per reservoir (E,), and by the ensemble of the E
-    (the class of the largest mean probability; the mean score for the ridge readout)."""
+    (the class of the largest mean probability; the mean score for the ridge readout).
+    ``classifier``: :class:`~torch_esn.SequenceClassifier`'s keywords."""
     settings = dict(settings)
     N = settings.pop("hidden_size")
     E = reservoirs
     reservoir = Reservoir(
         train.values.shape[-1], N, instances=E, seed=seed, dtype=torch.float64, **settings
     )
-    model = SequenceClassifier(
-        reservoir,
-        len(train.classes),
-        pooling=pooling,
-        readout=readout,
-        ridge=ridge,
-        standardize=standardize,
-    )
+    model = SequenceClassifier(reservoir, len(train.classes), **classifier)
 
     def repeat(t):  # every reservoir sees every sequence: instance-major rows
         return t.repeat(E, *([1] * (t.ndim - 1)))
 
     model.fit(repeat(train.values), repeat(train.labels), repeat(train.lengths))
-    if readout == "logistic":
+    if classifier["readout"] == "logistic":
         scores = model.predict_proba(repeat(test.values), repeat(test.lengths))
     else:
         scores = model.decision_function(repeat(test.values), repeat(test.lengths))
@@ -99,17 +91,10 @@ def main() -> None:
             return type(d)(d.values[m], d.lengths[m], d.labels[m], d.classes, d.name)
 
         train, test = part(train, ~held), part(train, held)
-    wrong, ensemble = errors(
-        train,
-        test,
-        args.reservoirs,
-        args.seed,
-        settings,
-        args.pooling,
-        args.readout,
-        args.ridge,
-        args.standardize,
+    classifier = dict(
+        pooling=args.pooling, readout=args.readout, ridge=args.ridge, standardize=args.standardize
     )
+    wrong, ensemble = errors(train, test, args.reservoirs, args.seed, settings, classifier)
     accuracy = 1 - wrong.double() / len(test.labels)
     print(
         f"{'validation' if args.validate else 'test'} errors of {len(test.labels)} per "
