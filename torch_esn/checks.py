@@ -287,3 +287,28 @@ def leak_rate(leak_rate, time_constant, dt):
     if dt <= 0:
         raise ValueError(f"dt must be positive, got {dt}")
     return dt / time_constant
+
+
+def feedback(value, leading: tuple, size: int, like: torch.Tensor) -> torch.Tensor | None:
+    """A reservoir's fed-back outputs: None where it has ``feedback_size=0`` (and none may be
+    given), else required, with ``leading`` dimensions like u's and ``size`` last."""
+    if size == 0:
+        if value is not None:
+            raise ValueError("feedback was given but the reservoir has feedback_size=0")
+        return None
+    if value is None:
+        raise ValueError(f"feedback is required: the reservoir has feedback_size={size}")
+    value = tensor("feedback", value, ndim=len(leading) + 1, last=size, like=like)
+    if value.shape[:-1] != leading:
+        raise ValueError(
+            f"feedback must have leading shape {tuple(leading)} like u, got {tuple(value.shape)}"
+        )
+    return value
+
+
+def state(name: str, value, batch: int, size: int, like: torch.Tensor) -> torch.Tensor:
+    """A (B, N) reservoir state beside u of batch size ``batch``."""
+    value = tensor(name, value, ndim=2, last=size, like=like)
+    if value.shape[0] != batch:
+        raise ValueError(f"{name} has batch size {value.shape[0]} but u has {batch}")
+    return value

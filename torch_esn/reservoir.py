@@ -249,11 +249,11 @@ class Reservoir(nn.Module):
         (a diverging closed loop then yields inf/NaN rather than an error)."""
         if check:
             u = checks.tensor("u", u, ndim=2, last=self.input_size, like=self.recurrent_basis)
-            h = checks.tensor("h", h, ndim=2, last=self.hidden_size, like=self.recurrent_basis)
-            if h.shape[0] != u.shape[0]:
-                raise ValueError(f"h has batch size {h.shape[0]} but u has {u.shape[0]}")
+            h = checks.state("h", h, u.shape[0], self.hidden_size, self.recurrent_basis)
             checks.batch_for_instances("u", u.shape[0], self.instances)
-            feedback = self._check_feedback(feedback, u.shape[:-1])
+            feedback = checks.feedback(
+                feedback, u.shape[:-1], self.feedback_size, self.recurrent_basis
+            )
         E = self.instances
         operator = self.operator(live=self._needs_grad(u, h, feedback))
         fb = None if feedback is None else feedback.reshape(E, -1, self.feedback_size)
@@ -388,37 +388,12 @@ class Reservoir(nn.Module):
         u = checks.tensor("u", u, ndim=3, last=self.input_size, like=self.recurrent_basis)
         B = u.shape[0]
         checks.batch_for_instances("u", B, self.instances)
-        feedback = self._check_feedback(feedback, u.shape[:-1])
+        feedback = checks.feedback(feedback, u.shape[:-1], self.feedback_size, self.recurrent_basis)
         if h0 is None:
             h0 = u.new_zeros(B, self.hidden_size)
         else:
-            h0 = checks.tensor("h0", h0, ndim=2, last=self.hidden_size, like=self.recurrent_basis)
-            if h0.shape[0] != B:
-                raise ValueError(f"h0 has batch size {h0.shape[0]} but u has {B}")
+            h0 = checks.state("h0", h0, B, self.hidden_size, self.recurrent_basis)
         return u, h0, feedback
-
-    def _check_feedback(self, feedback, leading) -> torch.Tensor | None:
-        if self.feedback_size == 0:
-            if feedback is not None:
-                raise ValueError("feedback was given but the reservoir has feedback_size=0")
-            return None
-        if feedback is None:
-            raise ValueError(
-                f"feedback is required: the reservoir has feedback_size={self.feedback_size}"
-            )
-        feedback = checks.tensor(
-            "feedback",
-            feedback,
-            ndim=len(leading) + 1,
-            last=self.feedback_size,
-            like=self.recurrent_basis,
-        )
-        if feedback.shape[:-1] != leading:
-            raise ValueError(
-                f"feedback must have leading shape {tuple(leading)} like u, "
-                f"got {tuple(feedback.shape)}"
-            )
-        return feedback
 
     def extra_repr(self) -> str:
         bias = None if self.input_bias is None else checks.short(self.input_bias)
