@@ -33,7 +33,7 @@ from torch_esn.distributed import fit_distributed
 SERIES = 8  # training series in all, spread over the processes
 STEPS, WASHOUT = 2000, 100
 RESERVOIR = dict(spectral_radius=0.9, leak_rate=0.3, input_scale=0.5, input_bias=0.5, density=0.1)
-HIDDEN, RIDGE = 200, 1e-8
+HIDDEN, RIDGE = 200, 1e-6
 
 
 def main() -> None:
