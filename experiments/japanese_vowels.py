@@ -71,6 +71,7 @@ def main() -> None:
     parser.add_argument("--input-scale", type=float, default=SETTINGS["input_scale"])
     parser.add_argument("--hidden-size", type=int, default=SETTINGS["hidden_size"])
     parser.add_argument("--pooling", default=POOLING)
+    parser.add_argument("--points", type=int, default=5, help="D of --pooling points")
     parser.add_argument("--readout", default=READOUT)
     parser.add_argument("--ridge", type=float, default=RIDGE)
     parser.add_argument("--standardize", action=argparse.BooleanOptionalAction, default=STANDARDIZE)
@@ -92,7 +93,11 @@ def main() -> None:
 
         train, test = part(train, ~held), part(train, held)
     classifier = dict(
-        pooling=args.pooling, readout=args.readout, ridge=args.ridge, standardize=args.standardize
+        pooling=args.pooling,
+        points=args.points,
+        readout=args.readout,
+        ridge=args.ridge,
+        standardize=args.standardize,
     )
     wrong, ensemble = errors(train, test, args.reservoirs, args.seed, settings, classifier)
     accuracy = 1 - wrong.double() / len(test.labels)

@@ -8,6 +8,8 @@ and significance tests of ESN_lr against the networks.
     python -m experiments.mountain_car --list                          # the recipes
     python -m experiments.mountain_car --critic esn-lstd-mor-delay --repeats 5 \
         --variant spectral_radius=0.6 --variant leak_rate=0.5   # the reservoir screened, paired
+    torchrun --nproc-per-node 2 -m experiments.mountain_car --critic esn-lr --trials 150 \
+        --distributed                         # each row's trials split over the ranks
 
 Each row is a recipe of ``experiments.recipes.RECIPES["mountain-car"]`` (``--critic``) on
 problem ``"mountain-car"`` (:func:`experiments.problems.mountain_car`) at one schedule; rows run
@@ -15,6 +17,11 @@ side by side in ``--workers`` processes (default: one per core with ``--full``),
 changes no figure, only the wall time. Every trial is seeded ``seed + trial``. EPT is the
 per-trial mean of the final five records, reported as a fraction of the value-iteration
 optimum of the same dynamics.
+
+``--distributed`` (under ``torchrun``, gloo, on one machine or several): each row's trials
+are split into contiguous shards, one per rank (:func:`run_row_over_ranks`), and merged on
+every rank; rank 0 prints the tables. Trial b seeded s runs exactly as one trial seeded
+s + b, so the merged row equals the row run whole in one process.
 
 ``--variant`` adds rows: each critic again with those reservoir coefficients (α, σ_in, λ)
 in place of its recipe's, in ``--change``'s syntax (``NAME=VALUE[,NAME=VALUE…]``). A
@@ -104,6 +111,46 @@ def run_row(
         max=float(ept.max()),
         seconds=seconds,
         records=run.records.tolist(),  # (R, B) goals per 1000 steps, for the figures
+    )
+
+
+def run_row_over_ranks(row: tuple, seed: int, logdir: str, threads=None, group=None) -> dict:
+    """Row ``(name, trials, repeats, setting)`` split over the ranks of a
+    ``torch.distributed`` process group: rank r trains the r-th contiguous share of the
+    trials (seeded from its first trial's seed) and every rank returns the merged row
+    (``all_gather_object``), equal to :func:`run_row`'s in one process."""
+    import torch.distributed as dist
+
+    if not dist.is_available() or not dist.is_initialized():
+        raise RuntimeError(
+            "run_row_over_ranks needs an initialised process group "
+            "(torch.distributed.init_process_group, e.g. under torchrun)"
+        )
+    name, trials, repeats, setting = row
+    world, rank = dist.get_world_size(group), dist.get_rank(group)
+    lo, hi = trials * rank // world, trials * (rank + 1) // world
+    mine = None
+    if hi > lo:
+        mine = run_row(name, hi - lo, repeats, setting, seed + lo, f"{logdir}/rank{rank}", threads)
+    gathered: list = [None] * world
+    dist.all_gather_object(gathered, mine, group=group)
+    return merge_shares([r for r in gathered if r is not None])
+
+
+def merge_shares(parts: list[dict]) -> dict:
+    """One row from its shares of the trials, in rank order: the trials side by side, the
+    scores over all of them, the time of the slowest share."""
+    ept = torch.tensor([e for r in parts for e in r["final_five_ept"]], dtype=torch.float64)
+    return dict(
+        parts[0],
+        trials=len(ept),
+        final_five_ept=ept.tolist(),
+        mean=float(ept.mean()),
+        std=float(ept.std()),
+        max=float(ept.max()),
+        seconds=max(r["seconds"] for r in parts),
+        records=torch.cat([torch.tensor(r["records"]) for r in parts], 1).tolist(),
+        shares=len(parts),
     )
 
 
@@ -237,6 +284,11 @@ def main() -> None:
     parser.add_argument(
         "--no-progress", dest="progress", action="store_false", help="no progress bars"
     )
+    parser.add_argument(
+        "--distributed",
+        action="store_true",
+        help="under torchrun: split each row's trials over the ranks (gloo)",
+    )
     args = parser.parse_args()
     if args.list:
         print(recipe_list("mountain-car"))
@@ -256,20 +308,39 @@ def main() -> None:
     if len(settings) > 1 and no_reservoir:
         parser.error(f"--variant changes a reservoir; --critic {' '.join(no_reservoir)} has none")
 
+    if args.distributed:
+        if args.workers is not None or args.full:
+            parser.error("--distributed splits the trials over the ranks: drop --workers/--full")
+        import torch.distributed as dist
+
+        dist.init_process_group("gloo")
+        workers = 1
+    rows = [(c, args.trials, n, s) for n in repeats for c in critics for s in settings]
+    if args.full:  # ch. 5.3.1: 150 trials at the 155k schedule
+        rows += [("esn-lr", 150, 5, ()), ("esn-td", 150, 5, ())]
+    if args.distributed:
+        torch.set_num_threads(1)
+        finished = (run_row_over_ranks(row, args.seed, args.logdir, threads=1) for row in rows)
+        if dist.get_rank() != 0:  # the other ranks train their shares; rank 0 reports
+            for _ in finished:
+                pass
+            dist.destroy_process_group()
+            return
+    else:
+        finished = run_rows(rows, workers, args.seed, args.logdir, args.progress)
     optimum = mountain_car_optimum(300)
     opt = optimum.escapes_per_1000_steps
     print(
         f"value-iteration optimum (300×300 grid): {optimum.mean_steps:.2f} steps to goal, "
         f"EPT {opt:.1f}"
     )
-    rows = [(c, args.trials, n, s) for n in repeats for c in critics for s in settings]
-    if args.full:  # ch. 5.3.1: 150 trials at the 155k schedule
-        rows += [("esn-lr", 150, 5, ()), ("esn-td", 150, 5, ())]
     print("\n" + HEADER)
     results, start = [], time.perf_counter()
-    for r in run_rows(rows, workers, args.seed, args.logdir, args.progress):
+    for r in finished:
         print_row(r, opt)
         results.append(dict(r, optimum_ept=opt))
+    if args.distributed:
+        dist.destroy_process_group()
     if workers > 1:  # rows came in the order they finished: the table again, in order
         order = {row: i for i, row in enumerate(rows)}
         results.sort(

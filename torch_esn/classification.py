@@ -7,6 +7,11 @@ For sequence b of length :math:`T_b` with echo states x(1..T_b) the features are
 * ``pooling="mean"``: :math:`z_b = \frac1{T_b}\sum_{t \le T_b} x(t)`;
 * ``pooling="mean+last"``: both, side by side, :math:`z_b = [\bar x_b, x(T_b)]` (2N
   features: the mean keeps the whole sequence, the last state its end);
+* ``pooling="points"``: the states at D equally spaced points of the sequence,
+  :math:`z_b = [x(\tau_1), \dots, x(\tau_D)]`,
+  :math:`\tau_d = 1 + (T_b - 1)\frac{d - 1}{D - 1}`, x linearly interpolated between
+  steps (D·N features: a fixed-size view of a sequence of any length that keeps its
+  course);
 * ``pooling="votes"``: every step votes: a readout is fitted on each step's
   :math:`x(t)` with the sequence's label, and the class scores are summed over the steps,
   :math:`s_b = \sum_{t \le T_b} W x(t) + c`.
@@ -27,7 +32,7 @@ from .readout import Readout
 from .reservoir import Reservoir
 from .statistics import RidgeStatistics
 
-POOLINGS = ("last", "mean", "mean+last", "votes")
+POOLINGS = ("last", "mean", "mean+last", "points", "votes")
 READOUTS = ("ridge", "logistic")
 
 
@@ -42,8 +47,9 @@ class SequenceClassifier(nn.Module):
     Args:
         reservoir: the reservoir (no output feedback).
         num_classes: C.
-        pooling: ``"last"``, ``"mean"``, ``"mean+last"`` or ``"votes"`` (module
-            docstring).
+        pooling: ``"last"``, ``"mean"``, ``"mean+last"``, ``"points"`` or ``"votes"``
+            (module docstring).
+        points: D ≥ 2, the points of ``pooling="points"``.
         readout: ``"ridge"`` or ``"logistic"``.
         ridge: λ ≥ 0 (ridge: on the standardised features when ``standardize``).
         standardize: scale the ridge penalty by each feature's variance (ridge readout).
@@ -60,6 +66,7 @@ class SequenceClassifier(nn.Module):
         ridge: float = 1e-6,
         standardize: bool = False,
         max_iterations: int = 200,
+        points: int = 5,
     ) -> None:
         super().__init__()
         if not isinstance(reservoir, Reservoir) or reservoir.feedback_size:
@@ -73,8 +80,11 @@ class SequenceClassifier(nn.Module):
         self.ridge = checks.finite_number("ridge", ridge, minimum=0.0)
         self.standardize = bool(standardize)
         self.max_iterations = checks.positive_int("max_iterations", max_iterations)
+        self.points = checks.positive_int("points", points)
+        if self.points < 2:
+            raise ValueError(f"points must be at least 2, got {points}")
         self.readout = Readout(
-            reservoir.hidden_size * (2 if self.pooling == "mean+last" else 1),
+            reservoir.hidden_size * {"mean+last": 2, "points": self.points}.get(self.pooling, 1),
             self.num_classes,
             instances=reservoir.instances,
             dtype=torch.float64,
@@ -100,9 +110,9 @@ class SequenceClassifier(nn.Module):
 
     @torch.no_grad()
     def features(self, u: torch.Tensor, lengths: torch.Tensor | None = None):
-        """``(z, weight)``: pooled features (B, 1, N) ((B, 1, 2N) for ``"mean+last"``)
-        with weight (B, 1) of ones, or for votes every step's state (B, T, N) with weight 1
-        on the valid steps, 0 after."""
+        """``(z, weight)``: pooled features (B, 1, N) ((B, 1, 2N) for ``"mean+last"``,
+        (B, 1, D·N) for ``"points"``) with weight (B, 1) of ones, or for votes every step's
+        state (B, T, N) with weight 1 on the valid steps, 0 after."""
         u, lengths = self._inputs(u, lengths)
         x, _ = self.reservoir(u.to(self.reservoir.dtype))
         x = x.double()
@@ -110,10 +120,25 @@ class SequenceClassifier(nn.Module):
         valid = (torch.arange(T, device=x.device) < lengths[:, None]).double()  # (B, T)
         if self.pooling == "votes":
             return x, valid
-        last = x[torch.arange(len(x), device=x.device), lengths - 1]
-        mean = (x * valid.unsqueeze(-1)).sum(1) / lengths[:, None].double()
-        z = {"last": last, "mean": mean, "mean+last": torch.cat([mean, last], -1)}[self.pooling]
+        if self.pooling == "points":
+            z = self._at_points(x, lengths)
+        else:
+            last = x[torch.arange(len(x), device=x.device), lengths - 1]
+            mean = (x * valid.unsqueeze(-1)).sum(1) / lengths[:, None].double()
+            z = {"last": last, "mean": mean, "mean+last": torch.cat([mean, last], -1)}
+            z = z[self.pooling]
         return z.unsqueeze(1), torch.ones(len(z), 1, dtype=torch.float64, device=z.device)
+
+    def _at_points(self, x: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
+        """x (B, T, N) interpolated at the D points τ_d of each sequence: (B, D·N)."""
+        fraction = torch.linspace(0, 1, self.points, dtype=x.dtype, device=x.device)
+        where = (lengths[:, None] - 1).to(x.dtype) * fraction  # (B, D), 0-based positions
+        below = where.floor().long()
+        above = torch.minimum(below + 1, lengths[:, None] - 1)
+        share = (where - below).unsqueeze(-1)
+        rows = torch.arange(len(x), device=x.device)[:, None]
+        z = (1 - share) * x[rows, below] + share * x[rows, above]  # (B, D, N)
+        return z.reshape(len(x), -1)
 
     def _per_instance(self, t: torch.Tensor) -> torch.Tensor:
         """(B, T, ·) → (E, k·T, ·): each instance's rows together."""

@@ -34,17 +34,27 @@ def data(B=40, T=25, seed=0):
     return u, lengths, labels
 
 
+def at_points(x: np.ndarray, points: int) -> np.ndarray:
+    """x (T, N) at D equally spaced points of [1, T], each unit by np.interp."""
+    T = len(x)
+    where = np.linspace(0, T - 1, points)
+    return np.stack([np.interp(where, np.arange(T), unit) for unit in x.T], 1).ravel()
+
+
 def pooled_by_hand(res, u, lengths, pooling):
     """The features by running each unpadded sequence alone."""
     rows = []
     for b in range(len(u)):
         x, _ = res(u[b : b + 1, : lengths[b]])
         last, mean = x[0, -1], x[0].mean(0)
+        if pooling == "points":
+            rows.append(torch.from_numpy(at_points(x[0].numpy(), 5)))
+            continue
         rows.append({"last": last, "mean": mean, "mean+last": torch.cat([mean, last])}[pooling])
     return torch.stack(rows).numpy()
 
 
-@pytest.mark.parametrize("pooling", ["last", "mean", "mean+last"])
+@pytest.mark.parametrize("pooling", ["last", "mean", "mean+last", "points"])
 def test_the_ridge_readout_equals_scikit_learns_ridge_on_the_pooled_states(pooling):
     u, lengths, labels = data()
     model = SequenceClassifier(reservoir(), 4, pooling=pooling, ridge=0.1).fit(u, labels, lengths)
@@ -112,5 +122,7 @@ def test_bad_lengths_and_labels_are_refused():
         model.fit(u, labels, lengths.int())
     with pytest.raises(ValueError, match=r"labels must lie in \[0, 4\)"):
         model.fit(u, labels + 4, lengths)
+    with pytest.raises(ValueError, match="points must be at least 2, got 1"):
+        SequenceClassifier(reservoir(), 4, pooling="points", points=1)
     with pytest.raises(ValueError, match="pooling must be one of"):
         SequenceClassifier(reservoir(), 4, pooling="max")
