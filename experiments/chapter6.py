@@ -6,7 +6,8 @@ through positions and angles only.
     python -m experiments.chapter6 acrobot --recipe esn-lr esn-lr-thesis --trials 150
     python -m experiments.chapter6 acrobot --integrator semi-implicit --plots figures/
     python -m experiments.chapter6 acrobot --trials 24 --seed 6000 --change window=20000
-    torchrun --nproc-per-node 2 -m experiments.chapter6 modified-mountain-car --distributed --trials 150
+    torchrun --nproc-per-node 2 -m experiments.chapter6 modified-mountain-car --distributed \
+        --trials 150
 
 The problems are :mod:`experiments.problems`' (the environment, the ε schedule, the goal
 shaping, the run and its final ε = 0 segment that is scored), the recipes

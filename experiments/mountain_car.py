@@ -19,9 +19,10 @@ per-trial mean of the final five records, reported as a fraction of the value-it
 optimum of the same dynamics.
 
 ``--distributed`` (under ``torchrun``, gloo, on one machine or several): each row's trials
-are split into contiguous shards, one per rank (:func:`run_row_over_ranks`), and merged on
-every rank; rank 0 prints the tables. Trial b seeded s runs exactly as one trial seeded
-s + b, so the merged row equals the row run whole in one process.
+are split into contiguous shares, one per rank (:func:`run_row_over_ranks`), and merged on
+every rank; rank 0 prints the tables (no progress bars: the ranks train in silence).
+Trial b seeded s runs exactly as one trial seeded s + b, so the merged row equals the row
+run whole in one process.
 
 ``--variant`` adds rows: each critic again with those reservoir coefficients (α, σ_in, λ)
 in place of its recipe's, in ``--change``'s syntax (``NAME=VALUE[,NAME=VALUE…]``). A
@@ -118,7 +119,9 @@ def run_row_over_ranks(row: tuple, seed: int, logdir: str, threads=None, group=N
     """Row ``(name, trials, repeats, setting)`` split over the ranks of a
     ``torch.distributed`` process group: rank r trains the r-th contiguous share of the
     trials (seeded from its first trial's seed) and every rank returns the merged row
-    (``all_gather_object``), equal to :func:`run_row`'s in one process."""
+    (``all_gather_object``), equal to :func:`run_row`'s in one process. Each rank logs its
+    share's TensorBoard scalars under ``logdir/rank{r}``. Needs at least as many trials as
+    ranks."""
     import torch.distributed as dist
 
     if not dist.is_available() or not dist.is_initialized():
@@ -128,13 +131,13 @@ def run_row_over_ranks(row: tuple, seed: int, logdir: str, threads=None, group=N
         )
     name, trials, repeats, setting = row
     world, rank = dist.get_world_size(group), dist.get_rank(group)
+    if trials < world:
+        raise ValueError(f"trials must be at least the {world} ranks, got {trials}")
     lo, hi = trials * rank // world, trials * (rank + 1) // world
-    mine = None
-    if hi > lo:
-        mine = run_row(name, hi - lo, repeats, setting, seed + lo, f"{logdir}/rank{rank}", threads)
+    mine = run_row(name, hi - lo, repeats, setting, seed + lo, f"{logdir}/rank{rank}", threads)
     gathered: list = [None] * world
     dist.all_gather_object(gathered, mine, group=group)
-    return merge_shares([r for r in gathered if r is not None])
+    return merge_shares(gathered)
 
 
 def merge_shares(parts: list[dict]) -> dict:
@@ -309,12 +312,14 @@ def main() -> None:
         parser.error(f"--variant changes a reservoir; --critic {' '.join(no_reservoir)} has none")
 
     if args.distributed:
-        if args.workers is not None or args.full:
-            parser.error("--distributed splits the trials over the ranks: drop --workers/--full")
+        if args.workers is not None:
+            parser.error("--distributed splits the trials over the ranks: drop --workers")
         import torch.distributed as dist
 
         dist.init_process_group("gloo")
-        workers = 1
+        workers, world = 1, dist.get_world_size()
+        if args.trials < world:
+            parser.error(f"--trials must be at least the {world} ranks, got {args.trials}")
     rows = [(c, args.trials, n, s) for n in repeats for c in critics for s in settings]
     if args.full:  # ch. 5.3.1: 150 trials at the 155k schedule
         rows += [("esn-lr", 150, 5, ()), ("esn-td", 150, 5, ())]
@@ -350,7 +355,8 @@ def main() -> None:
         for r in results:
             print_row(r, opt)
     total = time.perf_counter() - start
-    print(f"\nall rows: {total:.0f} s of wall time ({workers} worker(s))")
+    spread = f"{world} ranks" if args.distributed else f"{workers} worker(s)"
+    print(f"\nall rows: {total:.0f} s of wall time ({spread})")
     significance(results)
     paired_settings(results)
     if args.plots:

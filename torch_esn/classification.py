@@ -49,7 +49,7 @@ class SequenceClassifier(nn.Module):
         num_classes: C.
         pooling: ``"last"``, ``"mean"``, ``"mean+last"``, ``"points"`` or ``"votes"``
             (module docstring).
-        points: D ≥ 2, the points of ``pooling="points"``.
+        points: D ≥ 2, the points of ``pooling="points"`` (unused by the others).
         readout: ``"ridge"`` or ``"logistic"``.
         ridge: λ ≥ 0 (ridge: on the standardised features when ``standardize``).
         standardize: scale the ridge penalty by each feature's variance (ridge readout).
@@ -80,8 +80,8 @@ class SequenceClassifier(nn.Module):
         self.ridge = checks.finite_number("ridge", ridge, minimum=0.0)
         self.standardize = bool(standardize)
         self.max_iterations = checks.positive_int("max_iterations", max_iterations)
-        self.points = checks.positive_int("points", points)
-        if self.points < 2:
+        self.points = int(points)
+        if self.pooling == "points" and (checks.positive_int("points", points) < 2):
             raise ValueError(f"points must be at least 2, got {points}")
         self.readout = Readout(
             reservoir.hidden_size * {"mean+last": 2, "points": self.points}.get(self.pooling, 1),

@@ -65,6 +65,16 @@ def test_the_ridge_readout_equals_scikit_learns_ridge_on_the_pooled_states(pooli
     )
 
 
+def test_points_are_the_states_at_equally_spaced_points_in_time_order():
+    u, lengths, _ = data(B=12)
+    lengths[:3] = torch.tensor([1, 2, 3])  # one step: every point on it; two: between them
+    model = SequenceClassifier(reservoir(), 4, pooling="points", points=4)
+    z, _ = model.features(u, lengths)
+    for b in range(len(u)):
+        x, _ = model.reservoir(u[b : b + 1, : lengths[b]])
+        np.testing.assert_allclose(z[b, 0].numpy(), at_points(x[0].numpy(), 4), rtol=1e-12)
+
+
 def test_votes_sum_a_per_step_readout_over_each_sequence():
     u, lengths, labels = data()
     model = SequenceClassifier(reservoir(), 4, pooling="votes", ridge=0.1).fit(u, labels, lengths)
@@ -124,5 +134,6 @@ def test_bad_lengths_and_labels_are_refused():
         model.fit(u, labels + 4, lengths)
     with pytest.raises(ValueError, match="points must be at least 2, got 1"):
         SequenceClassifier(reservoir(), 4, pooling="points", points=1)
+    SequenceClassifier(reservoir(), 4, pooling="last", points=1)  # unused: not checked
     with pytest.raises(ValueError, match="pooling must be one of"):
         SequenceClassifier(reservoir(), 4, pooling="max")
