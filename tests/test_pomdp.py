@@ -156,3 +156,21 @@ def test_the_command_line_runs_a_small_suite_and_reports(tmp_path, monkeypatch, 
     assert "| cartpole-novel | ppo-reservoir |" in out and "IQM" in out
     assert (tmp_path / "normalisation.json").exists()
     assert len(list(tmp_path.rglob("seed0-steps400.json"))) == 2
+
+
+def test_learners_take_the_zoo_entry_s_environments_and_normalisation():
+    from experiments.pomdp.contenders import LSTM_POLICY, Learner
+    from experiments.pomdp.tasks import MOUNTAIN_CAR_CONTINUOUS_LSTM
+
+    pendulum = Learner("ppo-reservoir", TASKS["pendulum-novel"], 0, 1000)
+    assert pendulum.env.num_envs == 4
+    assert pendulum.env.norm_obs and pendulum.env.norm_reward and pendulum.env.gamma == 0.9
+    popgym = Learner("ppo", TASKS["repeat-previous-easy"], 0, 1000)
+    assert popgym.env.norm_obs and not popgym.env.norm_reward  # no Zoo entry: observations only
+    mcc = Learner("recurrent-ppo", TASKS["mountain-car-continuous-novel"], 0, 1000)
+    assert mcc.env.num_envs == 8
+    assert (
+        mcc.model.policy.lstm_actor.hidden_size == MOUNTAIN_CAR_CONTINUOUS_LSTM["lstm_hidden_size"]
+    )
+    cartpole = Learner("recurrent-ppo", TASKS["cartpole-novel"], 0, 1000)
+    assert cartpole.model.policy.lstm_actor.hidden_size == LSTM_POLICY["lstm_hidden_size"]

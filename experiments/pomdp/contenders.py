@@ -2,10 +2,11 @@
 without memory, sb3-contrib's RecurrentPPO (an LSTM), and the ESN_lr agent where actions
 are discrete — each trained for a task's steps and scored by deterministic episodes.
 
-Every PPO contender takes the task's settings (the Zoo's where it has them) and
-normalises observations (``VecNormalize``); RecurrentPPO adds the Zoo's LSTM policy (64
-units, separate critic LSTM). sb3-contrib has no GRU core, and no other recurrent PPO is
-installed: the suite has no GRU contender.
+Every PPO contender takes the task's settings (the Zoo's where it has them: its PPO
+settings, environments and reward normalisation) and normalises observations
+(``VecNormalize``); RecurrentPPO adds the Zoo's LSTM policy (64 units, separate critic
+LSTM; the task's own where the Zoo's entry has one). sb3-contrib has no GRU core, and no
+other recurrent PPO is installed: the suite has no GRU contender.
 """
 
 from __future__ import annotations
@@ -86,7 +87,9 @@ class Learner:
 
         make = task.make
         env = make_vec_env(lambda: self.wrap(make()), n_envs=task.envs, seed=seed)
-        self.env = VecNormalize(env, norm_obs=True, norm_reward=False)
+        self.env = VecNormalize(
+            env, norm_obs=True, norm_reward=task.normalize_reward, gamma=task.ppo["gamma"]
+        )
         self.normaliser = self.env
         settings = _schedules(task.ppo)
         if contender == "recurrent-ppo":
@@ -94,7 +97,7 @@ class Learner:
 
             self.model = RecurrentPPO(
                 "MlpLstmPolicy", self.env, seed=seed, device="cpu",
-                policy_kwargs=LSTM_POLICY, **settings,
+                policy_kwargs=task.lstm_policy or LSTM_POLICY, **settings,
             )  # fmt: skip
         else:
             from stable_baselines3 import PPO

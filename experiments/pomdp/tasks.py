@@ -40,8 +40,7 @@ PENDULUM_PPO = dict(
     use_sde=True,
     sde_sample_freq=4,
 )
-# ppo_lstm.yml MountainCarContinuousNoVel-v0 (the Zoo runs 8 envs and a 32-unit LSTM; the
-# suite runs 1 env and its one LSTM policy)
+# ppo_lstm.yml MountainCarContinuousNoVel-v0 (8 envs, and an LSTM policy of its own)
 MOUNTAIN_CAR_CONTINUOUS_PPO = dict(
     batch_size=256,
     n_steps=1024,
@@ -56,7 +55,14 @@ MOUNTAIN_CAR_CONTINUOUS_PPO = dict(
     use_sde=True,
     sde_sample_freq=8,
 )
-# ppo_lstm.yml Acrobot-v1 / MountainCarNoVel-v0 (16 envs in the Zoo; 8 here)
+MOUNTAIN_CAR_CONTINUOUS_LSTM = dict(
+    log_std_init=0.0,
+    ortho_init=False,
+    lstm_hidden_size=32,
+    enable_critic_lstm=True,
+    net_arch=dict(pi=[64], vf=[64]),
+)
+# ppo_lstm.yml Acrobot-v1 / MountainCarNoVel-v0 (16 envs)
 ACROBOT_PPO = dict(n_steps=256, gae_lambda=0.94, gamma=0.99, n_epochs=4, ent_coef=0.0)
 MOUNTAIN_CAR_PPO = dict(n_steps=16, gae_lambda=0.98, gamma=0.99, n_epochs=4, ent_coef=0.0)
 # sb3's defaults, shorter rollouts for 8 envs (POPGym's tasks have no Zoo entry)
@@ -72,6 +78,10 @@ class Task:
         steps: environment steps per run; ``budget``: where that number comes from.
         best, best_source: the best-known return and where it is from.
         ppo: PPO's (and RecurrentPPO's) settings; ``envs``: parallel environments.
+        normalize_reward: rewards scaled by ``VecNormalize`` as well as observations (the
+            Zoo's ``normalize: true``; every PPO contender normalises observations).
+        lstm_policy: RecurrentPPO's policy settings where the Zoo's entry has its own
+            (None: :data:`experiments.pomdp.contenders.LSTM_POLICY`).
         discrete: whether the actions are ``Discrete`` (the ESN_lr agent plays those).
         popgym: a POPGym task (the ``pomdp`` extra).
         published: a published score of a memory model on the task, with its budget.
@@ -85,6 +95,8 @@ class Task:
     best_source: str
     ppo: dict = field(repr=False)
     envs: int = 8
+    normalize_reward: bool = False
+    lstm_policy: dict | None = field(default=None, repr=False)
     discrete: bool = True
     popgym: bool = False
     published: str = ""
@@ -110,20 +122,24 @@ TASKS = {
     t.name: t
     for t in (
         Task("cartpole-novel", masked("CartPole-v1"), 100_000, "the Zoo's CartPoleNoVel-v1",
-             500.0, "the most an episode returns", CARTPOLE_PPO,
+             500.0, "the most an episode returns", CARTPOLE_PPO, normalize_reward=True,
              published="the Zoo's RecurrentPPO: 500.0 ± 0.0 at 100k"),
         Task("pendulum-novel", masked("Pendulum-v1"), 100_000, "the Zoo's PendulumNoVel-v1",
              -152.1, "the Zoo's DDPG on Pendulum-v1", PENDULUM_PPO, envs=4,
-             discrete=False, published="the Zoo's RecurrentPPO: −217.9 ± 140.1 at 100k"),
+             normalize_reward=True, discrete=False,
+             published="the Zoo's RecurrentPPO: −217.9 ± 140.1 at 100k"),
         Task("mountain-car-continuous-novel", masked("MountainCarContinuous-v0"), 300_000,
              "the Zoo's MountainCarContinuousNoVel-v0", 96.7,
-             "the Zoo's ARS on MountainCarContinuous-v0", MOUNTAIN_CAR_CONTINUOUS_PPO, envs=1,
-             discrete=False, published="the Zoo's RecurrentPPO: 91.5 ± 1.8 at 300k"),
+             "the Zoo's ARS on MountainCarContinuous-v0", MOUNTAIN_CAR_CONTINUOUS_PPO, envs=8,
+             normalize_reward=True, lstm_policy=MOUNTAIN_CAR_CONTINUOUS_LSTM, discrete=False,
+             published="the Zoo's RecurrentPPO: 91.5 ± 1.8 at 300k"),
         Task("acrobot-angles", masked("Acrobot-v1"), 100_000, "a tenth of the Zoo's Acrobot-v1",
-             -69.1, "the Zoo's QR-DQN on Acrobot-v1", ACROBOT_PPO),
+             -69.1, "the Zoo's QR-DQN on Acrobot-v1", ACROBOT_PPO, envs=16,
+             normalize_reward=True),
         Task("mountain-car-position", masked("MountainCar-v0"), 100_000,
              "a tenth of the Zoo's MountainCarNoVel-v0", -100.8,
-             "the Zoo's DQN on MountainCar-v0", MOUNTAIN_CAR_PPO),
+             "the Zoo's DQN on MountainCar-v0", MOUNTAIN_CAR_PPO, envs=16,
+             normalize_reward=True),
         Task("repeat-previous-easy", popgym_task("RepeatPreviousEasy"), 100_000,
              "this suite's (POPGym trains 15M)", 1.0, "POPGym's maximum", POPGYM_PPO,
              popgym=True),
