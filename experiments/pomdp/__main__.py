@@ -51,12 +51,13 @@ def figures(results, norm, tasks, folder: Path, label: str) -> list[Path]:
     fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.6))
     matrices = score_matrices(results, norm, list(tasks))
     taus = np.linspace(-0.25, 1.25, 61)
+    colour = {c: f"C{i}" for i, c in enumerate(CONTENDERS)}  # one per contender, both panels
     for contender, (t, points, band) in profiles(matrices, taus).items():
-        left.plot(t, points, label=contender)
-        left.fill_between(t, band[0], band[1], alpha=0.2)
+        left.plot(t, points, label=contender, color=colour[contender])
+        left.fill_between(t, band[0], band[1], alpha=0.2, color=colour[contender])
     left.set(xlabel="normalised score τ", ylabel="fraction of runs > τ", title="profiles")
     for contender, (fractions, iqm) in sample_efficiency(results, norm).items():
-        right.plot(fractions, iqm, marker="o", label=contender)
+        right.plot(fractions, iqm, marker="o", label=contender, color=colour[contender])
     right.set(xlabel="fraction of the steps", ylabel="IQM normalised score", title="samples")
     right.legend(fontsize=7)
     fig.tight_layout()
