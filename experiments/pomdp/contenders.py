@@ -41,10 +41,11 @@ def applies(contender: str, task: Task) -> bool:
     return contender != "esn-agent" or task.discrete
 
 
-def observation_wrapper(contender: str) -> Callable[[gymnasium.Env], gymnasium.Env]:
-    """What a contender puts between the task and its policy."""
+def observation_wrapper(contender: str, task: Task) -> Callable[[gymnasium.Env], gymnasium.Env]:
+    """What a contender puts between the task and its policy (the echo state: ``MEMORY``,
+    changed by the task's ``memory``)."""
     if contender == "ppo-reservoir":
-        return lambda env: EchoStateObservation(env, **MEMORY)
+        return lambda env: EchoStateObservation(env, **{**MEMORY, **task.memory})
     if contender == "ppo-frames":
         return lambda env: gymnasium.wrappers.FlattenObservation(
             gymnasium.wrappers.FrameStackObservation(env, FRAMES)
@@ -69,7 +70,7 @@ class Learner:
 
     def __init__(self, contender: str, task: Task, seed: int, steps: int) -> None:
         self.contender, self.task, self.seed = contender, task, seed
-        self.wrap = observation_wrapper(contender)
+        self.wrap = observation_wrapper(contender, task)
         self.normaliser = None
         if contender == "esn-agent":
             from rl.agents import ESNAgent

@@ -65,6 +65,9 @@ MOUNTAIN_CAR_CONTINUOUS_LSTM = dict(
 # ppo_lstm.yml Acrobot-v1 / MountainCarNoVel-v0 (16 envs)
 ACROBOT_PPO = dict(n_steps=256, gae_lambda=0.94, gamma=0.99, n_epochs=4, ent_coef=0.0)
 MOUNTAIN_CAR_PPO = dict(n_steps=16, gae_lambda=0.98, gamma=0.99, n_epochs=4, ent_coef=0.0)
+# counting over a whole deck needs a slow reservoir (leak 0.05: a time constant of ~20 of
+# its 51 steps); chosen on seeds 100–102 against leak 0.05 with input scale 0.3
+COUNTING_MEMORY = dict(leak_rate=0.05)
 # sb3's defaults, shorter rollouts for 8 envs (POPGym's tasks have no Zoo entry)
 POPGYM_PPO = dict(n_steps=128, batch_size=256, gae_lambda=0.95, gamma=0.99, n_epochs=10)
 
@@ -82,6 +85,8 @@ class Task:
             Zoo's ``normalize: true``; every PPO contender normalises observations).
         lstm_policy: RecurrentPPO's policy settings where the Zoo's entry has its own
             (None: :data:`experiments.pomdp.contenders.LSTM_POLICY`).
+        memory: the echo state's settings where the task needs its own (over
+            :data:`experiments.pomdp.contenders.MEMORY`).
         discrete: whether the actions are ``Discrete`` (the ESN_lr agent plays those).
         popgym: a POPGym task (the ``pomdp`` extra).
         published: a published score of a memory model on the task, with its budget.
@@ -97,6 +102,7 @@ class Task:
     envs: int = 8
     normalize_reward: bool = False
     lstm_policy: dict | None = field(default=None, repr=False)
+    memory: dict = field(default_factory=dict, repr=False)
     discrete: bool = True
     popgym: bool = False
     published: str = ""
@@ -145,7 +151,7 @@ TASKS = {
              popgym=True),
         Task("count-recall-easy", popgym_task("CountRecallEasy"), 100_000,
              "this suite's (POPGym trains 15M)", 1.0, "POPGym's maximum", POPGYM_PPO,
-             popgym=True),
+             popgym=True, memory=COUNTING_MEMORY),
         Task("position-only-cartpole-easy", popgym_task("PositionOnlyCartPoleEasy"), 100_000,
              "this suite's (POPGym trains 15M)", 1.0, "POPGym's maximum", POPGYM_PPO,
              popgym=True),
