@@ -50,7 +50,7 @@ from .progress import ProgressBar
 from .recipe import RESERVOIR_CRITICS, changed, describe, parse_variant
 from .recipes import RECIPES as ALL_RECIPES
 from .recipes import recipe_list
-from .workers import cores, worker_pool
+from .workers import cores, gather_over_ranks, worker_pool
 
 RECIPES = ALL_RECIPES["mountain-car"]
 
@@ -122,21 +122,15 @@ def run_row_over_ranks(row: tuple, seed: int, logdir: str, threads=None, group=N
     (``all_gather_object``), equal to :func:`run_row`'s in one process. Each rank logs its
     share's TensorBoard scalars under ``logdir/rank{r}``. Needs at least as many trials as
     ranks."""
-    import torch.distributed as dist
-
-    if not dist.is_available() or not dist.is_initialized():
-        raise RuntimeError(
-            "run_row_over_ranks needs an initialised process group "
-            "(torch.distributed.init_process_group, e.g. under torchrun)"
-        )
     name, trials, repeats, setting = row
-    world, rank = dist.get_world_size(group), dist.get_rank(group)
-    if trials < world:
-        raise ValueError(f"trials must be at least the {world} ranks, got {trials}")
-    lo, hi = trials * rank // world, trials * (rank + 1) // world
-    mine = run_row(name, hi - lo, repeats, setting, seed + lo, f"{logdir}/rank{rank}", threads)
-    gathered: list = [None] * world
-    dist.all_gather_object(gathered, mine, group=group)
+
+    def share(rank: int, world: int) -> dict:
+        if trials < world:
+            raise ValueError(f"trials must be at least the {world} ranks, got {trials}")
+        lo, hi = trials * rank // world, trials * (rank + 1) // world
+        return run_row(name, hi - lo, repeats, setting, seed + lo, f"{logdir}/rank{rank}", threads)
+
+    gathered = gather_over_ranks(share, "run_row_over_ranks", group)
     return merge_shares(gathered)
 
 

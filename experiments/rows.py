@@ -21,7 +21,7 @@ from .progress import ProgressBar
 from .recipe import change_label, changed
 from .recipes import RECIPES
 from .scoring import EPISODE_CAP, Score, train_and_score
-from .workers import cores, worker_pool
+from .workers import cores, gather_over_ranks, worker_pool
 
 
 @dataclass(frozen=True)
@@ -145,18 +145,12 @@ def run_row_over_ranks(row: Row, group=None, threads: int | None = None) -> dict
     ``torchrun``, on one machine or several): rank r runs shard r of :func:`shard_row`,
     every rank gathers the shards' results (``all_gather_object``) and returns the merged
     row, which equals the row run whole in one process."""
-    import torch.distributed as dist
 
-    if not dist.is_available() or not dist.is_initialized():
-        raise RuntimeError(
-            "run_row_over_ranks needs an initialised process group "
-            "(torch.distributed.init_process_group, e.g. under torchrun)"
-        )
-    world, rank = dist.get_world_size(group), dist.get_rank(group)
-    parts = shard_row(row, world)
-    mine = run_row(parts[rank], threads) if rank < len(parts) else None
-    gathered: list = [None] * world
-    dist.all_gather_object(gathered, mine, group=group)
+    def share(rank: int, world: int) -> dict | None:
+        parts = shard_row(row, world)
+        return run_row(parts[rank], threads) if rank < len(parts) else None
+
+    gathered = gather_over_ranks(share, "run_row_over_ranks", group)
     return merge_shards([r for r in gathered if r is not None])
 
 

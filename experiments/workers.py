@@ -48,3 +48,20 @@ def worker_pool(workers: int, **kwargs) -> ProcessPoolExecutor:
     for name, value in HEAP_SETTINGS.items():
         os.environ.setdefault(name, value)  # inherited by the spawned workers
     return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), **kwargs)
+
+
+def gather_over_ranks(run_share, name: str, group=None) -> list:
+    """``run_share(rank, world)`` on every rank of an initialised ``torch.distributed``
+    process group, and every rank's result on every rank, in rank order
+    (``all_gather_object``); ``name`` is the caller's, for the error without a group."""
+    import torch.distributed as dist
+
+    if not dist.is_available() or not dist.is_initialized():
+        raise RuntimeError(
+            f"{name} needs an initialised process group "
+            "(torch.distributed.init_process_group, e.g. under torchrun)"
+        )
+    world, rank = dist.get_world_size(group), dist.get_rank(group)
+    gathered: list = [None] * world
+    dist.all_gather_object(gathered, run_share(rank, world), group=group)
+    return gathered
