@@ -127,6 +127,45 @@ def test_truncation_leaves_the_loss_and_cuts_the_gradient():
     torch.testing.assert_close(g_long, g_whole)
 
 
+@pytest.mark.parametrize("size, density", [(20, 1.0), (120, 0.05)], ids=["dense", "csr"])
+@pytest.mark.parametrize("truncation", [None, 7])
+def test_the_recurrence_s_backward_equals_autograd_through_each_step(size, density, truncation):
+    """The one-node harvest against a hand-written loop of the update on autograd's tape:
+    states, and the gradients of every coefficient, of the input weights' scale and bias
+    and of the initial state, for a loss reading every step."""
+    r = Reservoir(
+        1, size, input_bias=1.0, density=density, instances=2, seed=5, dtype=torch.float64
+    )
+    h = Hyperparameters(2, **START)
+    update = TunedUpdate.of(r, h)
+    assert update.products.dense == (density == 1.0)
+    g = torch.Generator().manual_seed(1)
+    u = torch.randn(2, 40, 1, generator=g, dtype=torch.float64)
+    h0 = (0.1 * torch.randn(2, size, generator=g, dtype=torch.float64)).requires_grad_()
+    weights = torch.randn(2, 40, size, generator=g, dtype=torch.float64)
+    W0 = r.recurrent_basis
+    x, steps = h0, []
+    for t, drive in enumerate(update.drive(u).unbind(1)):
+        if truncation is not None and t % truncation == 0:
+            x = x.detach()
+        activation = drive + update.radius[:, 0] * torch.einsum("eij,ej->ei", W0, x)
+        x = update.retention[:, 0] * x + update.leak[:, 0] * torch.tanh(activation)
+        steps.append(x)
+    expected = torch.stack(steps, 1)
+    states = harvest(update, u, h0, truncation=truncation)
+    torch.testing.assert_close(states, expected, rtol=1e-13, atol=1e-13)
+    leaves = [h.spectral_radius, h.leak_rate, h.log_input_scale, h.input_bias, h0]
+    want = torch.autograd.grad(
+        (expected * weights).sum(), leaves, allow_unused=True, retain_graph=True
+    )
+    got = torch.autograd.grad((states * weights).sum(), leaves, allow_unused=True)
+    for name, a, b in zip(["radius", "leak", "scale", "bias", "h0"], got, want, strict=True):
+        if b is None:  # truncation cuts h0 off at the first step
+            assert a is None or not a.any(), name
+        else:
+            torch.testing.assert_close(a, b, rtol=1e-11, atol=1e-12, msg=name)
+
+
 def test_ridge_readout_equals_scikit_learn():
     g = torch.Generator().manual_seed(1)
     z = torch.randn(2, 50, 4, generator=g, dtype=torch.float64)

@@ -27,6 +27,7 @@ from .. import checks
 from ..features import EmbellishedState
 from ..reservoir import Reservoir
 from .hyperparameters import Hyperparameters
+from .recurrence import RecurrentProducts, recurrence
 
 
 @dataclass
@@ -40,11 +41,13 @@ class TunedUpdate:
     α multiplies the product :math:`W_0 x` rather than :math:`W_0`, so the backward pass
     needs no (E, N, N) weight gradient per step: it costs about what the forward does.
 
-    Attributes: recurrent_t (E, N, N) :math:`W_0^\top`; input_t (E, M, N) :math:`V^\top`;
-    bias_column (E, 1, N) :math:`v_b^\top`; radius, scale, bias, retention, leak (E, 1, 1).
+    Attributes: products :math:`W_0 x` and :math:`W_0^\top x`
+    (:class:`~torch_esn.tune.recurrence.RecurrentProducts`, sparse where that is cheaper);
+    input_t (E, M, N) :math:`V^\top`; bias_column (E, 1, N) :math:`v_b^\top`; radius, scale,
+    bias, retention, leak (E, 1, 1).
     """
 
-    recurrent_t: torch.Tensor
+    products: RecurrentProducts
     input_t: torch.Tensor
     bias_column: torch.Tensor
     radius: torch.Tensor
@@ -80,7 +83,7 @@ class TunedUpdate:
             )
         M = reservoir.input_size
         return cls(
-            recurrent_t=reservoir.recurrent_basis.mT,
+            products=RecurrentProducts(reservoir.recurrent_basis),
             input_t=reservoir.input_basis[..., :M].mT,
             bias_column=reservoir.input_basis[..., M:].mT,
             radius=v["spectral_radius"],
@@ -92,7 +95,7 @@ class TunedUpdate:
 
     @property
     def hidden_size(self) -> int:
-        return self.recurrent_t.shape[-1]
+        return self.products.hidden_size
 
     def drive(self, u: torch.Tensor) -> torch.Tensor:
         """σ_in (V u + b v_b) for rows (E, R, M) → (E, R, N)."""
@@ -100,7 +103,7 @@ class TunedUpdate:
 
     def advance(self, h: torch.Tensor, drive: torch.Tensor) -> torch.Tensor:
         """x' from states (E, k, N) and their drives (E, k, N)."""
-        activation = drive + self.radius * torch.bmm(h, self.recurrent_t)
+        activation = torch.addcmul(drive, self.radius, self.products.rows(h))
         return self.retention * h + self.leak * torch.tanh(activation)
 
     def step(self, u: torch.Tensor, h: torch.Tensor) -> torch.Tensor:
@@ -132,25 +135,24 @@ def harvest(
     *,
     truncation: int | None = None,
 ) -> torch.Tensor:
-    """States x(1..T) (E, T, N) for inputs u (E, T, M) from h0 (E, N) (zeros), the graph
-    cut every ``truncation`` steps (None: never)."""
-    E = u.shape[0]
-    if u.ndim != 3 or E != update.recurrent_t.shape[0]:
+    """States x(1..T) (E, T, N) for inputs u (E, T, M) from h0 (E, N) (zeros), the
+    gradient through the state cut every ``truncation`` steps (None: never); the T steps
+    are one autograd node (:func:`~torch_esn.tune.recurrence.recurrence`)."""
+    E = update.products.instances
+    if u.ndim != 3 or u.shape[0] != E:
         raise ValueError(
-            f"u must be (E, T, M) with one sequence per instance (E = "
-            f"{update.recurrent_t.shape[0]}), got shape {tuple(u.shape)}"
+            f"u must be (E, T, M) with one sequence per instance (E = {E}), got shape "
+            f"{tuple(u.shape)}"
         )
     if truncation is not None:
         checks.positive_int("truncation", truncation)
-    h = u.new_zeros(E, 1, update.hidden_size) if h0 is None else h0[:, None]
-    steps = []
-    # unbind, not drive[:, t]: a slice's backward writes a whole (E, T, N) of zeros per step
-    for t, drive in enumerate(update.drive(u).unbind(1)):
-        if truncation is not None and t % truncation == 0:
-            h = h.detach()
-        h = update.advance(h, drive[:, None])
-        steps.append(h)
-    return torch.cat(steps, 1)
+    N = update.hidden_size
+    if h0 is None:
+        h0 = u.new_zeros(E, N)
+    elif h0.shape != (E, N):
+        raise ValueError(f"h0 must be ({E}, {N}), got shape {tuple(h0.shape)}")
+    coefficients = (c.view(E, 1) for c in (update.radius, update.retention, update.leak))
+    return recurrence(update.drive(u), *coefficients, h0, update.products, truncation)
 
 
 def ridge_readout(z: torch.Tensor, y: torch.Tensor, ridge: torch.Tensor) -> torch.Tensor:

@@ -1,0 +1,149 @@
+r"""The tuned reservoir's recurrence over a whole sequence, with its backward pass written
+out: one autograd node for T steps instead of half a dozen a step.
+
+.. math:: a_t = d_t + \alpha\,W_0 x_{t-1},\qquad y_t = \tanh a_t,\qquad
+          x_t = r\,x_{t-1} + \lambda\,y_t
+
+for drives :math:`d_t` (E, N), per-instance radius α, retention r and leak λ. Given
+:math:`g_t = \partial L/\partial x_t` (the loss's own, plus what flows back from
+:math:`x_{t+1}`), the backward recurrence runs from the end,
+
+.. math:: \delta_t = \lambda\,(1 - y_t^2)\,g_t,\qquad
+          \frac{\partial L}{\partial x_{t-1}} \mathrel{+}= r\,g_t + \alpha\,W_0^\top\delta_t,
+
+and the coefficients' gradients are sums over every step, accumulated as it goes:
+:math:`\partial L/\partial d_t = \delta_t`, :math:`\partial L/\partial\alpha = \sum_t
+\delta_t\cdot W_0 x_{t-1}`, :math:`\partial L/\partial r = \sum_t g_t\cdot x_{t-1}`,
+:math:`\partial L/\partial\lambda = \sum_t g_t\cdot y_t`. The products by :math:`W_0` and
+:math:`W_0^\top` are sparse (compressed rows) where :func:`torch_esn.csr.prefer_dense` says
+that is cheaper — the reservoir's own rule — and E dense products otherwise.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import torch
+
+from ..csr import CSR, prefer_dense
+
+
+class RecurrentProducts:
+    """Products of states by the fixed bases :math:`W_0` (E, N, N) and :math:`W_0^\\top`,
+    for rows (E, N) or sequences of rows (E, T, N): dense batched products, or one
+    block-diagonal CSR product over all E instances."""
+
+    def __init__(self, basis: torch.Tensor) -> None:
+        E, N, _ = basis.shape
+        self.instances, self.hidden_size = E, N
+        nonzeros = int(torch.count_nonzero(basis))
+        self.dense = prefer_dense(E, N, nonzeros, basis.element_size())
+        if self.dense:
+            self.basis, self.basis_t = basis, basis.mT
+        else:
+            with warnings.catch_warnings():  # torch flags its sparse CSR support as beta
+                warnings.simplefilter("ignore", UserWarning)
+                self.basis = CSR.from_dense(basis).block_diagonal
+                self.basis_t = CSR.from_dense(basis.mT.contiguous()).block_diagonal
+
+    def times(self, x: torch.Tensor) -> torch.Tensor:
+        """Rows of :math:`W_0 x` for rows x (E, N) or (E, T, N)."""
+        return self._product(self.basis, self.basis_t, x)
+
+    def transposed_times(self, x: torch.Tensor) -> torch.Tensor:
+        """Rows of :math:`W_0^\\top x` for rows x (E, N) or (E, T, N)."""
+        return self._product(self.basis_t, self.basis, x)
+
+    def rows(self, x: torch.Tensor) -> torch.Tensor:
+        """Rows of :math:`W_0 x` for rows x (E, k, N), differentiable in x."""
+        return _Product.apply(x, self)
+
+    def _product(self, matrix, matrix_t, x):
+        E, N = self.instances, self.hidden_size
+        if self.dense:  # rows: x W_0ᵀ
+            return torch.bmm(x.reshape(E, -1, N), matrix_t).view(x.shape)
+        if x.ndim == 2:
+            return (matrix @ x.reshape(E * N, 1)).view(E, N)
+        T = x.shape[1]
+        columns = x.transpose(1, 2).reshape(E * N, T)
+        return (matrix @ columns).view(E, N, T).transpose(1, 2)
+
+
+class _Product(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, x, products):
+        ctx.products = products
+        return products.times(x)
+
+    @staticmethod
+    def backward(ctx, grad):
+        return ctx.products.transposed_times(grad), None
+
+
+class _Recurrence(torch.autograd.Function):
+    """States in time-major order (T, E, N), so that each step reads and writes one
+    contiguous (E, N) block; the sums over steps of the coefficients' gradients are
+    accumulated in (E, N) as the backward loop goes (x_{t−1}·W_0ᵀδ_t for the radius: the
+    product the loop takes anyway), so the backward pass allocates one (T, E, N) array,
+    the drives' gradient."""
+
+    @staticmethod
+    def forward(ctx, drive, radius, retention, leak, h0, products, truncation):
+        E, T, N = drive.shape
+        states, squashed = drive.new_empty(T, E, N), drive.new_empty(T, E, N)
+        h = h0.contiguous()
+        for t in range(T):
+            y = torch.tanh(torch.addcmul(drive[:, t], radius, products.times(h)), out=squashed[t])
+            h = torch.addcmul(retention * h, leak, y, out=states[t])
+        ctx.save_for_backward(states, squashed, h0, radius, retention, leak)
+        ctx.products, ctx.truncation = products, truncation
+        return states
+
+    @staticmethod
+    def backward(ctx, grad_states):
+        states, squashed, h0, radius, retention, leak = ctx.saved_tensors
+        products, truncation = ctx.products, ctx.truncation
+        T = states.shape[0]
+        delta = torch.empty_like(states)  # δ_t = ∂L/∂a_t
+        ones = torch.ones_like(h0)
+        sums = {name: torch.zeros_like(h0) for name in ("radius", "retention", "leak")}
+        carry = torch.zeros_like(h0)  # ∂L/∂x_t from x_{t+1}
+        for t in range(T - 1, -1, -1):
+            g, y = grad_states[t] + carry, squashed[t]
+            previous = states[t - 1] if t else h0
+            d = torch.mul(g, torch.addcmul(ones, y, y, value=-1.0), out=delta[t]).mul_(leak)
+            back = products.transposed_times(d)  # W_0ᵀ δ_t
+            sums["radius"].addcmul_(previous, back)
+            sums["retention"].addcmul_(previous, g)
+            sums["leak"].addcmul_(y, g)
+            if truncation is not None and t % truncation == 0:
+                carry = torch.zeros_like(h0)  # the graph is cut before step t
+            else:
+                carry = torch.addcmul(retention * g, radius, back)
+        grad = {name: total.sum(-1, keepdim=True) for name, total in sums.items()}
+        return (
+            delta.transpose(0, 1),
+            grad["radius"],
+            grad["retention"],
+            grad["leak"],
+            carry if ctx.needs_input_grad[4] else None,
+            None,
+            None,
+        )
+
+
+def recurrence(
+    drive: torch.Tensor,
+    radius: torch.Tensor,
+    retention: torch.Tensor,
+    leak: torch.Tensor,
+    h0: torch.Tensor,
+    products: RecurrentProducts,
+    truncation: int | None = None,
+) -> torch.Tensor:
+    """States x(1..T) (E, T, N) of the recurrence above for drives (E, T, N), coefficients
+    (E, 1) and h0 (E, N); differentiable in all five. ``truncation=k`` stops the gradient
+    through the state at every k-th step (t = 0, k, 2k, …: x_{t−1} gets nothing from step
+    t), as :func:`~torch_esn.tune.harvest`'s truncated backpropagation through time."""
+    states = _Recurrence.apply(drive, radius, retention, leak, h0, products, truncation)
+    return states.transpose(0, 1)
