@@ -7,13 +7,15 @@ CartPole-v1 without velocities, seed by seed.
     python benchmarks/memory_wrapper.py cartpole --observe full   # the Markov reference
     python benchmarks/memory_wrapper.py pendulum --seeds 0 1 2 3 4
     python benchmarks/memory_wrapper.py pendulum --observe lstm   # RecurrentPPO beside it
+    python benchmarks/memory_wrapper.py pendulum-sac --seeds 0 1 2 3 4   # SAC, 20k steps
 
 ``cost``: sb3 PPO (the Zoo's CartPole-v1 settings, 8 envs) on CartPole with a
 ``hidden_size``-unit :class:`rl.wrappers.EchoStateObservation` around each env; the time
 spent inside the wrappers' own ``reset``/``step`` (the environment's step excluded) over
 the whole ``learn`` is the wrapper's share of a training step.
-``cartpole``, ``pendulum``: examples/ppo_cartpole_memory.py's (50k steps) or
-examples/ppo_pendulum_memory.py's (100k) run per seed — its mean deterministic return over
+``cartpole``, ``pendulum``, ``pendulum-sac``: examples/ppo_cartpole_memory.py's (50k
+steps), examples/ppo_pendulum_memory.py's (100k) or examples/sac_pendulum_memory.py's (20k)
+run per seed — its mean deterministic return over
 10 episodes and its training seconds (one core); ``--observe memory|masked|full``, and
 ``lstm`` for Pendulum (sb3-contrib's RecurrentPPO on the masked observation, the Zoo's
 PendulumNoVel-v1 settings).
@@ -118,13 +120,17 @@ def scores(task: str, seeds, steps: int | None, observe: str) -> list[dict]:
         else ""
     )
     print(
-        f"{task}, PPO ({observe}): {perfect}scores {values}; seconds a seed "
+        f"{task} ({observe}): {perfect}scores {values}; seconds a seed "
         f"{min(r['seconds'] for r in rows):.0f}–{max(r['seconds'] for r in rows):.0f}"
     )
     return rows
 
 
-EXAMPLES = {"cartpole": "ppo_cartpole_memory", "pendulum": "ppo_pendulum_memory"}
+EXAMPLES = {
+    "cartpole": "ppo_cartpole_memory",
+    "pendulum": "ppo_pendulum_memory",
+    "pendulum-sac": "sac_pendulum_memory",
+}
 
 
 def main() -> None:

@@ -532,3 +532,23 @@ def test_the_pendulum_example_scores_as_stable_baselines3_evaluates(observe, mon
     reference, _ = evaluate_policy(model, env, n_eval_episodes=2, deterministic=True)
     assert ours == pytest.approx(reference, rel=1e-6)  # sb3 sums the rewards in float32
     assert -16.3 * 200 <= ours <= 0  # Pendulum's reward bounds over 200 steps
+
+
+def test_the_sac_pendulum_example_scores_as_stable_baselines3_evaluates(monkeypatch):
+    """SAC with the echo state in its replay buffer: the example's evaluation against sb3's
+    ``evaluate_policy`` on the same fresh environment."""
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    example = load_example("sac_pendulum_memory")
+    monkeypatch.setattr(example, "SAC", dict(example.SAC, learning_starts=64, batch_size=32))
+    model, train_env, _ = example.train(0, 128, "memory")
+    assert model.observation_space.shape == (3 + example.MEMORY["hidden_size"],)
+    ours = example.evaluate(model, train_env, 0, "memory", episodes=2)
+    env = make_vec_env(
+        "Pendulum-v1", n_envs=1, seed=10_000, wrapper_class=example.make_env("memory", 0)
+    )
+    reference, _ = evaluate_policy(model, env, n_eval_episodes=2, deterministic=True)
+    assert ours == pytest.approx(reference, rel=1e-6)
+    assert -16.3 * 200 <= ours <= 0  # Pendulum's reward bounds over 200 steps

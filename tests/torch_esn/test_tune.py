@@ -9,6 +9,7 @@ import torch
 from sklearn.linear_model import Ridge
 
 from torch_esn import Reservoir
+from torch_esn import _native as native_kernel
 from torch_esn.tune import (
     LOG_SCALED,
     TUNABLE,
@@ -127,12 +128,23 @@ def test_truncation_leaves_the_loss_and_cuts_the_gradient():
     torch.testing.assert_close(g_long, g_whole)
 
 
-@pytest.mark.parametrize("size, density", [(20, 1.0), (120, 0.05)], ids=["dense", "csr"])
+@pytest.mark.parametrize(
+    "size, density, native",
+    [(20, 1.0, False), (120, 0.05, False), (120, 0.05, True)],
+    ids=["dense", "csr-torch", "csr-kernel"],
+)
 @pytest.mark.parametrize("truncation", [None, 7])
-def test_the_recurrence_s_backward_equals_autograd_through_each_step(size, density, truncation):
-    """The one-node harvest against a hand-written loop of the update on autograd's tape:
-    states, and the gradients of every coefficient, of the input weights' scale and bias
-    and of the initial state, for a loss reading every step."""
+def test_the_recurrence_s_backward_equals_autograd_through_each_step(
+    size, density, native, truncation, monkeypatch
+):
+    """The one-node harvest (torch's loop, or the fused kernel's) against a hand-written
+    loop of the update on autograd's tape: states, and the gradients of every coefficient,
+    of the input weights' scale and bias and of the initial state, for a loss reading
+    every step."""
+    if native and not native_kernel.available():
+        pytest.skip(f"no fused kernel: {native_kernel.status().reason}")
+    if not native:
+        monkeypatch.setenv("TORCH_ESN_NATIVE", "0")
     r = Reservoir(
         1, size, input_bias=1.0, density=density, instances=2, seed=5, dtype=torch.float64
     )

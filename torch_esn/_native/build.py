@@ -19,7 +19,7 @@ import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
-_SOURCE = Path(__file__).with_name("leaky.c")
+_SOURCES = tuple(Path(__file__).with_name(name) for name in ("leaky.c", "tuned.c"))
 BUILD_TIMEOUT_S = 120
 PRUNE_AFTER_DAYS = 30
 
@@ -145,7 +145,7 @@ def _compile_in(compiler: str, flags: list[str], target: Path) -> str | None:
         built = Path(tmp) / target.name
         try:
             result = subprocess.run(
-                [compiler, *flags, "-o", str(built), str(_SOURCE), "-lm"],
+                [compiler, *flags, "-o", str(built), *map(str, _SOURCES), "-lm"],
                 capture_output=True,
                 text=True,
                 timeout=BUILD_TIMEOUT_S,
@@ -201,7 +201,8 @@ def _plan() -> tuple[str, list[str], Path, str] | NativeStatus:
     flags += ["-mprefer-vector-width=256"] if platform.machine() in ("x86_64", "AMD64") else []
     flags += ["-shared", "-fPIC"]
     flags += ["-march=native"] if cpu else []
-    identity = [_SOURCE.read_text(), compiler, version or "", *flags, platform.machine()]
+    identity = [*(source.read_text() for source in _SOURCES), compiler, version or "", *flags]
+    identity += [platform.machine()]
     identity += [sys.platform, cpu or ""]
     key = hashlib.sha256("\0".join(identity).encode()).hexdigest()[:16]
     return compiler, flags, _cache_dir() / f"leaky-{key}.so", described
@@ -266,6 +267,12 @@ def _declare(library: ctypes.CDLL) -> None:
         cholesky = getattr(library, f"cholesky_upper_{suffix}")
         cholesky.restype = None
         cholesky.argtypes = [ctypes.c_int64] * 2 + [ctypes.c_void_p] * 3
+    for suffix in ("f32", "f64"):
+        forward = getattr(library, f"tuned_forward_csr_{suffix}")
+        backward = getattr(library, f"tuned_backward_csr_{suffix}")
+        forward.restype = backward.restype = None
+        forward.argtypes = [ctypes.c_int64] * 4 + [ctypes.c_void_p] * 10
+        backward.argtypes = [ctypes.c_int64] * 5 + [ctypes.c_void_p] * 14
     library.tanh_f64_many.restype = None
     library.tanh_f64_many.argtypes = [ctypes.c_int64, ctypes.c_void_p, ctypes.c_void_p]
 

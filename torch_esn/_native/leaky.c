@@ -81,10 +81,15 @@ static inline double tanh_f64(double input) {
     return input == input ? em1 / (em1 + 2.0) : input;
 }
 
-/* One tanh per batch of n values, for the tests to compare against libm. */
+/* One tanh per batch of n values: for the tests to compare against libm, and for tuned.c. */
 void tanh_f64_many(int64_t n, const double *x, double *out) {
     _Pragma("omp simd")
     for (int64_t i = 0; i < n; ++i) out[i] = tanh_f64(x[i]);
+}
+
+void tanh_f32_many(int64_t n, const float *x, float *out) {
+    _Pragma("omp simd")
+    for (int64_t i = 0; i < n; ++i) out[i] = tanh_f32(x[i]);
 }
 
 /* OUT[i] = (W PREV)_i for the CSR rows RP[0..N] of one instance, four rows at a time, each

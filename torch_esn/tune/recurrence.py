@@ -16,7 +16,8 @@ and the coefficients' gradients are sums over every step, accumulated as it goes
 \delta_t\cdot W_0 x_{t-1}`, :math:`\partial L/\partial r = \sum_t g_t\cdot x_{t-1}`,
 :math:`\partial L/\partial\lambda = \sum_t g_t\cdot y_t`. The products by :math:`W_0` and
 :math:`W_0^\top` are sparse (compressed rows) where :func:`torch_esn.csr.prefer_dense` says
-that is cheaper — the reservoir's own rule — and E dense products otherwise.
+that is cheaper — the reservoir's own rule — and E dense products otherwise; sparse ones
+on CPU tensors run both passes in the fused kernel (``torch_esn/_native/tuned.c``).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import warnings
 
 import torch
 
+from .._native import tuned as native
 from ..csr import CSR, prefer_dense
 
 
@@ -40,11 +42,13 @@ class RecurrentProducts:
         self.dense = prefer_dense(E, N, nonzeros, basis.element_size())
         if self.dense:
             self.basis, self.basis_t = basis, basis.mT
+            self.csr = self.csr_t = None
         else:
             with warnings.catch_warnings():  # torch flags its sparse CSR support as beta
                 warnings.simplefilter("ignore", UserWarning)
-                self.basis = CSR.from_dense(basis).block_diagonal
-                self.basis_t = CSR.from_dense(basis.mT.contiguous()).block_diagonal
+                self.csr = CSR.from_dense(basis)
+                self.csr_t = CSR.from_dense(basis.mT.contiguous())
+            self.basis, self.basis_t = self.csr.block_diagonal, self.csr_t.block_diagonal
 
     def times(self, x: torch.Tensor) -> torch.Tensor:
         """Rows of :math:`W_0 x` for rows x (E, N) or (E, T, N)."""
@@ -78,6 +82,29 @@ class _Product(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad):
         return ctx.products.transposed_times(grad), None
+
+
+class _NativeRecurrence(torch.autograd.Function):
+    """The same on the fused kernel (CSR bases, CPU): states (E, T, N)."""
+
+    @staticmethod
+    def forward(ctx, drive, radius, retention, leak, h0, products, truncation):
+        coefficients = [c.view(-1) for c in (radius, retention, leak)]
+        states, squashed = native.forward(drive, products.csr, *coefficients, h0)
+        ctx.save_for_backward(states, squashed, h0, radius, retention, leak)
+        ctx.products, ctx.truncation = products, truncation
+        return states
+
+    @staticmethod
+    def backward(ctx, grad_states):
+        states, squashed, h0, radius, retention, leak = ctx.saved_tensors
+        coefficients = [c.view(-1) for c in (radius, retention, leak)]
+        delta, sums, carry = native.backward(
+            ctx.products.csr_t, *coefficients, h0, states, squashed, grad_states, ctx.truncation
+        )
+        grad_radius, grad_retention, grad_leak = (c.view_as(radius) for c in sums.unbind(1))
+        grad_h0 = carry if ctx.needs_input_grad[4] else None
+        return delta, grad_radius, grad_retention, grad_leak, grad_h0, None, None
 
 
 class _Recurrence(torch.autograd.Function):
@@ -145,5 +172,7 @@ def recurrence(
     (E, 1) and h0 (E, N); differentiable in all five. ``truncation=k`` stops the gradient
     through the state at every k-th step (t = 0, k, 2k, …: x_{t−1} gets nothing from step
     t), as :func:`~torch_esn.tune.harvest`'s truncated backpropagation through time."""
+    if not products.dense and native.usable(drive, radius, retention, leak, h0):
+        return _NativeRecurrence.apply(drive, radius, retention, leak, h0, products, truncation)
     states = _Recurrence.apply(drive, radius, retention, leak, h0, products, truncation)
     return states.transpose(0, 1)
