@@ -3,22 +3,25 @@
     python -m experiments.tune_timeseries --size 200 --trials 200 --steps 100 --seeds 0 1 2
     python -m experiments.tune_timeseries --size 200 --mode refine --refine-trials 50
     python -m experiments.tune_timeseries --task narma10 --size 200 --seeds 0 1 2
+    python -m experiments.tune_timeseries --task lorenz --size 1000 --seeds 0 1 2 --starts 1
 
 Both tune the same five hyperparameters in the same box (``timeseries.tuning``'s
 ``suggest_reservoir``) on the same reservoir draws (``--seeds``; a setting scores the mean
 over them) for the same score: log10 NRMSE84 of Mackey-Glass τ = 17 (3000 training
 steps), or with ``--task narma10`` the log10 validation NRMSE of NARMA-10 (a one-step
-readout fitted on 2800 rows after a washout of 200, scored on the next 2000). TPE evaluates
-that score directly; the gradient descends a differentiable stand-in
-(:func:`torch_esn.tune.forecast_loss`: 84-step closed loops from ``--loss-starts`` starts
-after training; for NARMA-10 :func:`torch_esn.tune.readout_loss`, the same validation
-error per instance, averaged over the seeds as the NMSE rather than the log10 NRMSE),
+readout fitted on 2800 rows after a washout of 200, scored on the next 2000), or with
+``--task lorenz`` minus the mean valid time of Lorenz forecasts (``LorenzValidTime``: 5000
+training steps, 10 closed-loop starts). TPE evaluates that score directly; the gradient
+descends a differentiable stand-in (:func:`torch_esn.tune.forecast_loss`: 84-step closed
+loops from ``--loss-starts`` starts after training, 100-step ones for Lorenz; for NARMA-10
+:func:`torch_esn.tune.readout_loss`, the same validation error per instance, averaged over
+the seeds as the NMSE rather than the log10 NRMSE),
 and its settings are scored every ``--score-every`` steps (outside the timed descent).
 ``--mode refine`` lets a shorter TPE search propose and the gradient refine its best
 ``--refine`` trials (what :func:`torch_esn.tune.search_and_refine` does in one call; timed
 here in its two parts). Then the best setting of each is scored at the unseen reservoir
 seeds ``--test-seeds`` on another stretch of the attractor (for
-NARMA-10: on another draw of its input).
+NARMA-10: on another draw of its input; for Lorenz: another trajectory, 30 starts).
 """
 
 from __future__ import annotations
@@ -30,7 +33,13 @@ import time
 import torch
 from scipy.stats import qmc
 
-from experiments.search_timeseries import evaluate_mackey_glass, mackey_glass_series
+from experiments.search_timeseries import (
+    evaluate_lorenz,
+    evaluate_mackey_glass,
+    lorenz_series,
+    mackey_glass_series,
+    objective_for,
+)
 from timeseries.tasks import narma
 from timeseries.tuning import MackeyGlassNRMSE84, NarmaNRMSE, suggest_reservoir
 from torch_esn import Reservoir
@@ -51,6 +60,7 @@ DEFAULT_START = dict(
 ANOTHER_STRETCH = 20_500  # transient of the test series: 20k samples after the search's
 NARMA_STEPS, NARMA_TRAIN, NARMA_WASHOUT = 5000, 3000, 200
 NARMA_SEARCH_DRAW, NARMA_TEST_DRAW = 0, 1  # the input's seeds: searched on, tested on
+LORENZ_HORIZON = 100  # the stand-in's closed loops: about one Lyapunov time
 
 
 def narma_objective(size: int, seeds, draw: int) -> NarmaNRMSE:
@@ -72,6 +82,19 @@ def forecast_stand_in(series, loss_starts):
     def loss(reservoir, h):
         return forecast_loss(
             reservoir, h, s, train=3000, washout=1000, starts=loss_starts, horizon=84
+        )
+
+    return loss
+
+
+def lorenz_stand_in(series, loss_starts):
+    """Lorenz: 100-step closed loops from ``loss_starts`` starts after the 5000 training
+    steps (the objective's fit)."""
+    s = series[0, :7000]
+
+    def loss(reservoir, h):
+        return forecast_loss(
+            reservoir, h, s, train=5000, washout=200, starts=loss_starts, horizon=LORENZ_HORIZON
         )
 
     return loss
@@ -105,12 +128,12 @@ def starts(count: int, seed: int) -> list[dict]:
     return settings
 
 
-def gradient(hyper, stand_in, size, seeds, score, score_every, steps, lr):
+def gradient(hyper, stand_in, size, seeds, score, score_every, steps, lr, input_size=1):
     """Descend from ``hyper``; returns the timed curve [(seconds, best score)] and the best
     setting found (by ``score``)."""
     E = hyper.instances
     reservoir = Reservoir(
-        1,
+        input_size,
         size,
         input_bias=1.0,
         density=min(1.0, 10 / size),
@@ -157,7 +180,9 @@ def tpe(objective, trials, batch, seed):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--task", choices=["mackey-glass", "narma10"], default="mackey-glass")
+    parser.add_argument(
+        "--task", choices=["mackey-glass", "narma10", "lorenz"], default="mackey-glass"
+    )
     parser.add_argument("--size", type=int, default=200)
     parser.add_argument("--mode", choices=["gradient", "refine"], default="gradient")
     parser.add_argument("--trials", type=int, default=200, help="TPE trials")
@@ -179,11 +204,16 @@ def main() -> None:
     if args.task == "narma10":
         objective = narma_objective(args.size, args.seeds, NARMA_SEARCH_DRAW)
         stand_in = readout_stand_in(objective)
+    elif args.task == "lorenz":
+        objective = objective_for("lorenz", args.size, tuple(args.seeds), squares=False)
+        stand_in = lorenz_stand_in(lorenz_series()[0], args.loss_starts)
     else:
         series = mackey_glass_series()
         objective = MackeyGlassNRMSE84(size=args.size, seeds=tuple(args.seeds), series=series)
         stand_in = forecast_stand_in(series, args.loss_starts)
-    score_name = "log10 NRMSE" if args.task == "narma10" else "log10 NRMSE84"
+    score_name = {"narma10": "log10 NRMSE", "lorenz": "minus valid time"}.get(
+        args.task, "log10 NRMSE84"
+    )
 
     def score(settings):
         with torch.no_grad():
@@ -215,7 +245,15 @@ def main() -> None:
         print(f"  {search_seconds:.0f} s, best {ranked[0].value:.3f}")
     print(f"gradient, {hyper.instances} instances, {args.steps} steps:")
     curve, (grad_best, grad_setting) = gradient(
-        hyper, stand_in, args.size, args.seeds, score, args.score_every, args.steps, args.lr
+        hyper,
+        stand_in,
+        args.size,
+        args.seeds,
+        score,
+        args.score_every,
+        args.steps,
+        args.lr,
+        input_size=3 if args.task == "lorenz" else 1,
     )
     curve = [(search_seconds + t, v) for t, v in curve]
     reached = next((t for t, v in curve if v <= tpe_best), None)
@@ -224,6 +262,15 @@ def main() -> None:
 
     tests = {}
     for name, setting in (("tpe", study.best_trial.params), ("gradient", grad_setting)):
+        if args.task == "lorenz":
+            times = evaluate_lorenz(setting, args.size, args.test_seeds, squares=False)
+            times = times["against_rk4"]
+            tests[name] = dict(setting=setting, valid_time=times)
+            print(
+                f"{name:>8} at unseen seeds: valid time median {times['median']:.2f}, mean "
+                f"{times['mean']:.2f}, 10th percentile {times['p10']:.2f} Lyapunov times"
+            )
+            continue
         if args.task == "narma10":
             test = narma_objective(args.size, args.test_seeds, NARMA_TEST_DRAW)
             with torch.no_grad():
