@@ -178,6 +178,25 @@ def test_the_recurrence_s_backward_equals_autograd_through_each_step(
             torch.testing.assert_close(a, b, rtol=1e-11, atol=1e-12, msg=name)
 
 
+def test_the_kernel_s_recurrence_is_the_same_on_one_thread_or_two():
+    if not native_kernel.available():
+        pytest.skip(f"no fused kernel: {native_kernel.status().reason}")
+    r = Reservoir(1, 120, input_bias=1.0, density=0.05, instances=3, seed=5, dtype=torch.float64)
+    h = Hyperparameters(3, spectral_radius=[0.8, 1.1, 0.9], leak_rate=0.5)
+    u = torch.randn(3, 50, 1, generator=torch.Generator().manual_seed(2), dtype=torch.float64)
+    threads, runs = torch.get_num_threads(), []
+    try:
+        for n in (1, 2):
+            torch.set_num_threads(n)
+            states = harvest(TunedUpdate.of(r, h), u)
+            leaves = [h.spectral_radius, h.leak_rate, h.log_input_scale, h.input_bias]
+            runs.append((states, *torch.autograd.grad(states.square().sum(), leaves)))
+    finally:
+        torch.set_num_threads(threads)
+    for one, two in zip(*runs, strict=True):
+        assert torch.equal(one, two)
+
+
 def test_ridge_readout_equals_scikit_learn():
     g = torch.Generator().manual_seed(1)
     z = torch.randn(2, 50, 4, generator=g, dtype=torch.float64)
