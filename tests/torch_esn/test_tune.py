@@ -197,6 +197,32 @@ def test_the_kernel_s_recurrence_is_the_same_on_one_thread_or_two():
         assert torch.equal(one, two)
 
 
+def test_the_recurrence_refuses_what_it_cannot_take():
+    from torch_esn.tune.recurrence import RecurrentProducts, recurrence
+
+    g = torch.Generator().manual_seed(0)
+    basis = torch.randn(2, 40, 40, generator=g, dtype=torch.float64)
+    products = RecurrentProducts(basis * (torch.rand(2, 40, 40, generator=g) < 0.05))
+    d = torch.randn(2, 5, 40, dtype=torch.float64)
+    c = torch.full((2, 1), 0.5, dtype=torch.float64, requires_grad=True)
+    h0 = torch.zeros(2, 40, dtype=torch.float64)
+    with pytest.raises(ValueError, match=r"drive must be \(2, T, 40\)"):
+        recurrence(d[:, :, :20], c, c, c, h0, products)
+    with pytest.raises(ValueError, match=r"radius must be \(2, 1\)"):
+        recurrence(d, c[:1], c, c, h0, products)
+    with pytest.raises(ValueError, match=r"h0 must be \(2, 40\)"):
+        recurrence(d, c, c, c, h0[:1], products)
+    with pytest.raises(ValueError, match=r"drive is torch\.float32 .* bases are torch\.float64"):
+        recurrence(d.float(), c, c, c, h0, products)
+    with pytest.raises(ValueError, match="truncation must be a positive int"):
+        recurrence(d, c, c, c, h0, products, truncation=0)
+    (grad,) = torch.autograd.grad(
+        recurrence(d, c, c, c, h0, products).square().sum(), c, create_graph=True
+    )
+    with pytest.raises(RuntimeError, match="once_differentiable"):
+        grad.sum().backward()  # second derivatives are not written out: refused, not zero
+
+
 def test_ridge_readout_equals_scikit_learn():
     g = torch.Generator().manual_seed(1)
     z = torch.randn(2, 50, 4, generator=g, dtype=torch.float64)

@@ -25,6 +25,7 @@ from __future__ import annotations
 import warnings
 
 import torch
+from torch.autograd.function import once_differentiable
 
 from .._native import tuned as native
 from ..csr import CSR, prefer_dense
@@ -96,6 +97,7 @@ class _NativeRecurrence(torch.autograd.Function):
         return states
 
     @staticmethod
+    @once_differentiable
     def backward(ctx, grad_states):
         states, squashed, h0, radius, retention, leak = ctx.saved_tensors
         coefficients = [c.view(-1) for c in (radius, retention, leak)]
@@ -127,6 +129,7 @@ class _Recurrence(torch.autograd.Function):
         return states
 
     @staticmethod
+    @once_differentiable
     def backward(ctx, grad_states):
         states, squashed, h0, radius, retention, leak = ctx.saved_tensors
         products, truncation = ctx.products, ctx.truncation
@@ -168,11 +171,33 @@ def recurrence(
     products: RecurrentProducts,
     truncation: int | None = None,
 ) -> torch.Tensor:
-    """States x(1..T) (E, T, N) of the recurrence above for drives (E, T, N), coefficients
-    (E, 1) and h0 (E, N); differentiable in all five. ``truncation=k`` stops the gradient
-    through the state at every k-th step (t = 0, k, 2k, …: x_{t−1} gets nothing from step
-    t), as :func:`~torch_esn.tune.harvest`'s truncated backpropagation through time."""
-    if not products.dense and native.usable(drive, radius, retention, leak, h0):
+    """States x(1..T) (E, T, N), contiguous, of the recurrence above for drives (E, T, N),
+    coefficients (E, 1) and h0 (E, N), all of the bases' dtype and device; differentiable
+    in all five (first derivatives only). ``truncation=k`` stops the gradient through the
+    state at every k-th step (t = 0, k, 2k, …: x_{t−1} gets nothing from step t), as
+    :func:`~torch_esn.tune.harvest`'s truncated backpropagation through time."""
+    E, N = products.instances, products.hidden_size
+    basis = products.csr.values if products.csr is not None else products.basis
+    if drive.ndim != 3 or drive.shape[0] != E or drive.shape[2] != N:
+        raise ValueError(f"drive must be ({E}, T, {N}), got shape {tuple(drive.shape)}")
+    for name, t, shape in (
+        ("radius", radius, (E, 1)),
+        ("retention", retention, (E, 1)),
+        ("leak", leak, (E, 1)),
+        ("h0", h0, (E, N)),
+    ):
+        if t.shape != shape:
+            raise ValueError(f"{name} must be {shape}, got shape {tuple(t.shape)}")
+    for name, t in (("drive", drive), ("radius", radius), ("retention", retention),
+                    ("leak", leak), ("h0", h0)):  # fmt: skip
+        if t.dtype != basis.dtype or t.device != basis.device:
+            raise ValueError(
+                f"{name} is {t.dtype} on {t.device}, but the bases are {basis.dtype} on "
+                f"{basis.device}"
+            )
+    if truncation is not None and (not isinstance(truncation, int) or truncation < 1):
+        raise ValueError(f"truncation must be a positive int or None, got {truncation!r}")
+    if not products.dense and native.usable(drive, basis):
         return _NativeRecurrence.apply(drive, radius, retention, leak, h0, products, truncation)
     states = _Recurrence.apply(drive, radius, retention, leak, h0, products, truncation)
-    return states.transpose(0, 1)
+    return states.transpose(0, 1).contiguous()
