@@ -7,9 +7,9 @@ The same problem as ``experiments.tune_timeseries`` (Mackey-Glass τ = 17, N uni
 reservoir seeds 0–2, 3000 training steps): a TPE trial is one setting of a batch of ten
 scored by the search's objective (harvest on the fused kernel, ridge fit, NRMSE84's 50
 closed-loop blocks), without a graph; a gradient step is ``forecast_loss`` on four settings
-(12 instances) and its backward pass, split into the harvest through the differentiable
-update (:class:`torch_esn.tune.losses.TunedUpdate`, dense (N × N) products so that the
-radius has a gradient) and the rest (features, Gram matrix, solve, 84-step closed loops).
+(12 instances) and its backward pass, and within it the harvest's forward and backward
+(:func:`torch_esn.tune.harvest`: one autograd node, on the fused kernel for sparse bases);
+the rest is features, Gram matrix, solve and 84-step closed loops.
 ``budget steps`` is how many such steps fit in a third of a 200-trial search's time: the
 most a descent may take to meet the tuning target.
 """
