@@ -40,10 +40,10 @@ def _suffix(t: torch.Tensor) -> str:
 
 def forward(drive, csr, radius, retention, leak, h0):
     """States and tanh values (E, T, N) each, for drives (E, T, N), the basis' CSR form
-    (:class:`~torch_esn.csr.CSR`), coefficients (E,) and h0 (E, N)."""
+    (:class:`~torch_esn.csr.CSR`), coefficients (E,) or (E, 1) and h0 (E, N)."""
     E, T, N = drive.shape
     drive, h0 = drive.contiguous(), h0.contiguous()
-    coefficients = [c.contiguous() for c in (radius, retention, leak)]
+    coefficients = [c.reshape(-1).contiguous() for c in (radius, retention, leak)]
     states, squashed = torch.empty_like(drive), torch.empty_like(drive)
     arrays = [drive, csr.instance_row_pointers(N), csr.columns, csr.values.contiguous()]
     arrays += [*coefficients, h0, states, squashed]
@@ -61,7 +61,7 @@ def backward(csr_t, radius, retention, leak, h0, states, squashed, grad, truncat
     sums = states.new_empty(E, 3)
     carry, scratch = states.new_empty(E, N), states.new_empty(E, N)
     arrays = [csr_t.instance_row_pointers(N), csr_t.columns, csr_t.values.contiguous()]
-    arrays += [c.contiguous() for c in (radius, retention, leak)]
+    arrays += [c.reshape(-1).contiguous() for c in (radius, retention, leak)]
     arrays += [h0.contiguous(), states, squashed, grad, delta, sums, carry, scratch]
     kernel = getattr(_library(), f"tuned_backward_csr_{_suffix(states)}")
     _run(kernel, E, [T, N, truncation or 0], [a.data_ptr() for a in arrays])

@@ -23,6 +23,8 @@ on CPU tensors run both passes in the fused kernel (``torch_esn/_native/tuned.c`
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import torch
 from torch.autograd.function import once_differentiable
@@ -85,81 +87,87 @@ class _Product(torch.autograd.Function):
         return ctx.products.transposed_times(grad), None
 
 
-class _NativeRecurrence(torch.autograd.Function):
-    """The same on the fused kernel (CSR bases, CPU): states (E, T, N)."""
+class _Recurrence(torch.autograd.Function):
+    """One node for the T steps; ``passes`` (:data:`KERNEL` or :data:`LOOP`) run them.
+    Either pass pair takes and returns (E, T, N) arrays; the backward one returns
+    (δ (E, T, N), the sums (E, 3) of the radius', retention's and leak's gradients,
+    ∂L/∂h0 (E, N))."""
 
     @staticmethod
-    def forward(ctx, drive, radius, retention, leak, h0, products, truncation):
-        coefficients = [c.view(-1) for c in (radius, retention, leak)]
-        states, squashed = native.forward(drive, products.csr, *coefficients, h0)
+    def forward(ctx, drive, radius, retention, leak, h0, products, truncation, passes):
+        states, squashed = passes.forward(drive, radius, retention, leak, h0, products)
         ctx.save_for_backward(states, squashed, h0, radius, retention, leak)
-        ctx.products, ctx.truncation = products, truncation
+        ctx.products, ctx.truncation, ctx.passes = products, truncation, passes
         return states
 
     @staticmethod
     @once_differentiable
     def backward(ctx, grad_states):
-        states, squashed, h0, radius, retention, leak = ctx.saved_tensors
-        coefficients = [c.view(-1) for c in (radius, retention, leak)]
-        delta, sums, carry = native.backward(
-            ctx.products.csr_t, *coefficients, h0, states, squashed, grad_states, ctx.truncation
-        )
+        saved = ctx.saved_tensors
+        delta, sums, carry = ctx.passes.backward(ctx.products, ctx.truncation, grad_states, *saved)
+        radius = saved[3]
         grad_radius, grad_retention, grad_leak = (c.view_as(radius) for c in sums.unbind(1))
         grad_h0 = carry if ctx.needs_input_grad[4] else None
-        return delta, grad_radius, grad_retention, grad_leak, grad_h0, None, None
+        return delta, grad_radius, grad_retention, grad_leak, grad_h0, None, None, None
 
 
-class _Recurrence(torch.autograd.Function):
-    """States in time-major order (T, E, N), so that each step reads and writes one
-    contiguous (E, N) block; the sums over steps of the coefficients' gradients are
-    accumulated in (E, N) as the backward loop goes (x_{t−1}·W_0ᵀδ_t for the radius: the
-    product the loop takes anyway), so the backward pass allocates one (T, E, N) array,
-    the drives' gradient."""
+@dataclass(frozen=True)
+class Passes:
+    """A forward and a backward pass of the recurrence (see :class:`_Recurrence`)."""
 
-    @staticmethod
-    def forward(ctx, drive, radius, retention, leak, h0, products, truncation):
-        E, T, N = drive.shape
-        states, squashed = drive.new_empty(T, E, N), drive.new_empty(T, E, N)
-        h = h0.contiguous()
-        for t in range(T):
-            y = torch.tanh(torch.addcmul(drive[:, t], radius, products.times(h)), out=squashed[t])
-            h = torch.addcmul(retention * h, leak, y, out=states[t])
-        ctx.save_for_backward(states, squashed, h0, radius, retention, leak)
-        ctx.products, ctx.truncation = products, truncation
-        return states
+    forward: Callable
+    backward: Callable
 
-    @staticmethod
-    @once_differentiable
-    def backward(ctx, grad_states):
-        states, squashed, h0, radius, retention, leak = ctx.saved_tensors
-        products, truncation = ctx.products, ctx.truncation
-        T = states.shape[0]
-        delta = torch.empty_like(states)  # δ_t = ∂L/∂a_t
-        ones = torch.ones_like(h0)
-        sums = {name: torch.zeros_like(h0) for name in ("radius", "retention", "leak")}
-        carry = torch.zeros_like(h0)  # ∂L/∂x_t from x_{t+1}
-        for t in range(T - 1, -1, -1):
-            g, y = grad_states[t] + carry, squashed[t]
-            previous = states[t - 1] if t else h0
-            d = torch.mul(g, torch.addcmul(ones, y, y, value=-1.0), out=delta[t]).mul_(leak)
-            back = products.transposed_times(d)  # W_0ᵀ δ_t
-            sums["radius"].addcmul_(previous, back)
-            sums["retention"].addcmul_(previous, g)
-            sums["leak"].addcmul_(y, g)
-            if truncation is not None and t % truncation == 0:
-                carry = torch.zeros_like(h0)  # the graph is cut before step t
-            else:
-                carry = torch.addcmul(retention * g, radius, back)
-        grad = {name: total.sum(-1, keepdim=True) for name, total in sums.items()}
-        return (
-            delta.transpose(0, 1),
-            grad["radius"],
-            grad["retention"],
-            grad["leak"],
-            carry if ctx.needs_input_grad[4] else None,
-            None,
-            None,
-        )
+
+def _kernel_forward(drive, radius, retention, leak, h0, products):
+    return native.forward(drive, products.csr, radius, retention, leak, h0)
+
+
+def _kernel_backward(products, truncation, grad, states, squashed, h0, radius, retention, leak):
+    return native.backward(
+        products.csr_t, radius, retention, leak, h0, states, squashed, grad, truncation
+    )
+
+
+def _loop_forward(drive, radius, retention, leak, h0, products):
+    """Torch's loop, time-major (T, E, N) inside so that each step reads and writes one
+    contiguous (E, N) block."""
+    E, T, N = drive.shape
+    states, squashed = drive.new_empty(T, E, N), drive.new_empty(T, E, N)
+    h = h0.contiguous()
+    for t in range(T):
+        y = torch.tanh(torch.addcmul(drive[:, t], radius, products.times(h)), out=squashed[t])
+        h = torch.addcmul(retention * h, leak, y, out=states[t])
+    return states.transpose(0, 1), squashed.transpose(0, 1)
+
+
+def _loop_backward(products, truncation, grad, states, squashed, h0, radius, retention, leak):
+    """Torch's loop backwards: the sums over steps accumulated in (E, N) as it goes
+    (x_{t−1}·W_0ᵀδ_t for the radius: the product the loop takes anyway), so it allocates
+    one (T, E, N) array, δ."""
+    grad, states, squashed = (t.transpose(0, 1) for t in (grad, states, squashed))
+    T = states.shape[0]
+    delta = torch.empty_like(states)  # δ_t = ∂L/∂a_t, time-major
+    ones = torch.ones_like(h0)
+    sums = h0.new_zeros(3, *h0.shape)  # radius, retention, leak
+    carry = torch.zeros_like(h0)  # ∂L/∂x_t from x_{t+1}
+    for t in range(T - 1, -1, -1):
+        g, y = grad[t] + carry, squashed[t]
+        previous = states[t - 1] if t else h0
+        d = torch.mul(g, torch.addcmul(ones, y, y, value=-1.0), out=delta[t]).mul_(leak)
+        back = products.transposed_times(d)  # W_0ᵀ δ_t
+        sums[0].addcmul_(previous, back)
+        sums[1].addcmul_(previous, g)
+        sums[2].addcmul_(y, g)
+        if truncation is not None and t % truncation == 0:
+            carry = torch.zeros_like(h0)  # the graph is cut before step t
+        else:
+            carry = torch.addcmul(retention * g, radius, back)
+    return delta.transpose(0, 1), sums.sum(-1).T, carry
+
+
+KERNEL = Passes(_kernel_forward, _kernel_backward)  # CSR bases, CPU: torch_esn/_native/tuned.c
+LOOP = Passes(_loop_forward, _loop_backward)  # anything else
 
 
 def recurrence(
@@ -178,18 +186,16 @@ def recurrence(
     :func:`~torch_esn.tune.harvest`'s truncated backpropagation through time."""
     E, N = products.instances, products.hidden_size
     basis = products.csr.values if products.csr is not None else products.basis
-    if drive.ndim != 3 or drive.shape[0] != E or drive.shape[2] != N:
-        raise ValueError(f"drive must be ({E}, T, {N}), got shape {tuple(drive.shape)}")
-    for name, t, shape in (
-        ("radius", radius, (E, 1)),
-        ("retention", retention, (E, 1)),
-        ("leak", leak, (E, 1)),
-        ("h0", h0, (E, N)),
+    steps = drive.shape[1] if drive.ndim == 3 else -1
+    for name, t, shape, shown in (
+        ("drive", drive, (E, steps, N), f"({E}, T, {N})"),
+        ("radius", radius, (E, 1), f"({E}, 1)"),
+        ("retention", retention, (E, 1), f"({E}, 1)"),
+        ("leak", leak, (E, 1), f"({E}, 1)"),
+        ("h0", h0, (E, N), f"({E}, {N})"),
     ):
         if t.shape != shape:
-            raise ValueError(f"{name} must be {shape}, got shape {tuple(t.shape)}")
-    for name, t in (("drive", drive), ("radius", radius), ("retention", retention),
-                    ("leak", leak), ("h0", h0)):  # fmt: skip
+            raise ValueError(f"{name} must be {shown}, got shape {tuple(t.shape)}")
         if t.dtype != basis.dtype or t.device != basis.device:
             raise ValueError(
                 f"{name} is {t.dtype} on {t.device}, but the bases are {basis.dtype} on "
@@ -197,7 +203,6 @@ def recurrence(
             )
     if truncation is not None and (not isinstance(truncation, int) or truncation < 1):
         raise ValueError(f"truncation must be a positive int or None, got {truncation!r}")
-    if not products.dense and native.usable(drive, basis):
-        return _NativeRecurrence.apply(drive, radius, retention, leak, h0, products, truncation)
-    states = _Recurrence.apply(drive, radius, retention, leak, h0, products, truncation)
-    return states.transpose(0, 1).contiguous()
+    passes = KERNEL if not products.dense and native.usable(drive, basis) else LOOP
+    states = _Recurrence.apply(drive, radius, retention, leak, h0, products, truncation, passes)
+    return states.contiguous()
