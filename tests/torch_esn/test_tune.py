@@ -216,11 +216,11 @@ def test_the_recurrence_refuses_what_it_cannot_take():
         recurrence(d.float(), c, c, c, h0, products)
     with pytest.raises(ValueError, match="truncation must be a positive int"):
         recurrence(d, c, c, c, h0, products, truncation=0)
-    (grad,) = torch.autograd.grad(
-        recurrence(d, c, c, c, h0, products).square().sum(), c, create_graph=True
-    )
-    with pytest.raises(RuntimeError, match="once_differentiable"):
-        grad.sum().backward()  # second derivatives are not written out: refused, not zero
+    with pytest.raises(RuntimeError, match="first derivatives only"):
+        # second derivatives are not written out: refused, not silently zero
+        torch.autograd.grad(
+            recurrence(d, c, c, c, h0, products).square().sum(), c, create_graph=True
+        )
 
 
 def test_ridge_readout_equals_scikit_learn():

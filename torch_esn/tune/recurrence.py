@@ -27,7 +27,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
-from torch.autograd.function import once_differentiable
 
 from .._native import tuned as native
 from ..csr import CSR, prefer_dense
@@ -101,8 +100,12 @@ class _Recurrence(torch.autograd.Function):
         return states
 
     @staticmethod
-    @once_differentiable
     def backward(ctx, grad_states):
+        if torch.is_grad_enabled():  # create_graph=True: refused here, where it is asked
+            raise RuntimeError(
+                "torch_esn.tune's recurrence has first derivatives only: its backward pass "
+                "is written out, so create_graph=True (a second derivative) is not supported"
+            )
         saved = ctx.saved_tensors
         delta, sums, carry = ctx.passes.backward(ctx.products, ctx.truncation, grad_states, *saved)
         radius = saved[3]
