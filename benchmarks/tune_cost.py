@@ -17,9 +17,9 @@ most a descent may take to meet the tuning target.
 from __future__ import annotations
 
 import argparse
-import time
 
 import torch
+from speed import best_time  # benchmarks/speed.py, beside this script
 
 from experiments.search_timeseries import mackey_glass_series
 from experiments.tune_timeseries import BOUNDS, DEFAULT_START, forecast_stand_in
@@ -35,15 +35,6 @@ TRIALS = 200
 REPEATS = 3
 
 
-def best_of(call, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        call()
-        times.append(time.perf_counter() - start)
-    return min(times)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", type=int, default=200)
@@ -53,7 +44,7 @@ def main() -> None:
     N = args.size
     series = mackey_glass_series()
     objective = MackeyGlassNRMSE84(size=N, seeds=SEEDS, series=series)
-    trial = best_of(lambda: objective([dict(DEFAULT_START)] * BATCH), args.repeats) / BATCH
+    trial = best_time(lambda: objective([dict(DEFAULT_START)] * BATCH), args.repeats) / BATCH
 
     hyper = Hyperparameters.from_settings([dict(DEFAULT_START)] * SETTINGS, bounds=BOUNDS)
     reservoir = Reservoir(
@@ -78,9 +69,9 @@ def main() -> None:
     def step_forward_backward():
         loss(reservoir, hyper).log().sum().backward()
 
-    states = best_of(harvest_forward_backward, args.repeats)
-    forward = best_of(step_forward, args.repeats)
-    whole = best_of(step_forward_backward, args.repeats)
+    states = best_time(harvest_forward_backward, args.repeats)
+    forward = best_time(step_forward, args.repeats)
+    whole = best_time(step_forward_backward, args.repeats)
     budget = TRIALS * trial / 3
     print(
         f"N = {N}: TPE trial {trial:.3f} s (a batch of {BATCH}, {len(SEEDS)} seeds); gradient "
