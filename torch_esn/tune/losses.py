@@ -144,13 +144,8 @@ def harvest(
             f"u must be (E, T, M) with one sequence per instance (E = {E}), got shape "
             f"{tuple(u.shape)}"
         )
-    if truncation is not None:
-        checks.positive_int("truncation", truncation)
-    N = update.hidden_size
     if h0 is None:
-        h0 = u.new_zeros(E, N)
-    elif h0.shape != (E, N):
-        raise ValueError(f"h0 must be ({E}, {N}), got shape {tuple(h0.shape)}")
+        h0 = u.new_zeros(E, update.hidden_size)
     coefficients = (c.view(E, 1) for c in (update.radius, update.retention, update.leak))
     return recurrence(update.drive(u), *coefficients, h0, update.products, truncation)
 

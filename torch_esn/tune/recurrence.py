@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import torch
 
+from .. import checks
 from .._native import tuned as native
 from ..csr import CSR, prefer_dense
 
@@ -204,8 +205,8 @@ def recurrence(
                 f"{name} is {t.dtype} on {t.device}, but the bases are {basis.dtype} on "
                 f"{basis.device}"
             )
-    if truncation is not None and (not isinstance(truncation, int) or truncation < 1):
-        raise ValueError(f"truncation must be a positive int or None, got {truncation!r}")
+    if truncation is not None:
+        truncation = checks.positive_int("truncation", truncation)
     passes = KERNEL if not products.dense and native.usable(drive, basis) else LOOP
     states = _Recurrence.apply(drive, radius, retention, leak, h0, products, truncation, passes)
     return states.contiguous()
