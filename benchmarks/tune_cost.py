@@ -56,7 +56,7 @@ def main() -> None:
         seed=[s for _ in range(SETTINGS) for s in SEEDS],
         dtype=torch.float64,
     )
-    loss = forecast_stand_in(series, 20)
+    loss = forecast_stand_in(objective, 20)
     inputs = series[0, : 5000 - 84].to(torch.float64).expand(reservoir.instances, -1, -1)
 
     def harvest_forward_backward():

@@ -36,7 +36,6 @@ from scipy.stats import qmc
 from experiments.search_timeseries import (
     evaluate_lorenz,
     evaluate_mackey_glass,
-    lorenz_series,
     mackey_glass_series,
     objective_for,
 )
@@ -75,26 +74,21 @@ def narma_objective(size: int, seeds, draw: int) -> NarmaNRMSE:
     )
 
 
-def forecast_stand_in(series, loss_starts):
-    """Mackey-Glass: 84-step closed loops from ``loss_starts`` starts after training."""
-    s = series[0, :5000]
+def forecast_stand_in(objective, loss_starts, horizon=84):
+    """Closed loops of ``horizon`` steps from ``loss_starts`` starts in the 2000 steps after
+    the objective's fit (its training steps and washout): Mackey-Glass 84 steps, Lorenz
+    :data:`LORENZ_HORIZON`."""
+    s = objective.series[0, : objective.train + 2000]
 
     def loss(reservoir, h):
         return forecast_loss(
-            reservoir, h, s, train=3000, washout=1000, starts=loss_starts, horizon=84
-        )
-
-    return loss
-
-
-def lorenz_stand_in(series, loss_starts):
-    """Lorenz: 100-step closed loops from ``loss_starts`` starts after the 5000 training
-    steps (the objective's fit)."""
-    s = series[0, :7000]
-
-    def loss(reservoir, h):
-        return forecast_loss(
-            reservoir, h, s, train=5000, washout=200, starts=loss_starts, horizon=LORENZ_HORIZON
+            reservoir,
+            h,
+            s,
+            train=objective.train,
+            washout=objective.washout,
+            starts=loss_starts,
+            horizon=horizon,
         )
 
     return loss
@@ -206,11 +200,11 @@ def main() -> None:
         stand_in = readout_stand_in(objective)
     elif args.task == "lorenz":
         objective = objective_for("lorenz", args.size, tuple(args.seeds), squares=False)
-        stand_in = lorenz_stand_in(lorenz_series()[0], args.loss_starts)
+        stand_in = forecast_stand_in(objective, args.loss_starts, LORENZ_HORIZON)
     else:
         series = mackey_glass_series()
         objective = MackeyGlassNRMSE84(size=args.size, seeds=tuple(args.seeds), series=series)
-        stand_in = forecast_stand_in(series, args.loss_starts)
+        stand_in = forecast_stand_in(objective, args.loss_starts)
     score_name = {"narma10": "log10 NRMSE", "lorenz": "minus valid time"}.get(
         args.task, "log10 NRMSE84"
     )
