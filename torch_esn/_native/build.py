@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 _SOURCES = tuple(Path(__file__).with_name(name) for name in ("leaky.c", "tuned.c"))
+_HEADERS = (Path(__file__).with_name("tanh.h"),)  # included by both: part of the cache key
 BUILD_TIMEOUT_S = 120
 PRUNE_AFTER_DAYS = 30
 
@@ -201,7 +202,8 @@ def _plan() -> tuple[str, list[str], Path, str] | NativeStatus:
     flags += ["-mprefer-vector-width=256"] if platform.machine() in ("x86_64", "AMD64") else []
     flags += ["-shared", "-fPIC"]
     flags += ["-march=native"] if cpu else []
-    identity = [*(source.read_text() for source in _SOURCES), compiler, version or "", *flags]
+    texts = [path.read_text() for path in (*_SOURCES, *_HEADERS)]
+    identity = [*texts, compiler, version or "", *flags]
     identity += [platform.machine()]
     identity += [sys.platform, cpu or ""]
     key = hashlib.sha256("\0".join(identity).encode()).hexdigest()[:16]

@@ -17,9 +17,7 @@
 #include <stdint.h>
 #include <string.h>
 
-/* leaky.c's vectorised tanh, over n values (in place allowed) */
-void tanh_f64_many(int64_t n, const double *x, double *out);
-void tanh_f32_many(int64_t n, const float *x, float *out);
+#include "tanh.h"
 
 #define DEFINE_TUNED(SUFFIX, REAL, TANH)                                                    \
     void tuned_forward_csr_##SUFFIX(int64_t e_begin, int64_t e_end, int64_t T, int64_t N,   \
@@ -40,7 +38,8 @@ void tanh_f32_many(int64_t n, const float *x, float *out);
                     for (int64_t q = rp[i]; q < rp[i + 1]; ++q) s += val[q] * prev[col[q]]; \
                     y[i] = d[i] + a * s;                                                    \
                 }                                                                           \
-                TANH(N, y, y);                                                              \
+                _Pragma("omp simd")                                                         \
+                for (int64_t i = 0; i < N; ++i) y[i] = TANH(y[i]);                          \
                 for (int64_t i = 0; i < N; ++i) x[i] = r * prev[i] + g * y[i];              \
                 prev = x;                                                                   \
             }                                                                               \
@@ -84,5 +83,5 @@ void tanh_f32_many(int64_t n, const float *x, float *out);
         }                                                                                   \
     }
 
-DEFINE_TUNED(f64, double, tanh_f64_many)
-DEFINE_TUNED(f32, float, tanh_f32_many)
+DEFINE_TUNED(f64, double, tanh_f64)
+DEFINE_TUNED(f32, float, tanh_f32)
