@@ -30,7 +30,7 @@ import torch
 from torch import nn
 
 from . import checks
-from .linalg import dual_ridge, standardized_penalty
+from .linalg import dual_ridge
 from .readout import Readout
 from .reservoir import Reservoir
 from .statistics import RidgeStatistics
@@ -122,15 +122,23 @@ class SequenceClassifier(nn.Module):
         (B, 1, D·N) for ``"points"``) with weight (B, 1) of ones, or for votes every step's
         state (B, T, N) with weight 1 on the valid steps, 0 after.
 
-        The pooled features are harvested in :data:`LENGTH_GROUPS` groups: each instance's
-        sequences sorted by length, each group run only to its longest (padding costs
-        steps; the features are those of one padded run)."""
+        For ``"last"``, ``"mean"`` and ``"mean+last"`` on the CPU the fused kernel runs
+        every sequence only to its own end and keeps only the sums and last states
+        (:meth:`~torch_esn.operator.StepOperator.pooled`). Otherwise the pooled features
+        are harvested in :data:`LENGTH_GROUPS` groups: each instance's sequences sorted by
+        length, each group run only to its longest (padding costs steps; the features are
+        those of one padded run)."""
         u, lengths = self._inputs(u, lengths)
         u = u.to(self.reservoir.dtype)
         if self.pooling == "votes":
             x = self.reservoir(u)[0].double()
             valid = torch.arange(x.shape[1], device=x.device) < lengths[:, None]
             return x, valid.double()
+        if self.pooling in ("last", "mean", "mean+last"):
+            pooled = self.reservoir.operator(live=False).pooled(u, None, lengths)
+            if pooled is not None:
+                z = self._from_sum_and_last(*pooled, lengths)
+                return z.unsqueeze(1), torch.ones(len(z), 1, dtype=torch.float64, device=z.device)
         z = None
         for rows in self._length_groups(lengths):
             steps = int(lengths[rows].max())
@@ -152,6 +160,19 @@ class SequenceClassifier(nn.Module):
         groups = min(LENGTH_GROUPS, k)
         bounds = [k * g // groups for g in range(groups + 1)]
         return [rows[:, lo:hi].reshape(-1) for lo, hi in itertools.pairwise(bounds)]
+
+    def _from_sum_and_last(self, total, last, lengths) -> torch.Tensor:
+        """The pooled features (B, ·) in float64 from the states' sums and last states."""
+        if self.pooling == "last":
+            return last.double()
+        N = total.shape[-1]
+        z = total.new_empty(
+            len(total), 2 * N if self.pooling == "mean+last" else N, dtype=torch.float64
+        )
+        torch.div(total, lengths[:, None], out=z[:, :N])
+        if self.pooling == "mean+last":
+            z[:, N:] = last
+        return z
 
     def _pool(self, x: torch.Tensor, lengths: torch.Tensor) -> torch.Tensor:
         """The pooled features (B, ·) of states x (B, T, N) of sequences of ``lengths``."""
@@ -186,11 +207,10 @@ class SequenceClassifier(nn.Module):
         zs, ys = self._per_instance(z), self._per_instance(targets)
         if self.pooling != "votes" and self.ridge > 0 and zs.shape[1] <= zs.shape[2]:
             # fewer sequences than features: the (R, R) system of the same minimiser
-            if not bool(torch.isfinite(zs).all()):
+            if not bool(torch.isfinite(zs.sum())):  # a NaN or inf anywhere makes the sum one
                 raise ValueError("the pooled features hold NaN or inf: check the inputs")
-            count = torch.full((zs.shape[0], 1), zs.shape[1], dtype=zs.dtype, device=zs.device)
             penalty = (
-                standardized_penalty(zs.var(1, unbiased=False), count)
+                None  # from the features' variances
                 if self.standardize
                 else torch.ones(zs.shape[-1], dtype=zs.dtype, device=zs.device)
             )

@@ -188,10 +188,18 @@ def strict_upper(width: int, device: torch.device) -> tuple[torch.Tensor, torch.
 def symmetric_product(a: torch.Tensor) -> torch.Tensor:
     """aᵀa per instance, (E, rows, F) → (E, F, F).
 
-    For one CPU problem NumPy's ``a.T @ a`` is used: it calls BLAS ``syrk``, which does half
-    the work of the general product torch's ``matmul`` runs.
+    For one CPU problem, while torch runs on one thread, NumPy's ``a.T @ a`` is used: it
+    calls BLAS ``syrk``, which does half the work of the general product torch's ``matmul``
+    runs. With more torch threads torch's product is used instead: NumPy's BLAS keeps
+    threads of its own spinning after each call, which then contend for the cores with
+    torch's (on 2 cores, a (270, 1000) ridge fit ran 5× slower).
     """
-    if a.device.type == "cpu" and a.shape[0] == 1 and not a.requires_grad:
+    if (
+        a.device.type == "cpu"
+        and a.shape[0] == 1
+        and not a.requires_grad
+        and torch.get_num_threads() == 1
+    ):
         matrix = a[0].numpy()
         with np.errstate(over="ignore", invalid="ignore"):  # inf/NaN as torch gives them
             product = matrix.T @ matrix
@@ -237,7 +245,7 @@ def standardized_penalty(variance: torch.Tensor, count: torch.Tensor) -> torch.T
     return count * torch.where(constant, 1.0, variance)
 
 
-def dual_ridge(z: torch.Tensor, y: torch.Tensor, ridge: float, penalty: torch.Tensor):
+def dual_ridge(z: torch.Tensor, y: torch.Tensor, ridge: float, penalty: torch.Tensor | None):
     r"""Ridge coefficients with an unpenalised bias from the rows themselves, for problems
     with fewer rows than features:
 
@@ -251,7 +259,8 @@ def dual_ridge(z: torch.Tensor, y: torch.Tensor, ridge: float, penalty: torch.Te
 
     Args:
         z: (E, R, F) rows. y: (E, R, O) targets. ridge: λ > 0.
-        penalty: D's diagonal, (E, F) or (F,), positive.
+        penalty: D's diagonal, (E, F) or (F,), positive; None for standardised features,
+            D = n σ² from the rows' own variances (:func:`standardized_penalty`).
 
     Returns:
         (E, F + 1, O) coefficients, the bias row last (as ``RidgeStatistics.solve``), or
@@ -259,14 +268,19 @@ def dual_ridge(z: torch.Tensor, y: torch.Tensor, ridge: float, penalty: torch.Te
         whose rank is below R): then the primal solve, with its least-squares rescue.
     """
     mean_z, mean_y = z.mean(1, keepdim=True), y.mean(1, keepdim=True)
+    scaled = z - mean_z  # centred here, scaled in place below: one (E, R, F) temporary
+    if penalty is None:
+        count = torch.full((z.shape[0], 1), z.shape[1], dtype=z.dtype, device=z.device)
+        variance = torch.linalg.vector_norm(scaled, dim=1).square_() / z.shape[1]
+        penalty = standardized_penalty(variance, count)
     root = penalty.sqrt().reshape(-1, 1, z.shape[-1])  # (E or 1, 1, F)
-    scaled = (z - mean_z) / root
-    kernel = scaled @ scaled.mT
+    scaled.div_(root)
+    kernel = symmetric_product(scaled.mT)
     kernel.diagonal(dim1=-2, dim2=-1).add_(ridge)
     with one_thread_on_cpu(z.device):
         factor, info = torch.linalg.cholesky_ex(kernel)
         if bool((info != 0).any()):
             return None
         dual = torch.cholesky_solve(y - mean_y, factor)
-    beta = (scaled.mT @ dual) / root.mT
+    beta = (dual.mT @ scaled).mT / root.mT  # (O, F) rows: no transposed copy of S
     return torch.cat([beta, mean_y - mean_z @ beta], 1)

@@ -174,6 +174,29 @@ class StepOperator:
             return None
         return self._native_sequence(u, h0, feedback, last_only=True)
 
+    def pooled(
+        self, u: torch.Tensor, h0: torch.Tensor | None, lengths: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """``(Σ_{t ≤ T_b} x(t), x(T_b))`` (B, N) each for sequences u (B, T, M) padded after
+        lengths T_b (B,) from h0 (B, N; zeros for None), each run only to its own end and no
+        (B, T, N) states stored, in one call of the fused kernel's block path
+        (:func:`torch_esn._native.leaky_pooled`); None where that path cannot run (a graph,
+        a GPU, too few sequences per instance)."""
+        B = u.shape[0]
+        if not (self._native_usable(u, _NATIVE_DTYPES) and _native.runs_blocks(B, self.instances)):
+            return None
+        return _native.leaky_pooled(
+            u,
+            self.input_t.mT,
+            self.bias[:, 0],
+            self.weight,
+            self.block_csr(),
+            self.retention,
+            self.leak_rate,
+            h0,
+            lengths,
+        )
+
     def _native_usable(self, x: torch.Tensor, dtypes: tuple) -> bool:
         """Whether the fused kernel may take ``x``: no graph, a CPU tensor of ``dtypes``."""
         return (

@@ -124,7 +124,10 @@ def test_many_instances_fit_as_separate_classifiers():
         )
 
 
-def test_sequences_run_in_length_groups_give_the_features_of_one_padded_run():
+def test_sequences_run_in_length_groups_give_the_features_of_one_padded_run(monkeypatch):
+    monkeypatch.setenv(
+        "TORCH_ESN_NATIVE", "0"
+    )  # the torch path (the fused one: test_native_pooled)
     u, lengths, _ = data(B=40, T=30)
     lengths[20:] = torch.randint(1, 6, (20,), generator=torch.Generator().manual_seed(1))
     res = reservoir(instances=2)  # the second instance's sequences are all short
@@ -132,7 +135,7 @@ def test_sequences_run_in_length_groups_give_the_features_of_one_padded_run():
     steps = []
     res.register_forward_hook(lambda module, args, out: steps.append(args[0].shape[:2]))
     z, _ = model.features(u, lengths)
-    assert sum(b * t for b, t in steps) < 0.8 * 40 * 30  # groups run to their own longest
+    assert len(steps) > 1 and sum(b * t for b, t in steps) < 0.8 * 40 * 30  # each to its longest
     x, _ = res(u)  # one padded run
     valid = (torch.arange(30) < lengths[:, None]).double().unsqueeze(-1)
     mean = (x * valid).sum(1) / lengths[:, None].double()

@@ -188,6 +188,7 @@ def test_block_kernels_agree_with_the_torch_path(monkeypatch, dtype, density):
     assert _native.runs_blocks(27, 3)
     # blocks narrower than an instance's 9 sequences: each instance runs as several blocks
     monkeypatch.setattr(_native, "BLOCK_BYTES", 2 * 60 * 4 * torch.finfo(dtype).bits // 8)
+    monkeypatch.setattr(_native, "BLOCK_COLUMNS", 4)
     native, last = res(u, h0, fb)
     only_last = res.last_state(u, h0, fb)
     monkeypatch.setattr(_native, "available", lambda: False)

@@ -36,6 +36,7 @@ __all__ = [
     "available",
     "cholesky_upper",
     "leaky_advance",
+    "leaky_pooled",
     "leaky_sequence",
     "runs_blocks",
     "status",
@@ -45,6 +46,8 @@ __all__ = [
 # two state buffers take at most this many bytes (they should stay in the L2 cache).
 BLOCK_MIN_ELEMENTS = 4
 BLOCK_BYTES = 256 * 1024
+# the elements whose sums the block kernels keep in registers (COLUMNS in block.c)
+BLOCK_COLUMNS = 32
 
 _pool_lock = threading.Lock()
 _pool: ThreadPoolExecutor | None = None
@@ -127,8 +130,9 @@ def leaky_sequence(
     middle = _recurrent_arrays(weight, csr, N)
     workers = max(1, min(B, torch.get_num_threads()))
     if blocks:
-        keep_all = 0 if last_only else 1
-        _block_sequence(library, suffix, B, T, N, K, E, head, middle, tail, out, workers, keep_all)
+        steps = (torch.full((B,), T, dtype=torch.int64), None)
+        outputs = (None, out, None) if last_only else (out, None, None)
+        _block_sequence(library, suffix, (B, T, N, K, E), head, middle, tail, steps, outputs)
         return out
     kernel = getattr(library, f"leaky_{'dense' if csr is None else 'csr'}_{suffix}")
     instance = torch.arange(B) // (B // E)
@@ -144,6 +148,54 @@ def leaky_sequence(
     for job in jobs:
         job.result()
     return out
+
+
+def leaky_pooled(
+    x: torch.Tensor,
+    input_weight: torch.Tensor,
+    bias: torch.Tensor,
+    weight: torch.Tensor,
+    csr,
+    retention: torch.Tensor,
+    leak_rate: torch.Tensor,
+    h0: torch.Tensor,
+    lengths: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The sum and the last of each sequence's states, run to its own length, never storing
+    the (B, T, N) states: :func:`leaky_sequence`'s recurrence on the block kernels, each
+    instance's sequences run longest first so that the finished ones cost no steps.
+
+    Args:
+        x, input_weight, bias, weight, csr, retention, leak_rate, h0: as
+            :func:`leaky_sequence` (B = k·E with k ≥ :data:`BLOCK_MIN_ELEMENTS`); h0 None
+            for zeros.
+        lengths: (B,) int64 in [1, T]: sequence b's states are h_1 … h_{lengths[b]}.
+
+    Returns:
+        ``(sum, last)``: (B, N) each, Σ_{t ≤ lengths[b]} h_t and h_{lengths[b]}, in the dtype
+        of ``x``. With CSR weights every state is bit for bit the one
+        :func:`leaky_sequence` computes.
+    """
+    library = _library()
+    suffix = "f32" if x.dtype == torch.float32 else "f64"
+    B, T, K = x.shape
+    E, N, _ = weight.shape
+    if not runs_blocks(B, E) or B % E:
+        raise ValueError(
+            f"leaky_pooled needs a multiple of the {E} instances with at least "
+            f"{BLOCK_MIN_ELEMENTS} batch elements each, got {B}"
+        )
+    k = B // E
+    order = lengths.view(E, k).argsort(dim=1, descending=True, stable=True)
+    order = (order + k * torch.arange(E)[:, None]).reshape(-1)  # longest first per instance
+    head = [x.contiguous(), input_weight.contiguous(), bias.contiguous()]
+    tail = [retention.contiguous(), leak_rate.contiguous(), None if h0 is None else h0.contiguous()]
+    total, last = x.new_empty(B, N), x.new_empty(B, N)
+    middle = _recurrent_arrays(weight, csr, N)
+    steps = (lengths[order], order)  # the kernel reads and writes row order[b] as element b
+    outputs = (None, last, total)
+    _block_sequence(library, suffix, (B, T, N, K, E), head, middle, tail, steps, outputs)
+    return total, last
 
 
 def leaky_advance(
@@ -336,33 +388,45 @@ def runs_blocks(batch: int, instances: int) -> bool:
     return batch // instances >= BLOCK_MIN_ELEMENTS
 
 
-def _block_sequence(
-    library, suffix, B, T, N, K, E, head, middle, tail, out, workers, keep_all
-) -> None:
-    """Run the block kernels: each instance's k = B / E elements in blocks small enough that
-    their two (N, block) state buffers stay in cache, the blocks shared out among the
-    workers in contiguous runs."""
+def _block_sequence(library, suffix, sizes, head, middle, tail, steps, outputs) -> None:
+    """Run the block kernels over the B = k·E elements: each instance's k elements in blocks
+    whose two (N, block) state buffers stay in cache (at least one register block,
+    ``COLUMNS`` elements), shared out among the workers by their steps. ``steps`` is
+    ``(lengths, rows)``: element b runs lengths[b] steps (not increasing within an
+    instance's elements) on row rows[b] of the inputs and outputs (b itself where rows is
+    None); ``outputs`` are the kernel's ``(out, last, sum)``, each a tensor or None."""
+    B, T, N, K, E = sizes
+    lengths, rows = steps
     kernel = getattr(library, f"leaky_block_{'dense' if len(middle) == 1 else 'csr'}_{suffix}")
     per_instance = B // E
-    width = max(1, min(per_instance, BLOCK_BYTES // (2 * N * out.element_size())))
+    element = head[0].element_size()
+    width = max(BLOCK_COLUMNS, BLOCK_BYTES // (2 * N * element) // BLOCK_COLUMNS * BLOCK_COLUMNS)
+    width = min(per_instance, width)
     blocks = [
         (e, begin, min(begin + width, per_instance))
         for e in range(E)
         for begin in range(0, per_instance, width)
     ]
-    pointers = [t.data_ptr() for t in (*head, *middle, *tail, out)]
-    workers = min(workers, len(blocks))
+    count = -(-per_instance // width)  # blocks per instance
+    steps = lengths.new_zeros(E, count * width)
+    steps[:, :per_instance] = lengths.view(E, per_instance)
+    cost = dict(zip(blocks, steps.view(E, count, width).sum(-1).flatten().tolist(), strict=True))
+    pointers = [None if t is None else t.data_ptr() for t in (*head, *middle, *tail, lengths)]
+    pointers += [None if t is None else t.data_ptr() for t in (rows, *outputs)]
+    workers = min(max(1, torch.get_num_threads()), len(blocks))
+    shares, loads = [[] for _ in range(workers)], [0] * workers
+    for block in sorted(blocks, key=cost.get, reverse=True):  # the largest block first
+        w = loads.index(min(loads))  # to the least loaded worker
+        shares[w].append(block)
+        loads[w] += cost[block]
+    size = getattr(library, f"leaky_block_scratch_{suffix}")(N, K, width)
 
     def run(share):
-        scratch = out.new_empty((2 * N + K) * width)
+        scratch = head[0].new_empty(size)
         for e, begin, end in share:
             b = e * per_instance
-            kernel(b + begin, b + end, e, T, N, K, *pointers, scratch.data_ptr(), keep_all)
+            kernel(b + begin, b + end, e, T, N, K, *pointers, scratch.data_ptr())
 
-    shares = [
-        blocks[len(blocks) * w // workers : len(blocks) * (w + 1) // workers]
-        for w in range(workers)
-    ]
     if workers == 1:
         run(shares[0])
         return

@@ -19,7 +19,7 @@ import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
-_SOURCES = tuple(Path(__file__).with_name(name) for name in ("leaky.c", "tuned.c"))
+_SOURCES = tuple(Path(__file__).with_name(name) for name in ("leaky.c", "block.c", "tuned.c"))
 _HEADERS = (Path(__file__).with_name("tanh.h"),)  # included by both: part of the cache key
 BUILD_TIMEOUT_S = 120
 PRUNE_AFTER_DAYS = 30
@@ -250,8 +250,10 @@ def _declare(library: ctypes.CDLL) -> None:
         dense.restype = csr.restype = block_dense.restype = block_csr.restype = None
         dense.argtypes = [ctypes.c_int64] * 5 + [ctypes.c_void_p] * 9
         csr.argtypes = [ctypes.c_int64] * 5 + [ctypes.c_void_p] * 11
-        block_dense.argtypes = [ctypes.c_int64] * 6 + [ctypes.c_void_p] * 9 + [ctypes.c_int64]
-        block_csr.argtypes = [ctypes.c_int64] * 6 + [ctypes.c_void_p] * 11 + [ctypes.c_int64]
+        block_dense.argtypes = [ctypes.c_int64] * 6 + [ctypes.c_void_p] * 13
+        block_csr.argtypes = [ctypes.c_int64] * 6 + [ctypes.c_void_p] * 15
+        scratch = getattr(library, f"leaky_block_scratch_{suffix}")
+        scratch.restype, scratch.argtypes = ctypes.c_int64, [ctypes.c_int64] * 3
     for suffix in ("f32", "f64"):
         advance = getattr(library, f"leaky_advance_{suffix}")
         advance.restype = None

@@ -10,13 +10,8 @@
  * or torch headers: it compiles in well under a second. `omp simd` (with -fopenmp-simd,
  * no OpenMP runtime) lets the compiler vectorise the dot-product reductions.
  *
- * The `block` kernels run k batch elements of one instance together, their states held
- * unit-major (N, k) in `scratch`: each weight is then applied to k contiguous values, a
- * vectorised multiply-add instead of one gather per weight and element, and W is read once
- * per step for all k. For CSR weights they give the per-element kernel's answer bit for bit
- * (the same sums in the same order), so a sequence's states do not depend on how many run
- * beside it; for dense weights the per-element dot products are vectorised reductions, equal
- * to rounding only.
+ * The block kernels, which run several batch elements of one instance together, are in
+ * block.c.
  */
 #include <math.h>
 #include <stdint.h>
@@ -156,101 +151,8 @@ void tanh_f64_many(int64_t n, const double *x, double *out) {
         }                                                                                   \
     }
 
-/* Shared by the block kernels: load the k inputs of step t unit-major and clear the
- * pre-activations; FINISH adds bias + V x, applies the update, writes the k states out
- * element-major and swaps the buffers. */
-#define BLOCK_DRIVE(REAL)                                                                   \
-    for (int64_t j = 0; j < k; ++j)                                                         \
-        for (int64_t m = 0; m < K; ++m) xin[m * k + j] = x[((b_begin + j) * T + t) * K + m]; \
-    for (int64_t i = 0; i < N; ++i) {                                                       \
-        REAL *acc = cur + i * k;                                                            \
-        for (int64_t j = 0; j < k; ++j) acc[j] = 0;                                         \
-    }
-
-#define BLOCK_FINISH(REAL, TANH)                                                            \
-    for (int64_t i = 0; i < N; ++i) {                                                       \
-        REAL *acc = cur + i * k;                                                            \
-        const REAL *p = prev + i * k;                                                       \
-        const REAL *v = w_in + (e * N + i) * K;                                             \
-        const REAL bi = bias[e * N + i];                                                    \
-        for (int64_t j = 0; j < k; ++j) {                                                   \
-            REAL d = bi;                                                                    \
-            for (int64_t m = 0; m < K; ++m) d += v[m] * xin[m * k + j];                     \
-            acc[j] += d;                                                                    \
-        }                                                                                   \
-        _Pragma("omp simd")                                                                 \
-        for (int64_t j = 0; j < k; ++j) acc[j] = r * p[j] + g * TANH(acc[j]);               \
-    }                                                                                       \
-    if (keep_all || t == T - 1) {                                                           \
-        for (int64_t j = 0; j < k; ++j) {                                                   \
-            REAL *o = out + (b_begin + j) * N * (keep_all ? T : 1) + (keep_all ? t * N : 0); \
-            for (int64_t i = 0; i < N; ++i) o[i] = cur[i * k + j];                          \
-        }                                                                                   \
-    }                                                                                       \
-    REAL *swap = prev;                                                                      \
-    prev = cur;                                                                             \
-    cur = swap;
-
-#define BLOCK_START(REAL)                                                                   \
-    const int64_t k = b_end - b_begin;                                                      \
-    const REAL r = retention[e], g = leak_rate[e];                                          \
-    REAL *prev = scratch, *cur = scratch + N * k, *xin = scratch + 2 * N * k;               \
-    for (int64_t j = 0; j < k; ++j)                                                         \
-        for (int64_t i = 0; i < N; ++i) prev[i * k + j] = h0[(b_begin + j) * N + i];
-
-#define DEFINE_BLOCK_KERNELS(SUFFIX, REAL, TANH)                                            \
-    void leaky_block_csr_##SUFFIX(int64_t b_begin, int64_t b_end, int64_t e, int64_t T,     \
-                                  int64_t N, int64_t K, const REAL *x, const REAL *w_in,    \
-                                  const REAL *bias, const int64_t *row_ptr,                 \
-                                  const int32_t *col, const REAL *val,                      \
-                                  const REAL *retention, const REAL *leak_rate,             \
-                                  const REAL *h0, REAL *out, REAL *scratch,                 \
-                                  int64_t keep_all) {                                       \
-        BLOCK_START(REAL)                                                                   \
-        const int64_t *rp = row_ptr + e * (N + 1);                                          \
-        for (int64_t t = 0; t < T; ++t) {                                                   \
-            BLOCK_DRIVE(REAL)                                                               \
-            for (int64_t i = 0; i < N; ++i) {                                               \
-                REAL *acc = cur + i * k;                                                    \
-                for (int64_t n = rp[i]; n < rp[i + 1]; ++n) {                               \
-                    const REAL w = val[n];                                                  \
-                    const REAL *p = prev + (int64_t)col[n] * k;                             \
-                    _Pragma("omp simd")                                                     \
-                    for (int64_t j = 0; j < k; ++j) acc[j] += w * p[j];                     \
-                }                                                                           \
-            }                                                                               \
-            BLOCK_FINISH(REAL, TANH)                                                        \
-        }                                                                                   \
-    }                                                                                       \
-                                                                                            \
-    void leaky_block_dense_##SUFFIX(int64_t b_begin, int64_t b_end, int64_t e, int64_t T,   \
-                                    int64_t N, int64_t K, const REAL *x, const REAL *w_in,  \
-                                    const REAL *bias, const REAL *weight,                   \
-                                    const REAL *retention, const REAL *leak_rate,           \
-                                    const REAL *h0, REAL *out, REAL *scratch,               \
-                                    int64_t keep_all) {                                     \
-        BLOCK_START(REAL)                                                                   \
-        const REAL *w = weight + e * N * N;                                                 \
-        for (int64_t t = 0; t < T; ++t) {                                                   \
-            BLOCK_DRIVE(REAL)                                                               \
-            for (int64_t i = 0; i < N; ++i) {                                               \
-                REAL *acc = cur + i * k;                                                    \
-                const REAL *row = w + i * N;                                                \
-                for (int64_t c = 0; c < N; ++c) {                                           \
-                    const REAL wc = row[c];                                                 \
-                    const REAL *p = prev + c * k;                                           \
-                    _Pragma("omp simd")                                                     \
-                    for (int64_t j = 0; j < k; ++j) acc[j] += wc * p[j];                    \
-                }                                                                           \
-            }                                                                               \
-            BLOCK_FINISH(REAL, TANH)                                                        \
-        }                                                                                   \
-    }
-
 DEFINE_KERNELS(f32, float, tanh_f32)
 DEFINE_KERNELS(f64, double, tanh_f64)
-DEFINE_BLOCK_KERNELS(f32, float, tanh_f32)
-DEFINE_BLOCK_KERNELS(f64, double, tanh_f64)
 
 /* One leaky-integrator update of already summed activations: for each instance e, each of
  * its k states j and each of the C activations c computed from that state,
