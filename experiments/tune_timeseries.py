@@ -13,7 +13,9 @@ readout fitted on 2800 rows after a washout of 200, scored on the next 2000), or
 ``--task lorenz`` minus the mean valid time of Lorenz forecasts (``LorenzValidTime``: 5000
 training steps, 10 closed-loop starts). TPE evaluates that score directly; the gradient
 descends a differentiable stand-in (:func:`torch_esn.tune.forecast_loss`: 84-step closed
-loops from ``--loss-starts`` starts after training, 100-step ones for Lorenz; for NARMA-10
+loops from ``--loss-starts`` starts after training, 100-step ones for Lorenz; with
+``--stand-in blocks`` Mackey-Glass's NRMSE84 itself, 84-step loops from the ends of its 50
+teacher-forced blocks scored at the 84th step; for NARMA-10
 :func:`torch_esn.tune.readout_loss`, the same validation error per instance, averaged over
 the seeds as the NMSE rather than the log10 NRMSE),
 and its settings are scored every ``--score-every`` steps (outside the timed descent).
@@ -89,6 +91,30 @@ def forecast_stand_in(objective, loss_starts, horizon=84):
             washout=objective.washout,
             starts=loss_starts,
             horizon=horizon,
+        )
+
+    return loss
+
+
+def block_stand_in(objective: MackeyGlassNRMSE84):
+    """Mackey-Glass: the objective's own NRMSE84 made differentiable — closed loops of 84
+    steps from the ends of its teacher-forced blocks (the states of one teacher-forced run
+    through them, not each block's own from zero), scored at the 84th step only."""
+    teacher, free = 1000, 84
+    length = objective.train + 1 + (objective.blocks - 1) * objective.stride + teacher + free
+    s = objective.series[0, :length]
+    at = objective.train + teacher + objective.stride * torch.arange(objective.blocks)
+
+    def loss(reservoir, h):
+        return forecast_loss(
+            reservoir,
+            h,
+            s,
+            train=objective.train,
+            washout=objective.washout,
+            at=at,
+            horizon=free,
+            score="last",
         )
 
     return loss
@@ -190,6 +216,13 @@ def main() -> None:
     parser.add_argument("--lr", type=float, default=0.02, help="step, fraction of the box")
     parser.add_argument("--final-lr", type=float, default=None, help="cosine-decayed to this")
     parser.add_argument("--loss-starts", type=int, default=20, help="closed loops per loss")
+    parser.add_argument(
+        "--stand-in",
+        choices=["window", "blocks"],
+        default="window",
+        help="Mackey-Glass: loops from --loss-starts starts after training, scored at every "
+        "step (window), or from the objective's own blocks, scored at step 84 (blocks)",
+    )
     parser.add_argument("--score-every", type=int, default=10)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0], help="search seeds")
     parser.add_argument("--test-seeds", type=int, nargs="+", default=list(range(100, 110)))
@@ -207,7 +240,10 @@ def main() -> None:
     else:
         series = mackey_glass_series()
         objective = MackeyGlassNRMSE84(size=args.size, seeds=tuple(args.seeds), series=series)
-        stand_in = forecast_stand_in(objective, args.loss_starts)
+        if args.stand_in == "blocks":
+            stand_in = block_stand_in(objective)
+        else:
+            stand_in = forecast_stand_in(objective, args.loss_starts)
     score_name = {"narma10": "log10 NRMSE", "lorenz": "minus valid time"}.get(
         args.task, "log10 NRMSE84"
     )

@@ -244,6 +244,29 @@ def test_settings_and_state_dict_round_trip():
     assert other.settings() == h.settings()
 
 
+def test_forecast_loss_from_given_starts_scores_every_step_or_the_last():
+    r, h = reservoir(), Hyperparameters(2, **START)
+    s, at = sine_series(), torch.tensor([150, 171, 199, 230])
+
+    def loss(**kw):
+        return forecast_loss(r, h, s, train=150, washout=20, **{"at": at, **kw})
+
+    # the same starts spread by `starts`, and given by `at`
+    spread = forecast_loss(r, h, s, train=150, washout=20, starts=4, horizon=20)
+    even = torch.linspace(150, len(s) - 21, 4).long()
+    given = forecast_loss(r, h, s, train=150, washout=20, at=even, horizon=20)
+    torch.testing.assert_close(spread, given, rtol=0, atol=0)
+    # the loops of 6 steps are those of 5 and one more: the last step's error is the rest
+    last = loss(horizon=6, score="last")
+    every6, every5 = loss(horizon=6), loss(horizon=5)
+    torch.testing.assert_close(last, 6 * every6 - 5 * every5, rtol=1e-9, atol=1e-14)
+    torch.testing.assert_close(loss(horizon=1, score="last"), loss(horizon=1), rtol=0, atol=0)
+    with pytest.raises(ValueError, match=r"at must be .* steps in \[150, 253\]"):
+        loss(horizon=6, at=torch.tensor([149]))
+    with pytest.raises(ValueError, match="score must be 'every' or 'last'"):
+        loss(horizon=6, score="first")
+
+
 def test_bad_arguments_are_named():
     with pytest.raises(ValueError, match="bounds may name"):
         Hyperparameters(1, bounds={"radius": (0, 1)})

@@ -1,7 +1,7 @@
 /*
  * The block kernels: k batch elements of one instance run together through
  *
- *     h[b, t] = retention[e] * h[b, t-1] + leak_rate[e] * tanh(bias_e + V_e x[b, t] + W_e h[b, t-1]),
+ *     h[b, t] = r_e h[b, t-1] + g_e tanh(bias_e + V_e x[b, t] + W_e h[b, t-1]),
  *
  * their states held in `scratch` unit-major in panels of COLUMNS elements: panel p holds
  * elements p·COLUMNS … as an (N, width) block of its own (width COLUMNS, the last one's the
@@ -9,17 +9,20 @@
  * back), so that a unit's values for a panel are one contiguous run and a panel's states
  * stream through the cache without set conflicts. Each unit's recurrent sums for a panel
  * stay in vector registers while that unit's weights stream past, so W is read once per
- * step and panel, and each weight is one broadcast multiply-add on the panel's values. For CSR weights the sums are the per-element kernel's, in the same
- * order, bit for bit (`leaky_csr_*` in leaky.c), so a sequence's states do not depend on how
- * many run beside it; for dense weights the per-element kernel's dot products are vectorised
- * reductions, equal to rounding only.
+ * step and panel, and each weight is one broadcast multiply-add on the panel's values.
+ * For CSR weights the sums are the per-element kernel's, in the same order, bit for bit
+ * (`leaky_csr_*` in leaky.c), so a sequence's states do not depend on how many run beside
+ * it; for dense weights the per-element kernel's dot products are vectorised reductions,
+ * equal to rounding only.
  *
  * Element b (in the rows of x, h0 and the outputs: rows[b], or b where rows is NULL, so
- * that a caller need not gather its batch into order) runs for lengths[b] ≤ T steps; within a block the lengths must not increase, so
- * the elements still running at step t are a prefix and the others cost nothing (and their
- * inputs past their ends are never read). Outputs, each optional (NULL: not written):
- * every state (`out`, (B, T, N), steps t < lengths[b]), the last state (`last`, (B, N), at
- * step lengths[b] − 1) and the sum of the states (`sum`, (B, N), over t < lengths[b]).
+ * that a caller need not gather its batch into order) runs for lengths[b] ≤ T steps;
+ * within a block the lengths must not increase, so the elements still running at step t
+ * are a prefix and the others cost nothing (and their inputs past their ends are never
+ * read). h0 NULL starts every element from zeros. Outputs, each optional (NULL: not
+ * written): every state (`out`, (B, T, N), steps t < lengths[b]), the last state (`last`,
+ * (B, N), at step lengths[b] − 1) and the sum of the states (`sum`, (B, N), over
+ * t < lengths[b]).
  */
 #include <stdint.h>
 #include <string.h>

@@ -237,6 +237,8 @@ def forecast_loss(
     washout: int = 0,
     starts: int = 20,
     horizon: int = 84,
+    at: torch.Tensor | None = None,
+    score: str = "every",
     features: EmbellishedState | None = None,
     truncation: int | None = None,
 ) -> torch.Tensor:
@@ -244,9 +246,12 @@ def forecast_loss(
 
     The reservoir is driven by the series (teacher forcing) throughout; the readout is
     fitted to predict s(t + 1) from the state after s(t) on steps ``washout`` to ``train``;
-    then from ``starts`` states evenly spaced in the rest it runs ``horizon`` steps on its
+    then from ``starts`` states evenly spaced in the rest (or from the states after s(t) for
+    the steps t in ``at``, each in [train, T − horizon − 1]) it runs ``horizon`` steps on its
     own predictions (E·starts loops at once), scored by
-    :math:`\overline{(\hat s - s)^2} / \mathrm{var}(s)` over every start and step.
+    :math:`\overline{(\hat s - s)^2} / \mathrm{var}(s)` over every start and step
+    (``score="every"``) or over every start at the last step only (``score="last"``: the
+    error NRMSE84 squares, Jaeger & Haas 2004).
     """
     series = checks.tensor("series", series, ndim=2).to(device=reservoir.device)
     T, F = series.shape
@@ -256,11 +261,20 @@ def forecast_loss(
         raise ValueError(f"series has {F} channels but the reservoir takes {reservoir.input_size}")
     checks.positive_int("starts", starts)
     checks.positive_int("horizon", horizon)
+    if score not in ("every", "last"):
+        raise ValueError(f"score must be 'every' or 'last', got {score!r}")
     if not 0 <= washout < train or train + horizon >= T:
         raise ValueError(
             f"need 0 ≤ washout < train and train + horizon < len(series) = {T}, got "
             f"washout={washout}, train={train}, horizon={horizon}"
         )
+    if at is not None:
+        at = torch.as_tensor(at, dtype=torch.int64, device=series.device)
+        if at.ndim != 1 or len(at) == 0 or bool((at < train).any() | (at > T - horizon - 1).any()):
+            raise ValueError(
+                f"at must be a non-empty 1-d set of steps in [{train}, {T - horizon - 1}] "
+                f"(train to len(series) − horizon − 1), got {checks.short(at)}"
+            )
     features = features or EmbellishedState()
     update = TunedUpdate.of(reservoir, hyper)
     E = reservoir.instances
@@ -273,7 +287,8 @@ def forecast_loss(
         z[:, washout:train], targets[:, washout:], ridge_per_instance(reservoir, hyper)
     )
 
-    at = torch.linspace(train, T - horizon - 1, starts, device=series.device).long()
+    if at is None:
+        at = torch.linspace(train, T - horizon - 1, starts, device=series.device).long()
     u, h = inputs[:, at], states[:, at]  # (E, starts, ·): the state after s(at)
     predictions = []
     for _ in range(horizon):
@@ -282,6 +297,8 @@ def forecast_loss(
         h = update.step(u, h)
     forecast = torch.stack(predictions, 2)  # (E, starts, horizon, F)
     truth = series[at[:, None] + torch.arange(1, horizon + 1, device=series.device)]
+    if score == "last":
+        forecast, truth = forecast[:, :, -1:], truth[:, -1:]
     error = (forecast - truth).square().mean((1, 2, 3))
     nmse = error / series.double().var()
     return nmse.view(hyper.instances, -1).mean(1)
