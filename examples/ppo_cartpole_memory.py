@@ -14,8 +14,11 @@ without backpropagation through time. PPO's settings are the Zoo's tuned CartPol
 (with its observation normalisation) but for the credit horizon — discount 0.99 and GAE λ
 0.95 (sb3's defaults) over 64-step rollouts, where the Zoo has 0.98, 0.8 and 32: at half the
 Zoo's budget its short horizon leaves most seeds short of the 500-step episode (chosen on
-tuning seeds 2000–2019, none of those reported). The score is the mean return of
-deterministic episodes (500 is the most an episode can return).
+tuning seeds 2000–2019, none of those reported). Each episode's echo state starts at the
+reservoir's rest state under its first observation, as if the cart had stood there for ever,
+rather than at zero, whose start-up transient the policy must learn to read past (36 of 40
+tuning seeds 4000–4039 at 500 against 28). The score is the mean return of deterministic
+episodes (500 is the most an episode can return).
 """
 
 from __future__ import annotations
@@ -40,7 +43,13 @@ PPO = dict(  # rl-zoo3 ppo.yml, CartPole-v1, but for the horizon (see the docstr
     ent_coef=0.0,
 )
 LEARNING_RATE, CLIP_RANGE = 1e-3, 0.2  # decayed linearly to 0
-MEMORY = dict(hidden_size=100, spectral_radius=0.9, leak_rate=0.5, input_scale=1.0)
+MEMORY = dict(
+    hidden_size=100,
+    spectral_radius=0.9,
+    leak_rate=0.5,
+    input_scale=1.0,
+    episode_start="rest",  # each episode from the rest state under its first observation
+)
 EVAL_EPISODES = 10
 OBSERVATIONS = ("memory", "masked", "full")
 

@@ -14,8 +14,8 @@ readout fitted on 2800 rows after a washout of 200, scored on the next 2000), or
 training steps, 10 closed-loop starts). TPE evaluates that score directly; the gradient
 descends a differentiable stand-in (:func:`torch_esn.tune.forecast_loss`: 84-step closed
 loops from ``--loss-starts`` starts after training, 100-step ones for Lorenz; with
-``--stand-in blocks`` Mackey-Glass's NRMSE84 itself, 84-step loops from the ends of its 50
-teacher-forced blocks scored at the 84th step; for NARMA-10
+``--stand-in blocks`` Mackey-Glass's NRMSE84 itself, 84-step loops from the ends of the first
+``--loss-starts`` of its 50 teacher-forced blocks scored at the 84th step; for NARMA-10
 :func:`torch_esn.tune.readout_loss`, the same validation error per instance, averaged over
 the seeds as the NMSE rather than the log10 NRMSE),
 and its settings are scored every ``--score-every`` steps (outside the timed descent).
@@ -96,14 +96,16 @@ def forecast_stand_in(objective, loss_starts, horizon=84):
     return loss
 
 
-def block_stand_in(objective: MackeyGlassNRMSE84):
+def block_stand_in(objective: MackeyGlassNRMSE84, blocks: int):
     """Mackey-Glass: the objective's own NRMSE84 made differentiable — closed loops of 84
-    steps from the ends of its teacher-forced blocks (the states of one teacher-forced run
-    through them, not each block's own from zero), scored at the 84th step only."""
+    steps from the ends of its first ``blocks`` teacher-forced blocks (the states of one
+    teacher-forced run through them, not each block's own from zero), scored at the 84th
+    step only."""
     teacher, free = 1000, 84
-    length = objective.train + 1 + (objective.blocks - 1) * objective.stride + teacher + free
+    blocks = min(blocks, objective.blocks)
+    length = objective.train + 1 + (blocks - 1) * objective.stride + teacher + free
     s = objective.series[0, :length]
-    at = objective.train + teacher + objective.stride * torch.arange(objective.blocks)
+    at = objective.train + teacher + objective.stride * torch.arange(blocks)
 
     def loss(reservoir, h):
         return forecast_loss(
@@ -241,7 +243,7 @@ def main() -> None:
         series = mackey_glass_series()
         objective = MackeyGlassNRMSE84(size=args.size, seeds=tuple(args.seeds), series=series)
         if args.stand_in == "blocks":
-            stand_in = block_stand_in(objective)
+            stand_in = block_stand_in(objective, args.loss_starts)
         else:
             stand_in = forecast_stand_in(objective, args.loss_starts)
     score_name = {"narma10": "log10 NRMSE", "lorenz": "minus valid time"}.get(
