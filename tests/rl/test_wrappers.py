@@ -148,6 +148,18 @@ def test_a_rest_start_is_a_fixed_point_of_the_wrapper_update():
     np.testing.assert_allclose(again[0], obs[4:], rtol=0, atol=1e-5)  # the solve's tolerance
 
 
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_the_wrappers_rest_start_is_the_reservoirs_rest_state(dtype):
+    env = EchoStateObservation(
+        gym.make("Pendulum-v1"), 30, episode_start="rest", previous_action="value", dtype=dtype
+    )
+    obs = np.random.default_rng(0).uniform(-1, 1, (5, 3)).astype(env.update.dtype)
+    u = torch.from_numpy(env.update.inputs(obs, None))
+    expected = env.memory.reservoir.rest_state(u).numpy()  # torch_esn.rest, in torch
+    tolerance = 1e-6 if dtype == torch.float32 else 1e-12
+    np.testing.assert_allclose(env.update.start(obs), expected, rtol=0, atol=tolerance)
+
+
 def test_continuous_actions_are_scaled_by_their_bounds():
     env = EchoStateObservation(gym.make("Pendulum-v1"), 16, previous_action="value")
     assert env.encoding(np.array([2.0]), 1, np.float32).tolist() == [[1.0]]
