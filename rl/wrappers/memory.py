@@ -4,6 +4,7 @@ previous action) of B environments, advanced once per step, reset per element.""
 from __future__ import annotations
 
 import numbers
+import warnings
 
 import numpy as np
 import torch
@@ -169,7 +170,7 @@ class ArrayEchoState:
     x ← r x + λ tanh(u W_inᵀ + b w_b + x W_hhᵀ), rows of (B, ·) arrays; the rest start is
     :func:`torch_esn.rest.rest_state`'s solve (the clipped linearised fixed point, then
     :data:`REST_ITERATIONS` steps and more until a step moves a row by at most
-    :data:`REST_TOLERANCE`) in NumPy: an episode start then costs ~0.2 ms, not torch's ~3."""
+    :data:`REST_TOLERANCE`) in NumPy: an episode start then costs ~1 ms, not torch's ~3."""
 
     def __init__(self, memory: EchoStateMemory) -> None:
         reservoir = memory.reservoir
@@ -235,7 +236,14 @@ class ArrayEchoState:
             moving &= np.abs(new - x).max(-1, keepdims=True) > REST_TOLERANCE
             x = np.where(moving, new, x)
             if not moving.any():
-                break
+                return x
+        warnings.warn(
+            f"the rest start: {int(moving.sum())} of {len(x)} states still move by more than "
+            f"{REST_TOLERANCE} after {REST_MAX_ITERATIONS} steps (the update is barely "
+            "contracting: spectral radius near the decay); they are the last iterates",
+            RuntimeWarning,
+            stacklevel=3,
+        )
         return x
 
     def restart(self, h: np.ndarray, mask: np.ndarray, obs: np.ndarray) -> np.ndarray:

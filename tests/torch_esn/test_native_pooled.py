@@ -112,6 +112,12 @@ def test_pooled_needs_several_sequences_per_instance():
     assert op.pooled(u, h0, lengths) is None
     with pytest.raises(ValueError, match="at least 4 batch elements"):
         pooled(op, u, h0, lengths)
+    u, lengths, h0 = batch(2, 4, 10, 1, 20, torch.float32)
+    for bad in (lengths + 10, lengths - lengths, lengths.int()):
+        with pytest.raises(
+            ValueError, match=r"lengths must be a \(8,\) int64 tensor of values in \[1, 10\]"
+        ):
+            pooled(op, u, h0, bad)
 
 
 @pytest.mark.parametrize("pooling", ["last", "mean", "mean+last"])

@@ -185,8 +185,15 @@ def leaky_pooled(
             f"leaky_pooled needs a multiple of the {E} instances with at least "
             f"{BLOCK_MIN_ELEMENTS} batch elements each, got {B}"
         )
+    if (
+        not isinstance(lengths, torch.Tensor)
+        or lengths.dtype != torch.int64
+        or lengths.shape != (B,)
+        or bool(((lengths < 1) | (lengths > T)).any())
+    ):
+        raise ValueError(f"lengths must be a ({B},) int64 tensor of values in [1, {T}]")
     k = B // E
-    order = lengths.view(E, k).argsort(dim=1, descending=True, stable=True)
+    order = lengths.contiguous().view(E, k).argsort(dim=1, descending=True, stable=True)
     order = (order + k * torch.arange(E)[:, None]).reshape(-1)  # longest first per instance
     head = [x.contiguous(), input_weight.contiguous(), bias.contiguous()]
     tail = [retention.contiguous(), leak_rate.contiguous(), None if h0 is None else h0.contiguous()]
@@ -408,9 +415,9 @@ def _block_sequence(library, suffix, sizes, head, middle, tail, steps, outputs) 
         for begin in range(0, per_instance, width)
     ]
     count = -(-per_instance // width)  # blocks per instance
-    steps = lengths.new_zeros(E, count * width)
-    steps[:, :per_instance] = lengths.view(E, per_instance)
-    cost = dict(zip(blocks, steps.view(E, count, width).sum(-1).flatten().tolist(), strict=True))
+    padded = lengths.new_zeros(E, count * width)
+    padded[:, :per_instance] = lengths.view(E, per_instance)
+    cost = dict(zip(blocks, padded.view(E, count, width).sum(-1).flatten().tolist(), strict=True))
     pointers = [None if t is None else t.data_ptr() for t in (*head, *middle, *tail, lengths)]
     pointers += [None if t is None else t.data_ptr() for t in (rows, *outputs)]
     workers = min(max(1, torch.get_num_threads()), len(blocks))
