@@ -76,24 +76,24 @@ def narma_objective(size: int, seeds, draw: int) -> NarmaNRMSE:
     )
 
 
+def closed_loop_stand_in(objective, series: torch.Tensor, **loops):
+    """:func:`torch_esn.tune.forecast_loss` on ``series`` (T, F) with the objective's training
+    steps and washout, and the closed loops ``loops`` describes."""
+
+    def loss(reservoir, h):
+        return forecast_loss(
+            reservoir, h, series, train=objective.train, washout=objective.washout, **loops
+        )
+
+    return loss
+
+
 def forecast_stand_in(objective, loss_starts, horizon=84):
     """Closed loops of ``horizon`` steps from ``loss_starts`` starts in the 2000 steps after
     the objective's fit (its training steps and washout): Mackey-Glass 84 steps, Lorenz
     :data:`LORENZ_HORIZON`."""
     s = objective.series[0, : objective.train + 2000]
-
-    def loss(reservoir, h):
-        return forecast_loss(
-            reservoir,
-            h,
-            s,
-            train=objective.train,
-            washout=objective.washout,
-            starts=loss_starts,
-            horizon=horizon,
-        )
-
-    return loss
+    return closed_loop_stand_in(objective, s, starts=loss_starts, horizon=horizon)
 
 
 def block_stand_in(objective: MackeyGlassNRMSE84, blocks: int):
@@ -104,22 +104,9 @@ def block_stand_in(objective: MackeyGlassNRMSE84, blocks: int):
     teacher, free = 1000, 84
     blocks = min(blocks, objective.blocks)
     length = objective.train + 1 + (blocks - 1) * objective.stride + teacher + free
-    s = objective.series[0, :length]
     at = objective.train + teacher + objective.stride * torch.arange(blocks)
-
-    def loss(reservoir, h):
-        return forecast_loss(
-            reservoir,
-            h,
-            s,
-            train=objective.train,
-            washout=objective.washout,
-            at=at,
-            horizon=free,
-            score="last",
-        )
-
-    return loss
+    s = objective.series[0, :length]
+    return closed_loop_stand_in(objective, s, at=at, horizon=free, score="last")
 
 
 def readout_stand_in(objective: NarmaNRMSE):

@@ -127,13 +127,13 @@ def leaky_sequence(
         )
     out = x.new_empty(B, N) if last_only else x.new_empty(B, T, N)
     middle = _recurrent_arrays(weight, csr, N)
-    workers = max(1, min(B, torch.get_num_threads()))
     if blocks:
         steps = (torch.full((B,), T, dtype=torch.int64), None)
         outputs = (None, out, None) if last_only else (out, None, None)
         _block_sequence(library, suffix, (B, T, N, K, E), head, middle, tail, steps, outputs)
         return out
     kernel = getattr(library, f"leaky_{'dense' if csr is None else 'csr'}_{suffix}")
+    workers = max(1, min(B, torch.get_num_threads()))
     instance = torch.arange(B) // (B // E)
     pointers = [t.data_ptr() for t in (head[0], instance, head[1], head[2], *middle, *tail, out)]
     if workers == 1:
