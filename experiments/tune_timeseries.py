@@ -3,7 +3,8 @@
     python -m experiments.tune_timeseries --size 200 --trials 200 --steps 100 --seeds 0 1 2
     python -m experiments.tune_timeseries --size 200 --mode refine --refine-trials 50
     python -m experiments.tune_timeseries --task narma10 --size 200 --seeds 0 1 2
-    python -m experiments.tune_timeseries --task lorenz --size 1000 --seeds 0 1 2 --starts 1
+    python -m experiments.tune_timeseries --task lorenz --size 1000 --seeds 0 1 2 --starts 1 \
+        --steps 45 --score-every 2 --lr 0.05 --final-lr 0.005
 
 Both tune the same five hyperparameters in the same box (``timeseries.tuning``'s
 ``suggest_reservoir``) on the same reservoir draws (``--seeds``; a setting scores the mean
@@ -13,12 +14,12 @@ readout fitted on 2800 rows after a washout of 200, scored on the next 2000), or
 ``--task lorenz`` minus the mean valid time of Lorenz forecasts (``LorenzValidTime``: 5000
 training steps, 10 closed-loop starts). TPE evaluates that score directly; the gradient
 descends a differentiable stand-in (:func:`torch_esn.tune.forecast_loss`: 84-step closed
-loops from ``--loss-starts`` starts after training, 100-step ones for Lorenz; with
-``--stand-in blocks`` Mackey-Glass's NRMSE84 itself, 84-step loops from the ends of the first
-``--loss-starts`` of its 50 teacher-forced blocks scored at the 84th step; for NARMA-10
-:func:`torch_esn.tune.readout_loss`, the same validation error per instance, averaged over
-the seeds as the NMSE rather than the log10 NRMSE),
-and its settings are scored every ``--score-every`` steps (outside the timed descent).
+loops from ``--loss-starts`` starts after training, 400-step ones for Lorenz, or
+``--horizon`` steps; with ``--stand-in blocks`` Mackey-Glass's NRMSE84 itself, 84-step
+loops from the ends of the first ``--loss-starts`` of its 50 teacher-forced blocks scored
+at the 84th step; for NARMA-10 :func:`torch_esn.tune.readout_loss`, the same validation
+error per instance, averaged over the seeds as the NMSE rather than the log10 NRMSE), and
+its settings are scored every ``--score-every`` steps (outside the timed descent).
 ``--mode refine`` lets a shorter TPE search propose and the gradient refine its best
 ``--refine`` trials (what :func:`torch_esn.tune.search_and_refine` does in one call; timed
 here in its two parts, its best so far starting at the short search's best). Then the best
@@ -63,7 +64,16 @@ DEFAULT_START = dict(
 ANOTHER_STRETCH = 20_500  # transient of the test series: 20k samples after the search's
 NARMA_STEPS, NARMA_TRAIN, NARMA_WASHOUT = 5000, 3000, 200
 NARMA_SEARCH_DRAW, NARMA_TEST_DRAW = 0, 1  # the input's seeds: searched on, tested on
-LORENZ_HORIZON = 100  # the stand-in's closed loops: about one Lyapunov time
+LORENZ_HORIZON = 400  # the stand-in's closed loops: about 3.6 Lyapunov times
+
+
+def task_objective(task: str, size: int, seeds):
+    """The score both searches minimise, on the reservoir draws ``seeds``."""
+    if task == "narma10":
+        return narma_objective(size, seeds, NARMA_SEARCH_DRAW)
+    if task == "lorenz":
+        return objective_for("lorenz", size, tuple(seeds), squares=False)
+    return MackeyGlassNRMSE84(size=size, seeds=tuple(seeds), series=mackey_glass_series())
 
 
 def narma_objective(size: int, seeds, draw: int) -> NarmaNRMSE:
@@ -90,10 +100,10 @@ def closed_loop_stand_in(objective, series: torch.Tensor, **loops):
     return loss
 
 
-def forecast_stand_in(objective, loss_starts, horizon=84):
-    """Closed loops of ``horizon`` steps from ``loss_starts`` starts in the 2000 steps after
-    the objective's fit (its training steps and washout): Mackey-Glass 84 steps, Lorenz
-    :data:`LORENZ_HORIZON`."""
+def forecast_stand_in(objective, loss_starts, horizon=NRMSE84_FREE):
+    """Closed loops of ``horizon`` steps (NRMSE84's 84 by default; the experiment's Lorenz
+    default is :data:`LORENZ_HORIZON`) from ``loss_starts`` starts in the 2000 steps after the
+    objective's fit (its training steps and washout)."""
     s = objective.series[0, : objective.train + 2000]
     return closed_loop_stand_in(objective, s, starts=loss_starts, horizon=horizon)
 
@@ -208,6 +218,13 @@ def main() -> None:
     parser.add_argument("--final-lr", type=float, default=None, help="cosine-decayed to this")
     parser.add_argument("--loss-starts", type=int, default=20, help="closed loops per loss")
     parser.add_argument(
+        "--horizon",
+        type=int,
+        default=None,
+        help="window stand-in and Lorenz: steps of each closed loop (default 84; Lorenz "
+        f"{LORENZ_HORIZON})",
+    )
+    parser.add_argument(
         "--stand-in",
         choices=["window", "blocks"],
         default="window",
@@ -220,21 +237,24 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="TPE sampler and Sobol starts")
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
+    if args.horizon is not None and (
+        args.task == "narma10" or (args.task == "mackey-glass" and args.stand_in == "blocks")
+    ):
+        parser.error(
+            "--horizon sets the window stand-in's and Lorenz's loops, not NARMA-10's "
+            "readout or the blocks' 84 steps"
+        )
     torch.set_num_threads(1)
 
+    objective = task_objective(args.task, args.size, args.seeds)
     if args.task == "narma10":
-        objective = narma_objective(args.size, args.seeds, NARMA_SEARCH_DRAW)
         stand_in = readout_stand_in(objective)
     elif args.task == "lorenz":
-        objective = objective_for("lorenz", args.size, tuple(args.seeds), squares=False)
-        stand_in = forecast_stand_in(objective, args.loss_starts, LORENZ_HORIZON)
+        stand_in = forecast_stand_in(objective, args.loss_starts, args.horizon or LORENZ_HORIZON)
+    elif args.stand_in == "blocks":
+        stand_in = block_stand_in(objective, args.loss_starts)
     else:
-        series = mackey_glass_series()
-        objective = MackeyGlassNRMSE84(size=args.size, seeds=tuple(args.seeds), series=series)
-        if args.stand_in == "blocks":
-            stand_in = block_stand_in(objective, args.loss_starts)
-        else:
-            stand_in = forecast_stand_in(objective, args.loss_starts)
+        stand_in = forecast_stand_in(objective, args.loss_starts, args.horizon or NRMSE84_FREE)
     score_name = {"narma10": "log10 NRMSE", "lorenz": "minus valid time"}.get(
         args.task, "log10 NRMSE84"
     )
