@@ -23,7 +23,7 @@ import time
 
 import torch
 
-from experiments.tune_timeseries import BOUNDS, forecast_stand_in, task_objective
+from experiments.tune_timeseries import BOUNDS, forecast_stand_in, read_run
 from torch_esn import Reservoir
 from torch_esn.tune import Hyperparameters
 
@@ -48,12 +48,10 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
 
-    with open(args.run) as f:
-        run = json.load(f)
+    run, objective = read_run(args.run)
     config = run["config"]
     if config["task"] == "narma10":
         raise SystemExit("narma10 has no closed loop: its stand-in is the one-step readout")
-    objective = task_objective(config["task"], config["size"], config["seeds"])
     seeds = config["seeds"]
     reservoir = Reservoir(
         objective.input_size,

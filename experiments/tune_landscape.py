@@ -20,7 +20,7 @@ import time
 
 import torch
 
-from experiments.tune_timeseries import BOUNDS, task_objective
+from experiments.tune_timeseries import BOUNDS, read_run
 from torch_esn.tune import Hyperparameters
 
 
@@ -62,10 +62,8 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
 
-    with open(args.run) as f:
-        run = json.load(f)
+    run, objective = read_run(args.run)
     config = run["config"]
-    objective = task_objective(config["task"], config["size"], config["seeds"])
     tpe_best = run["tpe"]["best"]
     print(
         f"{config['task']}, N = {config['size']}, seeds {config['seeds']}: TPE's best "

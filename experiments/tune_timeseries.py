@@ -76,6 +76,15 @@ def task_objective(task: str, size: int, seeds):
     return MackeyGlassNRMSE84(size=size, seeds=tuple(seeds), series=mackey_glass_series())
 
 
+def read_run(path: str):
+    """What ``--json`` wrote to ``path``, and the objective it searched rebuilt from its
+    config (task, size and search seeds)."""
+    with open(path) as f:
+        run = json.load(f)
+    config = run["config"]
+    return run, task_objective(config["task"], config["size"], config["seeds"])
+
+
 def narma_objective(size: int, seeds, draw: int) -> NarmaNRMSE:
     u, y = narma(NARMA_STEPS + 1, 10, seed=draw)
     return NarmaNRMSE(

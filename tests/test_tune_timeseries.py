@@ -1,9 +1,11 @@
-"""The tuning experiment's Lorenz objective and its closed-loop stand-in of any horizon."""
+"""The tuning experiment's objectives, rebuilt from a run, and its closed-loop stand-in."""
+
+import json
 
 import torch
 
-from experiments.tune_timeseries import BOUNDS, forecast_stand_in, task_objective
-from timeseries.tuning import LorenzValidTime
+from experiments.tune_timeseries import BOUNDS, forecast_stand_in, read_run, task_objective
+from timeseries.tuning import LorenzValidTime, NarmaNRMSE
 from torch_esn import Reservoir
 from torch_esn.tune import Hyperparameters, forecast_loss
 
@@ -29,3 +31,13 @@ def test_forecast_stand_in_runs_closed_loops_of_the_horizon_asked_for():
         assert torch.equal(stand_in, direct)
     short = forecast_stand_in(objective, 3, 5)(reservoir, hyper)
     assert not torch.equal(short, forecast_stand_in(objective, 3, 400)(reservoir, hyper))
+
+
+def test_read_run_rebuilds_the_searched_objective(tmp_path):
+    path = tmp_path / "run.json"
+    config = dict(task="narma10", size=20, seeds=[3, 4])
+    path.write_text(json.dumps(dict(config=config, tpe=dict(best=-0.5))))
+    run, objective = read_run(str(path))
+    assert run["tpe"]["best"] == -0.5
+    assert isinstance(objective, NarmaNRMSE) and objective.size == 20
+    assert tuple(objective.seeds) == (3, 4)
