@@ -30,6 +30,8 @@ def neighbours(setting: dict, points: int, radius: float, seed: int) -> list[dic
     and the ridge), projected into :data:`experiments.tune_timeseries.BOUNDS`."""
     if radius < 0:
         raise ValueError(f"radius must be ≥ 0, got {radius}")
+    if points < 1:
+        raise ValueError(f"points must be ≥ 1, got {points}")
     hyper = Hyperparameters.from_settings([setting] * (points + 1), bounds=BOUNDS)
     generator = torch.Generator().manual_seed(seed)
     with torch.no_grad():

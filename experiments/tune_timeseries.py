@@ -246,6 +246,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="TPE sampler and Sobol starts")
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
+    if args.horizon is not None and args.horizon < 1:
+        parser.error(f"--horizon must be a positive number of steps, got {args.horizon}")
     if args.horizon is not None and (
         args.task == "narma10" or (args.task == "mackey-glass" and args.stand_in == "blocks")
     ):
@@ -256,14 +258,17 @@ def main() -> None:
     torch.set_num_threads(1)
 
     objective = task_objective(args.task, args.size, args.seeds)
+    horizon = args.horizon
+    if horizon is None:
+        horizon = LORENZ_HORIZON if args.task == "lorenz" else NRMSE84_FREE
     if args.task == "narma10":
         stand_in = readout_stand_in(objective)
     elif args.task == "lorenz":
-        stand_in = forecast_stand_in(objective, args.loss_starts, args.horizon or LORENZ_HORIZON)
+        stand_in = forecast_stand_in(objective, args.loss_starts, horizon)
     elif args.stand_in == "blocks":
         stand_in = block_stand_in(objective, args.loss_starts)
     else:
-        stand_in = forecast_stand_in(objective, args.loss_starts, args.horizon or NRMSE84_FREE)
+        stand_in = forecast_stand_in(objective, args.loss_starts, horizon)
     score_name = {"narma10": "log10 NRMSE", "lorenz": "minus valid time"}.get(
         args.task, "log10 NRMSE84"
     )

@@ -38,6 +38,8 @@ def test_neighbours_are_seeded_and_radius_zero_repeats_the_setting():
         assert s == pytest.approx(SETTING)
     with pytest.raises(ValueError, match="radius"):
         neighbours(SETTING, 4, -0.1, seed=0)
+    with pytest.raises(ValueError, match="points"):
+        neighbours(SETTING, 0, 0.01, seed=0)
 
 
 def test_summary_counts_neighbours_at_or_below_the_threshold():
