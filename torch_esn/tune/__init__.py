@@ -1,10 +1,11 @@
 r"""Hyperparameters tuned by gradient through the closed-form readout.
 
-With the readout fitted in closed form, a validation loss is a smooth function of the
-spectral radius α, leak rate λ, input scale σ_in, input bias b and ridge β — through the
+With the readout fitted in closed form, a validation loss is a differentiable function of
+the spectral radius α, leak rate λ, input scale σ_in, input bias b and ridge β — through the
 states and through the ridge solve — so its gradient, for E instances at once, is one
 backward pass (Jaeger, Lukoševičius, Popovici & Siewert 2007 tuned leaky ESNs' α, λ and
-input scalings by stochastic gradient descent)::
+input scalings by stochastic gradient descent). How smooth it is depends on the task: the
+search guide's "What a descent reaches" has the measurements::
 
     from torch_esn import Reservoir
     from torch_esn.tune import Hyperparameters, descend, forecast_loss
