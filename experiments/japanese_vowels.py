@@ -36,6 +36,12 @@ SETTINGS = dict(
 POOLING, READOUT, RIDGE, STANDARDIZE = "mean+last", "ridge", 5e-3, True
 
 
+def for_each_reservoir(t: torch.Tensor, reservoirs: int) -> torch.Tensor:
+    """``t``'s rows repeated ``reservoirs`` times, instance-major: every reservoir of a
+    ``reservoirs``-instance module sees every sequence."""
+    return t.repeat(reservoirs, *([1] * (t.ndim - 1)))
+
+
 def class_scores(train, test, reservoirs: int, seed: int, settings: dict, classifier: dict):
     """Class scores (E, B_test, C) of E reservoirs (seeds ``seed`` on) fitted on ``train``:
     probabilities for the logistic readout, the ridge readout's scores otherwise.
@@ -48,8 +54,8 @@ def class_scores(train, test, reservoirs: int, seed: int, settings: dict, classi
     )
     model = SequenceClassifier(reservoir, len(train.classes), **classifier)
 
-    def repeat(t):  # every reservoir sees every sequence: instance-major rows
-        return t.repeat(E, *([1] * (t.ndim - 1)))
+    def repeat(t):
+        return for_each_reservoir(t, E)
 
     model.fit(repeat(train.values), repeat(train.labels), repeat(train.lengths))
     if classifier["readout"] == "logistic":

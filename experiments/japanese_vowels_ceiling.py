@@ -24,7 +24,7 @@ import json
 
 import torch
 
-from experiments.japanese_vowels import class_scores
+from experiments.japanese_vowels import class_scores, for_each_reservoir
 from timeseries.datasets import japanese_vowels
 from torch_esn import Reservoir, SequenceClassifier
 
@@ -48,8 +48,8 @@ def cross_validate(train, settings: dict, classifier: dict, reservoirs: int, fol
     N, E, M = settings.pop("hidden_size"), reservoirs, train.values.shape[-1]
     fold = stratified_folds(train.labels, folds)
 
-    def repeat(t):  # every reservoir sees every sequence: instance-major rows
-        return t.repeat(E, *([1] * (t.ndim - 1)))
+    def repeat(t):
+        return for_each_reservoir(t, E)
 
     wrong, hinge = 0, 0.0
     for f in range(folds):
